@@ -1,0 +1,544 @@
+"""The perception-constrained, motor-level NMPC (``pnmpc.NMPC``).
+
+One :meth:`NMPC.step` is one real-time iteration: the per-node data of the
+whole horizon, the warm-start shift, the linearisation and the QP all run in
+a single call into the generated solver library (see ``csrc/pnmpc_rti.c``).
+The step never raises on a solver hiccup: a failure becomes a status, the
+shifted previous plan is applied, and after K consecutive failures a safe
+hover command takes over until the solver succeeds again.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import enum
+import json
+import math
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import _acados, _solver_cache
+from .errors import ControllerArgumentError, SolverBuildError
+from .model import FEATURE_DIM, REFERENCE_DIM, StateLayout, _numeric_functions
+from .ocp import U_BOX_WITH_TORQUE_BOUNDS, ParameterLayout, formulate_ocp
+from .options import (
+    CBetaWeightLaw,
+    CostWeights,
+    InputBounds,
+    Integrator,
+    NLPSolver,
+    NMPCOptions,
+    QPSolver,
+)
+from .platform import Platform
+
+__all__ = [
+    "CBetaWeightLaw",
+    "CostWeights",
+    "Fallback",
+    "InputBounds",
+    "Integrator",
+    "NLPSolver",
+    "NMPC",
+    "NMPCOptions",
+    "QPSolver",
+    "SolverStatus",
+    "StepResult",
+]
+
+# Command bits of the C helper (pnmpc_rti.c).
+_CMD_PREPARE, _CMD_FEEDBACK, _CMD_SOLVE, _CMD_LOAD, _CMD_SHIFT = 1, 2, 4, 8, 16
+_N_STATS = 8
+# Time constant of the safe hover command that steers the forces to hover.
+_HOVER_RECOVERY_TIME_S = 0.05
+
+
+class SolverStatus(enum.Enum):
+    """Outcome of one step."""
+
+    SUCCESS = "success"  # the solver's plan is applied
+    MAX_ITERATIONS = "max_iterations"  # SQP stopped at its iteration limit; its plan is applied
+    FALLBACK_SHIFTED_PLAN = "fallback_shifted_plan"  # solver failed; previous plan, shifted
+    FALLBACK_HOVER = "fallback_hover"  # K failures in a row (or no plan yet): safe hover command
+
+
+class Failure(enum.Enum):
+    """Why a step fell back."""
+
+    NONE = "none"
+    QP_FAILURE = "qp_failure"
+    NAN = "nan"
+    STATE_OUT_OF_RANGE = "state_out_of_range"
+    SOLVER_ERROR = "solver_error"
+
+
+Fallback = Failure  # public alias
+
+
+# acados return codes
+_ACADOS_SUCCESS, _ACADOS_NAN, _ACADOS_MAXITER, _ACADOS_MINSTEP, _ACADOS_QP_FAILURE = 0, 1, 2, 3, 4
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """What one control step returns.
+
+    Attributes
+    ----------
+    u : ndarray (n,)
+        ``gamma_dot`` to apply over the control period, N/s.
+    gamma_command : ndarray (n,)
+        Propeller forces at the end of the control period, N.
+    motor_torque : ndarray (n,)
+        Motor torques that realise ``u`` at the current forces, N m.
+    rotor_speed : ndarray (n,)
+        Rotor speeds at the current forces, rad/s.
+    predicted_x : ndarray (N+1, 12+n+P)
+    predicted_u : ndarray (N, n)
+    status : SolverStatus
+    failure : Failure
+        Why the step fell back (``Failure.NONE`` on success).
+    qp_iterations : int
+    solve_time_ms : float
+        acados time of the step (preparation + feedback), ms.
+    feedback_time_ms : float
+        acados time of the feedback phase alone (QP with the new x0), ms.
+    step_time_ms : float
+        Wall time of the whole ``step()`` call, Python included, ms.
+    max_slack : float
+        Largest slack of the soft FoV constraint over the horizon.
+    consecutive_failures : int
+    """
+
+    u: np.ndarray
+    gamma_command: np.ndarray
+    motor_torque: np.ndarray
+    rotor_speed: np.ndarray
+    predicted_x: np.ndarray
+    predicted_u: np.ndarray
+    status: SolverStatus
+    failure: Failure
+    qp_iterations: int
+    solve_time_ms: float
+    feedback_time_ms: float
+    step_time_ms: float
+    max_slack: float
+    consecutive_failures: int
+
+    @property
+    def ok(self) -> bool:
+        return self.failure is Failure.NONE
+
+
+class _StepBuffer:
+    """The one contiguous buffer shared with ``pnmpc_rti.c`` (same layout)."""
+
+    def __init__(self, nx: int, nu: int, n_params: int, N: int):
+        sizes = [2, nx, (N + 1) * n_params, (N + 1) * nx, N * nu, _N_STATS]
+        self.data = np.zeros(sum(sizes))
+        offsets = np.cumsum([0] + sizes)
+        view = lambda i: self.data[offsets[i] : offsets[i + 1]]  # noqa: E731
+        self.header = view(0)
+        self.x0 = view(1)
+        self.params = view(2).reshape(N + 1, n_params)
+        self.xs = view(3).reshape(N + 1, nx)
+        self.us = view(4).reshape(N, nu)
+        self.stats = view(5)
+        self.pointer = self.data.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+        self.length = ctypes.c_int(self.data.size)
+
+
+class NMPC:
+    """Perception-constrained motor-level NMPC solved by acados (eq. 14).
+
+    Parameters
+    ----------
+    platform : Platform
+    n_features : int
+        Number ``P`` of perception features (``P >= 0``).
+    horizon_steps : int
+        Shooting intervals ``N`` (default 20).
+    horizon_s : float
+        Horizon ``T`` in s (default 1.0).
+    **options
+        Fields of :class:`NMPCOptions`, e.g. ``qp_solver=QPSolver.FULL_CONDENSING_QPOASES``,
+        ``nlp_solver=NLPSolver.SQP``, ``input_bounds=InputBounds.MOTOR_TORQUE``,
+        ``perception=False``.
+
+    Notes
+    -----
+    The generated solver is cached (see :mod:`pnmpc._solver_cache`); a second
+    construction of the same controller only loads the library.
+    """
+
+    def __init__(
+        self,
+        platform: Platform,
+        n_features: int = 1,
+        horizon_steps: int = 20,
+        horizon_s: float = 1.0,
+        **options,
+    ):
+        if not isinstance(platform, Platform):
+            raise ControllerArgumentError(f"platform must be a pnmpc.Platform, got {type(platform).__name__}")
+        if isinstance(n_features, bool) or not isinstance(n_features, (int, np.integer)) or not 0 <= n_features <= 16:
+            raise ControllerArgumentError(f"n_features must be an integer in [0, 16], got {n_features!r}")
+        if isinstance(horizon_steps, bool) or not isinstance(horizon_steps, (int, np.integer)) or not 2 <= horizon_steps <= 500:
+            raise ControllerArgumentError(f"horizon_steps must be an integer in [2, 500], got {horizon_steps!r}")
+        if not (isinstance(horizon_s, (int, float)) and math.isfinite(horizon_s) and 0 < horizon_s <= 60):
+            raise ControllerArgumentError(f"horizon_s must be in (0, 60] s, got {horizon_s!r}")
+        self.platform = platform
+        self.n_features = int(n_features)
+        self.N = int(horizon_steps)
+        self.T = float(horizon_s)
+        self.options = NMPCOptions.from_kwargs(options)
+        self.layout = StateLayout(platform.n_rotors, self.n_features)
+        self.params = ParameterLayout(self.n_features)
+        self.dt = self.T / self.N
+        self.control_period = self.options.control_period_s or self.dt
+        self._shift_nodes = self.control_period / self.dt
+        self.gamma_bounds = platform.thrust_bounds
+        if self.options.input_bounds is InputBounds.CONSTANT:
+            self.u_bounds = platform.gamma_dot_bounds_constant()
+        else:
+            box = np.full(platform.n_rotors, U_BOX_WITH_TORQUE_BOUNDS)
+            self.u_bounds = (-box, box)
+        self._cos_alpha = platform.sensor.cos_fov
+        self._hover_gamma = platform.hover_thrusts()
+        self._c_beta_fun = _numeric_functions(platform, self.n_features)[2]
+        self._load_solver()
+        self._buf = _StepBuffer(self.layout.nx, self.layout.nu, self.params.n_params, self.N)
+        self._last_plan_u: np.ndarray | None = None
+        self._steps_since_plan = 0
+        self._consecutive_failures = 0
+        self._prev_c_beta: np.ndarray | None = None
+        self._needs_init = True
+        self._prepared = False
+        self._prepare_time_ms = 0.0
+        self.failure_counts = {f: 0 for f in Failure if f is not Failure.NONE}
+
+    # ------------------------------------------------------------------ build
+    def _problem_description(self) -> dict:
+        return {
+            "platform": self.platform.fingerprint(),
+            "n_features": self.n_features,
+            "N": self.N,
+            "T": self.T,
+            "options": repr(self.options),
+        }
+
+    def _load_solver(self) -> None:
+        key = _solver_cache.problem_key(self._problem_description())
+        self.model_name = f"pnmpc_{key[:12]}"
+
+        def make_ocp():
+            ocp, _ = formulate_ocp(self.platform, self.n_features, self.N, self.T, self.options, self.model_name)
+            return ocp
+
+        self.cache_entry = _solver_cache.get_or_build(key, self.model_name, make_ocp)
+        at = _acados.acados_template()
+        json_file = _patched_json(self.cache_entry.json_file)
+        try:
+            with _acados.quiet_stdout():
+                self._solver = at.AcadosOcpSolver(None, json_file=str(json_file), build=False, generate=False)
+        except Exception as exc:  # noqa: BLE001
+            raise SolverBuildError(f"cannot load the cached solver {self.cache_entry.directory}: {exc}") from exc
+        lib = self._solver.shared_lib
+        self._capsule = ctypes.c_void_p(self._solver.capsule)
+        self._custom = getattr(lib, f"{self.model_name}_acados_custom_update")
+        self._custom.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_double), ctypes.c_int]
+        self._custom.restype = ctypes.c_int
+        self._reset_fn = getattr(lib, f"{self.model_name}_acados_reset")
+        self._reset_fn.argtypes = [ctypes.c_void_p, ctypes.c_int]
+        self._reset_fn.restype = ctypes.c_int
+
+    @property
+    def acados_solver(self):
+        """The underlying ``AcadosOcpSolver`` (for inspection and tests)."""
+        return self._solver
+
+    # ------------------------------------------------------------------ helpers
+    def c_beta_from_pose(self, x: np.ndarray, features_now: np.ndarray) -> np.ndarray:
+        """``c_beta`` of each feature from the pose in ``x``, shape (P,)."""
+        if self.n_features == 0:
+            return np.zeros(0)
+        return np.asarray(self._c_beta_fun(x, self._hover_gamma, features_now.ravel())).ravel()
+
+    def hover_reference(self, position=(0.0, 0.0, 1.0), yaw: float = 0.0) -> np.ndarray:
+        """An (N+1, 18) reference that holds ``position`` and ``yaw``."""
+        ref = np.zeros((self.N + 1, REFERENCE_DIM))
+        ref[:, 0:3] = position
+        ref[:, 8] = yaw
+        return ref
+
+    def _check_step_args(self, reference, features) -> tuple[np.ndarray, np.ndarray]:
+        ref = np.asarray(reference, dtype=float)
+        if ref.shape != (self.N + 1, REFERENCE_DIM):
+            raise ControllerArgumentError(
+                f"reference must have shape (N+1, 18) = ({self.N + 1}, {REFERENCE_DIM}) "
+                f"[p, v, eta, omega, acc, omega_dot], got {ref.shape}"
+            )
+        feats = np.asarray(features, dtype=float)
+        if feats.shape != (self.N + 1, self.n_features, FEATURE_DIM):
+            hint = ""
+            if feats.ndim == 3 and feats.shape[1] != self.n_features:
+                hint = f" (the controller was built for P = {self.n_features} features, got {feats.shape[1]})"
+            raise ControllerArgumentError(
+                f"features must have shape (N+1, P, 6) = ({self.N + 1}, {self.n_features}, {FEATURE_DIM}), "
+                f"got {feats.shape}{hint}"
+            )
+        if not (np.isfinite(ref).all() and np.isfinite(feats).all()):
+            bad = "reference" if not np.isfinite(ref).all() else "features"
+            raise ControllerArgumentError(f"{bad} must be finite (found NaN or inf)")
+        return ref, feats
+
+    def _check_state_shape(self, x) -> np.ndarray:
+        x = np.asarray(x, dtype=float)
+        if x.shape != (self.layout.nx,):
+            raise ControllerArgumentError(
+                f"x must have shape (12 + n + P,) = ({self.layout.nx},), got {x.shape}"
+            )
+        return x
+
+    def _state_in_range(self, x: np.ndarray) -> bool:
+        o = self.options
+        L = self.layout
+        return bool(
+            np.isfinite(x).all()
+            and abs(x[6]) < o.max_abs_attitude_rad
+            and abs(x[7]) < o.max_abs_attitude_rad
+            and np.abs(x[L.v]).max() < o.max_speed_mps
+            and np.abs(x[L.omega]).max() < o.max_rate_radps
+        )
+
+    def _fill_params(self, ref: np.ndarray, feats: np.ndarray) -> None:
+        P = self.params
+        buf = self._buf.params
+        buf[:, P.reference] = ref
+        if self.n_features:
+            buf[:, P.features] = feats.reshape(self.N + 1, -1)
+            if self.options.perception:
+                cb = self._prev_c_beta
+                if cb is None:
+                    cb = np.broadcast_to(self.c_beta_from_pose(self._buf.x0, feats[0]), (self.N + 1, self.n_features))
+                buf[:, P.sqrt_weight] = np.sqrt(self.options.c_beta_weight(cb, self._cos_alpha))
+            else:
+                buf[:, P.sqrt_weight] = 0.0
+
+    def _x0_with_perception(self, x: np.ndarray, features_now: np.ndarray) -> np.ndarray:
+        # The augmented c_beta is always recomputed from the pose, never taken
+        # from the drifting prediction.
+        x0 = x.copy()
+        if self.n_features and np.isfinite(x0[0:12]).all():
+            x0[self.layout.c_beta] = self.c_beta_from_pose(x0, features_now)
+        return x0
+
+    def _initial_guess(self, x0: np.ndarray) -> None:
+        self._buf.xs[:] = x0
+        self._buf.us[:] = 0.0
+
+    # ------------------------------------------------------------------ public loop
+    def reset(self) -> None:
+        """Forget the warm start and the failure history."""
+        self._reset_fn(self._capsule, 1)
+        self._last_plan_u = None
+        self._consecutive_failures = 0
+        self._prev_c_beta = None
+        self._needs_init = True
+        self._prepared = False
+
+    def prepare(self, reference, features) -> None:
+        """RTI preparation phase: upload the horizon data and linearise.
+
+        Runs before the new state is known.  Call :meth:`feedback` with the
+        state next.  Only for ``NLPSolver.SQP_RTI``.
+        """
+        if self.options.nlp_solver is not NLPSolver.SQP_RTI:
+            raise ControllerArgumentError("prepare()/feedback() split needs nlp_solver=NLPSolver.SQP_RTI")
+        ref, feats = self._check_step_args(reference, features)
+        self._features_now = feats[0].copy()
+        if self._needs_init:
+            # No iterate yet: the feedback phase would linearise around zeros.
+            self._pending = (ref, feats)
+            self._prepared = True
+            self._prepare_time_ms = 0.0
+            return
+        self._fill_params(ref, feats)
+        b = self._buf
+        b.header[0] = _CMD_PREPARE
+        b.header[1] = self._shift_nodes
+        self._custom(self._capsule, b.pointer, b.length)
+        self._prepare_time_ms = 1e3 * b.stats[2]
+        self._pending = None
+        self._prepared = True
+
+    def feedback(self, x) -> StepResult:
+        """RTI feedback phase: the QP with the new ``x0``; returns the step result."""
+        t0 = time.perf_counter()
+        if not self._prepared:
+            raise ControllerArgumentError("feedback() needs a prepare() first")
+        x = self._check_state_shape(x)
+        self._prepared = False
+        if self._pending is not None:  # first step: solve both phases at once
+            ref, feats = self._pending
+            self._pending = None
+            return self._run(x, ref, feats, t0)
+        return self._run(x, None, None, t0, feedback_only=True)
+
+    def step(self, x, reference, features) -> StepResult:
+        """One control step (RTI: preparation and feedback in one call).
+
+        Parameters
+        ----------
+        x : array_like (12 + n + P,)
+            Current state; its ``c_beta`` part is recomputed from the pose.
+        reference : array_like (N+1, 18)
+            ``[p, v, eta, omega, acc, omega_dot]`` per shooting node.
+        features : array_like (N+1, P, 6)
+            Predicted ``[M_j, M_j_dot]`` per node, world frame.
+
+        Returns
+        -------
+        StepResult
+        """
+        t0 = time.perf_counter()
+        x = self._check_state_shape(x)
+        ref, feats = self._check_step_args(reference, features)
+        return self._run(x, ref, feats, t0)
+
+    # ------------------------------------------------------------------ internals
+    def _run(self, x, ref, feats, t0, feedback_only: bool = False) -> StepResult:
+        b = self._buf
+        features_now = self._features_now if feedback_only else feats[0]
+        x0 = self._x0_with_perception(x, features_now)
+        if not self._state_in_range(x0):
+            return self._fallback(x0, Failure.NAN if not np.isfinite(x0).all() else Failure.STATE_OUT_OF_RANGE, t0)
+        b.x0[:] = x0
+        if feedback_only:
+            cmd = _CMD_FEEDBACK
+            prepare_ms = self._prepare_time_ms
+        else:
+            self._fill_params(ref, feats)
+            cmd = _CMD_SOLVE if self.options.nlp_solver is NLPSolver.SQP else _CMD_PREPARE | _CMD_FEEDBACK
+            if self._needs_init:
+                self._initial_guess(x0)
+                cmd |= _CMD_LOAD
+                self._needs_init = False
+            elif cmd & _CMD_SOLVE:
+                cmd |= _CMD_SHIFT
+            prepare_ms = 0.0
+        b.header[0] = cmd
+        b.header[1] = self._shift_nodes
+        rc = self._custom(self._capsule, b.pointer, b.length)
+        stats = b.stats
+        status = int(stats[0])
+        failure = Failure.NONE
+        if rc != 0:
+            failure = Failure.SOLVER_ERROR
+        elif status == _ACADOS_NAN or not (np.isfinite(b.us[0]).all() and np.isfinite(b.xs).all()):
+            failure = Failure.NAN
+        elif status not in (_ACADOS_SUCCESS, _ACADOS_MAXITER):
+            failure = Failure.QP_FAILURE
+        if failure is not Failure.NONE:
+            return self._fallback(x0, failure, t0, solve_ms=1e3 * stats[2])
+        u = np.clip(b.us[0], *self.u_bounds)
+        self._consecutive_failures = 0
+        self._last_plan_u = b.us.copy()
+        self._steps_since_plan = 0
+        if self.n_features:
+            self._prev_c_beta = b.xs[:, self.layout.c_beta].copy()
+        feedback_ms = 1e3 * stats[7]
+        return self._result(
+            x0,
+            u,
+            SolverStatus.MAX_ITERATIONS if status == _ACADOS_MAXITER and self.options.nlp_solver is NLPSolver.SQP else SolverStatus.SUCCESS,
+            Failure.NONE,
+            qp_iterations=int(stats[1]),
+            solve_ms=prepare_ms + 1e3 * stats[2],
+            feedback_ms=feedback_ms,
+            max_slack=float(stats[5]),
+            t0=t0,
+            predicted_x=b.xs.copy(),
+            predicted_u=b.us.copy(),
+        )
+
+    def _fallback(self, x0: np.ndarray, failure: Failure, t0: float, solve_ms: float = 0.0) -> StepResult:
+        self._consecutive_failures += 1
+        self.failure_counts[failure] += 1
+        # Reset the solver memory and restart from a guess around the current state.
+        self._reset_fn(self._capsule, 1)
+        self._needs_init = True
+        self._prev_c_beta = None
+        L = self.layout
+        gamma = x0[L.gamma] if np.isfinite(x0[L.gamma]).all() else self._hover_gamma
+        gamma = np.clip(gamma, *self.gamma_bounds)
+        self._steps_since_plan += 1
+        shift = int(round(self._steps_since_plan * self._shift_nodes))
+        plan = self._last_plan_u
+        if plan is not None and self._consecutive_failures <= self.options.max_consecutive_failures and shift < self.N:
+            status = SolverStatus.FALLBACK_SHIFTED_PLAN
+            u = plan[shift]
+            predicted_u = np.vstack([plan[shift:], np.repeat(plan[-1:], shift, axis=0)])
+        else:
+            status = SolverStatus.FALLBACK_HOVER
+            u = (self._hover_gamma - gamma) / _HOVER_RECOVERY_TIME_S
+            predicted_u = np.zeros((self.N, L.nu))
+        u = np.clip(u, *self.u_bounds)
+        # Stay inside the force box over the coming control period.
+        lo, hi = self.gamma_bounds
+        u = np.clip(u, (lo - gamma) / self.control_period, (hi - gamma) / self.control_period)
+        predicted_x = np.repeat(np.nan_to_num(x0)[None, :], self.N + 1, axis=0)
+        return self._result(
+            np.nan_to_num(x0),
+            u,
+            status,
+            failure,
+            qp_iterations=0,
+            solve_ms=solve_ms,
+            feedback_ms=0.0,
+            max_slack=0.0,
+            t0=t0,
+            predicted_x=predicted_x,
+            predicted_u=predicted_u,
+            gamma=gamma,
+        )
+
+    def _result(self, x0, u, status, failure, *, qp_iterations, solve_ms, feedback_ms, max_slack, t0,
+                predicted_x, predicted_u, gamma=None) -> StepResult:
+        L = self.layout
+        if gamma is None:
+            gamma = np.clip(x0[L.gamma], *self.gamma_bounds)
+        gamma_next = np.clip(gamma + u * self.control_period, *self.gamma_bounds)
+        return StepResult(
+            u=u,
+            gamma_command=gamma_next,
+            motor_torque=self.platform.torque_from_gamma_dot(u, gamma),
+            rotor_speed=self.platform.speed_from_thrust(gamma),
+            predicted_x=predicted_x,
+            predicted_u=predicted_u,
+            status=status,
+            failure=failure,
+            qp_iterations=qp_iterations,
+            solve_time_ms=solve_ms,
+            feedback_time_ms=feedback_ms,
+            step_time_ms=1e3 * (time.perf_counter() - t0),
+            max_slack=max_slack,
+            consecutive_failures=self._consecutive_failures,
+        )
+
+
+def _patched_json(json_file: Path) -> Path:
+    """The solver JSON with the current acados library path (venvs may move)."""
+    data = json.loads(json_file.read_text())
+    lib_path = str(_acados.acados_root() / "lib")
+    if data.get("acados_lib_path") == lib_path:
+        return json_file
+    data["acados_lib_path"] = lib_path
+    tmp = Path(tempfile.mkstemp(prefix="pnmpc-ocp-", suffix=".json")[1])
+    tmp.write_text(json.dumps(data))
+    return tmp
+

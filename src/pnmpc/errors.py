@@ -1,0 +1,27 @@
+"""Typed exceptions raised by pnmpc.
+
+Every user-facing error derives from :class:`PnmpcError`, so a caller (and the
+command line) can tell bad input apart from a bug.
+"""
+
+from __future__ import annotations
+
+
+class PnmpcError(Exception):
+    """Base class of every error that pnmpc raises on purpose."""
+
+
+class PlatformError(PnmpcError, ValueError):
+    """A platform description is malformed, inconsistent or cannot hover."""
+
+
+class ScenarioError(PnmpcError, ValueError):
+    """A scenario file or scenario option is malformed."""
+
+
+class ControllerArgumentError(PnmpcError, ValueError):
+    """An argument given to the NMPC at construction or at ``step()`` is invalid."""
+
+
+class SolverBuildError(PnmpcError, RuntimeError):
+    """The acados solver could not be generated, compiled or loaded."""

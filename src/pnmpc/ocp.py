@@ -1,0 +1,241 @@
+"""The paper's optimal control problem (14a-g) as an acados OCP description.
+
+This module only *formulates*: it turns the symbolic model and the options
+into an :class:`AcadosOcp`.  Code generation, compilation and caching live in
+:mod:`pnmpc._solver_cache`; the run-time loop in :mod:`pnmpc.controller`.
+
+Per-node data travel in one parameter vector per shooting node, so that the
+whole horizon is uploaded in one call::
+
+    p_k = [y_ref,k (18), features_k (6P), sqrt(q_cbeta,k) (P)]
+
+The reference sits inside the residual, ``r = h(x, u) - y_ref``, and the
+adaptive perception weight scales its residual, ``sqrt(q) (c_beta - 1)``,
+so the weight matrix ``W`` is constant and never re-uploaded.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from .model import FEATURE_DIM, REFERENCE_DIM, SymbolicModel, build_model, rk4_step
+from .options import InputBounds, Integrator, NLPSolver, NMPCOptions
+from .platform import Platform
+
+__all__ = ["ParameterLayout", "OcpDescription", "formulate_ocp"]
+
+# c_beta is a cosine; its upper box is never active but acados wants one.
+C_BETA_UPPER = 2.0
+# The u box kept when the torque constraint bounds u: wide, only for safety.
+U_BOX_WITH_TORQUE_BOUNDS = 1.0e4  # N/s
+
+
+@dataclass(frozen=True)
+class ParameterLayout:
+    """Index ranges of the per-node parameter vector."""
+
+    n_features: int
+
+    @property
+    def reference(self) -> slice:
+        return slice(0, REFERENCE_DIM)
+
+    @property
+    def features(self) -> slice:
+        return slice(REFERENCE_DIM, REFERENCE_DIM + FEATURE_DIM * self.n_features)
+
+    @property
+    def sqrt_weight(self) -> slice:
+        start = REFERENCE_DIM + FEATURE_DIM * self.n_features
+        return slice(start, start + self.n_features)
+
+    @property
+    def n_params(self) -> int:
+        return REFERENCE_DIM + (FEATURE_DIM + 1) * self.n_features
+
+
+@dataclass(frozen=True)
+class OcpDescription:
+    """What the controller needs to know about a formulated OCP."""
+
+    model: SymbolicModel
+    params: ParameterLayout
+    horizon_steps: int
+    horizon_s: float
+    u_bounds: tuple[np.ndarray, np.ndarray]  # constant u box actually used, N/s
+    gamma_bounds: tuple[np.ndarray, np.ndarray]  # N
+
+    @property
+    def dt(self) -> float:
+        return self.horizon_s / self.horizon_steps
+
+
+def _motor_torque_expr(platform: Platform, gamma: ca.SX, u: ca.SX) -> ca.SX:
+    """``tau_m = J_r u / (2 c_f w) + c_tau w^2`` with ``w = sqrt(gamma / c_f)``."""
+    c_f = ca.DM(platform.thrust_coefficients)
+    c_tau = ca.DM(platform.drag_coefficients)
+    J_r = ca.DM(platform.rotor_inertias)
+    w = ca.sqrt(gamma / c_f)
+    return J_r * u / (2.0 * c_f * w) + c_tau * w**2
+
+
+def formulate_ocp(
+    platform: Platform,
+    n_features: int,
+    horizon_steps: int,
+    horizon_s: float,
+    options: NMPCOptions,
+    name: str,
+):
+    """Build the acados OCP of eq. (14).
+
+    Returns
+    -------
+    (AcadosOcp, OcpDescription)
+    """
+    from ._acados import acados_template
+
+    at = acados_template()
+    model = build_model(platform, n_features)
+    layout = model.layout
+    plyt = ParameterLayout(n_features)
+    p = ca.SX.sym("p", plyt.n_params)
+    feats = p[plyt.features]
+    dt = horizon_s / horizon_steps
+
+    # Substitute the parameter's feature block for the model's feature symbols.
+    def with_params(expr: ca.SX) -> ca.SX:
+        return ca.substitute(expr, model.features, feats) if n_features else expr
+
+    am = at.AcadosModel()
+    am.name = name
+    am.x = model.x
+    am.u = model.u
+    am.p = p
+    if options.integrator is Integrator.DISCRETE_RK4:
+        am.disc_dyn_expr = with_params(rk4_step(model, dt))
+    else:
+        am.f_expl_expr = with_params(model.x_dot)
+        am.xdot = ca.SX.sym("xdot", layout.nx)
+        am.f_impl_expr = am.xdot - am.f_expl_expr
+
+    y = with_params(model.y)
+    yref = p[plyt.reference]
+    out = model.outputs
+    tracking = y[out.reference] - yref
+    cb_residual = p[plyt.sqrt_weight] * (y[out.c_beta] - 1.0)
+    am.cost_y_expr = ca.vertcat(tracking, cb_residual, model.u)
+    am.cost_y_expr_e = ca.vertcat(tracking, cb_residual)
+
+    ocp = at.AcadosOcp()
+    ocp.model = am
+    ocp.dims.N = horizon_steps
+    ocp.solver_options.tf = horizon_s
+    ocp.parameter_values = _default_parameters(plyt, platform)
+
+    weights = options.weights
+    w_ref = weights.reference_diagonal()
+    W = np.diag(np.concatenate([w_ref, np.ones(n_features), np.full(layout.nu, weights.input_rate)]))
+    W_e = weights.terminal_scale * np.diag(np.concatenate([w_ref, np.ones(n_features)]))
+    ocp.cost.cost_type = "NONLINEAR_LS"
+    ocp.cost.cost_type_e = "NONLINEAR_LS"
+    ocp.cost.W = W
+    ocp.cost.W_e = W_e
+    ocp.cost.yref = np.zeros(W.shape[0])
+    ocp.cost.yref_e = np.zeros(W_e.shape[0])
+
+    # --- constraints --------------------------------------------------------
+    c = ocp.constraints
+    gamma_idx = np.arange(layout.gamma.start, layout.gamma.stop)
+    cb_idx = np.arange(layout.c_beta.start, layout.c_beta.stop)
+    g_lo, g_hi = platform.thrust_bounds
+    cos_alpha = platform.sensor.cos_fov
+    use_fov = options.perception and n_features > 0
+    idxbx = np.concatenate([gamma_idx, cb_idx]) if use_fov else gamma_idx
+    lbx = np.concatenate([g_lo, np.full(n_features, cos_alpha)]) if use_fov else g_lo
+    ubx = np.concatenate([g_hi, np.full(n_features, C_BETA_UPPER)]) if use_fov else g_hi
+    c.idxbx, c.lbx, c.ubx = idxbx, lbx, ubx
+    c.idxbx_e, c.lbx_e, c.ubx_e = idxbx, lbx, ubx
+    if use_fov:
+        soft = np.arange(layout.nu, layout.nu + n_features)  # positions of c_beta inside idxbx
+        c.idxsbx = soft
+        c.idxsbx_e = soft
+        ns = n_features
+        for suffix in ("", "_e"):
+            setattr(ocp.cost, "zl" + suffix, np.full(ns, options.slack_l1))
+            setattr(ocp.cost, "zu" + suffix, np.full(ns, options.slack_l1))
+            setattr(ocp.cost, "Zl" + suffix, np.full(ns, options.slack_l2))
+            setattr(ocp.cost, "Zu" + suffix, np.full(ns, options.slack_l2))
+
+    if options.input_bounds is InputBounds.CONSTANT:
+        u_lo, u_hi = platform.gamma_dot_bounds_constant()
+    else:
+        u_lo = np.full(layout.nu, -U_BOX_WITH_TORQUE_BOUNDS)
+        u_hi = np.full(layout.nu, U_BOX_WITH_TORQUE_BOUNDS)
+        am.con_h_expr = _motor_torque_expr(platform, model.x[layout.gamma], model.u)
+        t_lo, t_hi = platform.torque_bounds
+        c.lh, c.uh = t_lo, t_hi
+    c.idxbu = np.arange(layout.nu)
+    c.lbu, c.ubu = u_lo, u_hi
+    c.x0 = hover_state(platform, n_features)
+
+    # --- solver -------------------------------------------------------------
+    so = ocp.solver_options
+    so.qp_solver = options.qp_solver.value
+    so.hessian_approx = "GAUSS_NEWTON"
+    so.nlp_solver_type = options.nlp_solver.value
+    if options.integrator is Integrator.DISCRETE_RK4:
+        so.integrator_type = "DISCRETE"
+    else:
+        so.integrator_type = "ERK"
+        so.sim_method_num_stages = 4
+        so.sim_method_num_steps = 1
+    if options.qp_solver.value.startswith("PARTIAL"):
+        cond_n = options.qp_solver_cond_n or horizon_steps
+        so.qp_solver_cond_N = int(min(max(cond_n, 1), horizon_steps))
+    so.qp_solver_iter_max = options.qp_solver_iter_max
+    so.hpipm_mode = options.hpipm_mode
+    so.qp_solver_warm_start = options.qp_warm_start
+    so.qp_tol = options.qp_tol
+    so.qp_solver_ric_alg = options.qp_ric_alg
+    so.qp_solver_cond_ric_alg = options.qp_ric_alg
+    so.levenberg_marquardt = options.levenberg_marquardt
+    so.print_level = 0
+    if options.nlp_solver is NLPSolver.SQP:
+        so.nlp_solver_max_iter = options.sqp_max_iter
+        so.tol = options.sqp_tol
+        so.qp_tol = min(options.qp_tol, options.sqp_tol * 1e-2)
+    so.ext_fun_compile_flags = "-O2"
+
+    desc = OcpDescription(
+        model=model,
+        params=plyt,
+        horizon_steps=horizon_steps,
+        horizon_s=horizon_s,
+        u_bounds=(u_lo, u_hi),
+        gamma_bounds=(g_lo, g_hi),
+    )
+    return ocp, desc
+
+
+def hover_state(platform: Platform, n_features: int) -> np.ndarray:
+    """Level hover at the origin with the hover forces and ``c_beta = 1``."""
+    from .model import StateLayout
+
+    layout = StateLayout(platform.n_rotors, n_features)
+    x = np.zeros(layout.nx)
+    x[layout.gamma] = platform.hover_thrusts()
+    x[layout.c_beta] = 1.0
+    return x
+
+
+def _default_parameters(plyt: ParameterLayout, platform: Platform) -> np.ndarray:
+    """A harmless parameter vector: features far along the optical axis."""
+    p = np.zeros(plyt.n_params)
+    feats = p[plyt.features].reshape(-1, FEATURE_DIM)
+    feats[:, 0:3] = platform.sensor.position + 10.0 * platform.sensor.optical_axis
+    p[plyt.features] = feats.ravel()
+    return p

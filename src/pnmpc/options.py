@@ -1,0 +1,197 @@
+"""Options of the NMPC: cost weights, the adaptive perception weight, solver choices.
+
+Every choice is an Enum and every option a frozen dataclass field, so that an
+options object is hashable and its ``repr`` is a stable key of the generated
+solver code.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field, fields, replace
+from typing import Any, Mapping
+
+import numpy as np
+
+from .errors import ControllerArgumentError
+
+__all__ = [
+    "CBetaWeightLaw",
+    "CostWeights",
+    "InputBounds",
+    "Integrator",
+    "NLPSolver",
+    "NMPCOptions",
+    "QPSolver",
+]
+
+
+class NLPSolver(enum.Enum):
+    """Outer NLP method."""
+
+    SQP_RTI = "SQP_RTI"  # one SQP iteration per control step (real-time iteration)
+    SQP = "SQP"  # iterate to convergence: the reference solution
+
+
+class QPSolver(enum.Enum):
+    """QP solver of each SQP iteration."""
+
+    PARTIAL_CONDENSING_HPIPM = "PARTIAL_CONDENSING_HPIPM"
+    FULL_CONDENSING_HPIPM = "FULL_CONDENSING_HPIPM"
+    FULL_CONDENSING_QPOASES = "FULL_CONDENSING_QPOASES"  # the paper's MATMPC + qpOASES set-up
+
+
+class Integrator(enum.Enum):
+    """Discretisation of the dynamics over one shooting interval."""
+
+    # Explicit RK4 written in CasADi and handed to acados as DISCRETE dynamics:
+    # the compiled Jacobian of the RK4 step is cheaper than ERK's forward
+    # sensitivities, and the features move at constant velocity inside the step.
+    DISCRETE_RK4 = "DISCRETE_RK4"
+    # acados ERK, 4 stages, 1 step: the same scheme; the features are held at
+    # their node position within the interval (acados gives no stage time).
+    ERK = "ERK"
+
+
+class InputBounds(enum.Enum):
+    """Bounds on ``u = gamma_dot``."""
+
+    CONSTANT = "constant"  # eq. 14f, the torque-derived bounds at hover
+    MOTOR_TORQUE = "motor_torque"  # eq. 9 as a nonlinear constraint on tau_m(u, gamma)
+
+
+@dataclass(frozen=True)
+class CostWeights:
+    """Diagonal weights ``Q`` of the output error (eq. 14a), per component.
+
+    Units are those of the inverse squared error, e.g. 1/m^2 for position.
+    """
+
+    position: tuple[float, float, float] = (60.0, 60.0, 80.0)  # 1/m^2
+    velocity: tuple[float, float, float] = (3.0, 3.0, 3.0)  # s^2/m^2
+    attitude: tuple[float, float, float] = (0.5, 0.5, 5.0)  # 1/rad^2 (roll, pitch, yaw)
+    angular_rate: tuple[float, float, float] = (0.1, 0.1, 0.5)  # s^2/rad^2
+    acceleration: tuple[float, float, float] = (0.05, 0.05, 0.05)  # s^4/m^2
+    angular_acceleration: tuple[float, float, float] = (1e-4, 1e-4, 1e-4)  # s^4/rad^2
+    # Not in the paper: u does not enter y, so without this the QP Hessian is
+    # singular in u.  Tiny, so that it only regularises.
+    input_rate: float = 1e-4  # (s/N)^2, on gamma_dot
+    terminal_scale: float = 2.0  # terminal weights = terminal_scale * stage weights
+
+    def reference_diagonal(self) -> np.ndarray:
+        """The 18 weights of ``[p, v, eta, omega, acc, omega_dot]``."""
+        return np.concatenate(
+            [
+                self.position,
+                self.velocity,
+                self.attitude,
+                self.angular_rate,
+                self.acceleration,
+                self.angular_acceleration,
+            ]
+        ).astype(float)
+
+
+@dataclass(frozen=True)
+class CBetaWeightLaw:
+    """Piecewise-linear adaptive weight ``q_cbeta(c_beta)`` (eq. 12, Fig. 2).
+
+    The weight is ``high`` for ``c_beta <= c_high`` (near the FoV border),
+    ``low`` for ``c_beta >= c_low`` (near the centre) and linear in between.
+    The breakpoints are given as fractions of ``[cos(alpha), 1]``:
+    ``c = cos(alpha) + fraction * (1 - cos(alpha))``.
+    """
+
+    low: float = 2.0  # weight near the centre of the FoV
+    high: float = 400.0  # weight near the border of the FoV
+    high_until_fraction: float = 0.3  # c_high
+    low_from_fraction: float = 0.8  # c_low
+
+    def breakpoints(self, cos_alpha: float) -> tuple[float, float]:
+        span = 1.0 - cos_alpha
+        return cos_alpha + self.high_until_fraction * span, cos_alpha + self.low_from_fraction * span
+
+    def __call__(self, c_beta: np.ndarray, cos_alpha: float) -> np.ndarray:
+        """Weights for an array of ``c_beta`` values (same shape)."""
+        c_high, c_low = self.breakpoints(cos_alpha)
+        return np.interp(c_beta, [c_high, c_low], [self.high, self.low])
+
+
+@dataclass(frozen=True)
+class NMPCOptions:
+    """Everything that configures :class:`pnmpc.NMPC` besides platform, P, N and T."""
+
+    weights: CostWeights = field(default_factory=CostWeights)
+    c_beta_weight: CBetaWeightLaw = field(default_factory=CBetaWeightLaw)
+    perception: bool = True  # False drops the FoV constraint and its cost term (ablation)
+    input_bounds: InputBounds = InputBounds.CONSTANT
+    # Exact L1 penalty (must exceed the constraint's multiplier) plus a small L2 term.
+    slack_l1: float = 2.0e3
+    slack_l2: float = 50.0
+    nlp_solver: NLPSolver = NLPSolver.SQP_RTI
+    qp_solver: QPSolver = QPSolver.PARTIAL_CONDENSING_HPIPM
+    integrator: Integrator = Integrator.DISCRETE_RK4
+    qp_solver_cond_n: int | None = 5  # partial condensing horizon; None = N
+    qp_solver_iter_max: int = 50
+    hpipm_mode: str = "SPEED"
+    qp_tol: float = 1e-6  # HPIPM stationarity/feasibility/complementarity tolerance
+    qp_warm_start: int = 1  # 0 cold, 1 primal, 2 primal and dual
+    qp_ric_alg: int = 1  # HPIPM Riccati recursion: 0 classical, 1 square-root
+    sqp_max_iter: int = 100  # only for NLPSolver.SQP
+    sqp_tol: float = 1e-8  # only for NLPSolver.SQP
+    levenberg_marquardt: float = 0.0
+    control_period_s: float | None = None  # warm-start shift; None = one shooting interval
+    max_consecutive_failures: int = 5  # K: then the safe hover command
+    max_abs_attitude_rad: float = 1.45  # a state beyond this is out of range (Euler singularity)
+    max_speed_mps: float = 50.0
+    max_rate_radps: float = 60.0
+
+    @classmethod
+    def from_kwargs(cls, kwargs: Mapping[str, Any]) -> "NMPCOptions":
+        """Build from keyword arguments; unknown names raise ControllerArgumentError."""
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(kwargs) - names)
+        if unknown:
+            raise ControllerArgumentError(
+                f"unknown NMPC option {unknown[0]!r}; allowed: {', '.join(sorted(names))}"
+            )
+        opts = replace(cls(), **dict(kwargs))
+        opts.validate()
+        return opts
+
+    def validate(self) -> None:
+        enums = {
+            "input_bounds": InputBounds,
+            "nlp_solver": NLPSolver,
+            "qp_solver": QPSolver,
+            "integrator": Integrator,
+        }
+        for name, kind in enums.items():
+            if not isinstance(getattr(self, name), kind):
+                allowed = ", ".join(f"{kind.__name__}.{m.name}" for m in kind)
+                raise ControllerArgumentError(f"option {name!r} must be one of {allowed}, got {getattr(self, name)!r}")
+        for name in ("slack_l1", "slack_l2", "sqp_tol", "max_abs_attitude_rad", "max_speed_mps", "max_rate_radps"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ControllerArgumentError(f"option {name!r} must be a finite number > 0, got {value!r}")
+        for name in ("qp_solver_iter_max", "sqp_max_iter", "max_consecutive_failures"):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and value >= 1):
+                raise ControllerArgumentError(f"option {name!r} must be an integer >= 1, got {value!r}")
+        if self.control_period_s is not None and not self.control_period_s > 0:
+            raise ControllerArgumentError(f"option 'control_period_s' must be > 0 s, got {self.control_period_s!r}")
+        if self.hpipm_mode not in {"BALANCE", "SPEED", "SPEED_ABS", "ROBUST"}:
+            raise ControllerArgumentError(
+                f"option 'hpipm_mode' must be BALANCE, SPEED, SPEED_ABS or ROBUST, got {self.hpipm_mode!r}"
+            )
+        law = self.c_beta_weight
+        if not (0.0 <= law.high_until_fraction < law.low_from_fraction <= 1.0):
+            raise ControllerArgumentError(
+                "option 'c_beta_weight': need 0 <= high_until_fraction < low_from_fraction <= 1, "
+                f"got {law.high_until_fraction} and {law.low_from_fraction}"
+            )
+        if not (0.0 <= law.low <= law.high):
+            raise ControllerArgumentError(
+                f"option 'c_beta_weight': need 0 <= low <= high, got low={law.low}, high={law.high}"
+            )
