@@ -30,6 +30,10 @@ _LAZY = {
     "NLPSolver": "controller",
     "Integrator": "controller",
     "InputBounds": "controller",
+    "WarmStart": "controller",
+    "Failure": "controller",
+    "CostWeights": "controller",
+    "CBetaWeightLaw": "controller",
     "simulate": "sim",
     "Scenario": "sim",
 }

@@ -24,7 +24,7 @@ import numpy as np
 from . import _acados, _solver_cache
 from .errors import ControllerArgumentError, SolverBuildError
 from .model import FEATURE_DIM, REFERENCE_DIM, StateLayout, _numeric_functions
-from .ocp import U_BOX_WITH_TORQUE_BOUNDS, ParameterLayout, formulate_ocp
+from .ocp import U_BOX_WITH_TORQUE_BOUNDS, ParameterLayout, batched_step_sources, formulate_ocp
 from .options import (
     CBetaWeightLaw,
     CostWeights,
@@ -33,13 +33,14 @@ from .options import (
     NLPSolver,
     NMPCOptions,
     QPSolver,
+    WarmStart,
 )
 from .platform import Platform
 
 __all__ = [
     "CBetaWeightLaw",
     "CostWeights",
-    "Fallback",
+    "Failure",
     "InputBounds",
     "Integrator",
     "NLPSolver",
@@ -48,6 +49,7 @@ __all__ = [
     "QPSolver",
     "SolverStatus",
     "StepResult",
+    "WarmStart",
 ]
 
 # Command bits of the C helper (pnmpc_rti.c).
@@ -75,8 +77,6 @@ class Failure(enum.Enum):
     STATE_OUT_OF_RANGE = "state_out_of_range"
     SOLVER_ERROR = "solver_error"
 
-
-Fallback = Failure  # public alias
 
 
 # acados return codes
@@ -200,7 +200,7 @@ class NMPC:
         self.params = ParameterLayout(self.n_features)
         self.dt = self.T / self.N
         self.control_period = self.options.control_period_s or self.dt
-        self._shift_nodes = self.control_period / self.dt
+        self._shift_nodes = self.control_period / self.dt if self.options.warm_start is WarmStart.SHIFT else 0.0
         self.gamma_bounds = platform.thrust_bounds
         if self.options.input_bounds is InputBounds.CONSTANT:
             self.u_bounds = platform.gamma_dot_bounds_constant()
@@ -210,6 +210,18 @@ class NMPC:
         self._cos_alpha = platform.sensor.cos_fov
         self._hover_gamma = platform.hover_thrusts()
         self._c_beta_fun = _numeric_functions(platform, self.n_features)[2]
+        self._full_sqp = self.options.nlp_solver is NLPSolver.SQP
+        o = self.options
+        L = self.layout
+        limits = np.full(L.gamma.stop, np.inf)
+        limits[L.eta.start : L.eta.start + 2] = o.max_abs_attitude_rad  # roll, pitch (Euler singularity)
+        limits[L.v] = o.max_speed_mps
+        limits[L.omega] = o.max_rate_radps
+        limits[L.gamma] = 10.0 * platform.thrust_bounds[1] + 1.0  # N, a wildly wrong force estimate
+        self._range_limits = limits
+        self._inv_c_f = 1.0 / platform.thrust_coefficients
+        self._half_Jr_over_cf = 0.5 * platform.rotor_inertias / platform.thrust_coefficients
+        self._c_tau = platform.drag_coefficients
         self._load_solver()
         self._buf = _StepBuffer(self.layout.nx, self.layout.nu, self.params.n_params, self.N)
         self._last_plan_u: np.ndarray | None = None
@@ -236,8 +248,8 @@ class NMPC:
         self.model_name = f"pnmpc_{key[:12]}"
 
         def make_ocp():
-            ocp, _ = formulate_ocp(self.platform, self.n_features, self.N, self.T, self.options, self.model_name)
-            return ocp
+            ocp, desc = formulate_ocp(self.platform, self.n_features, self.N, self.T, self.options, self.model_name)
+            return (ocp, *batched_step_sources(desc, self.model_name))
 
         self.cache_entry = _solver_cache.get_or_build(key, self.model_name, make_ocp)
         at = _acados.acados_template()
@@ -305,15 +317,8 @@ class NMPC:
         return x
 
     def _state_in_range(self, x: np.ndarray) -> bool:
-        o = self.options
-        L = self.layout
-        return bool(
-            np.isfinite(x).all()
-            and abs(x[6]) < o.max_abs_attitude_rad
-            and abs(x[7]) < o.max_abs_attitude_rad
-            and np.abs(x[L.v]).max() < o.max_speed_mps
-            and np.abs(x[L.omega]).max() < o.max_rate_radps
-        )
+        # One vectorised comparison; NaN compares False, so it fails too.
+        return bool((np.abs(x[: self._range_limits.size]) < self._range_limits).all() and np.isfinite(x).all())
 
     def _fill_params(self, ref: np.ndarray, feats: np.ndarray) -> None:
         P = self.params
@@ -328,18 +333,6 @@ class NMPC:
                 buf[:, P.sqrt_weight] = np.sqrt(self.options.c_beta_weight(cb, self._cos_alpha))
             else:
                 buf[:, P.sqrt_weight] = 0.0
-
-    def _x0_with_perception(self, x: np.ndarray, features_now: np.ndarray) -> np.ndarray:
-        # The augmented c_beta is always recomputed from the pose, never taken
-        # from the drifting prediction.
-        x0 = x.copy()
-        if self.n_features and np.isfinite(x0[0:12]).all():
-            x0[self.layout.c_beta] = self.c_beta_from_pose(x0, features_now)
-        return x0
-
-    def _initial_guess(self, x0: np.ndarray) -> None:
-        self._buf.xs[:] = x0
-        self._buf.us[:] = 0.0
 
     # ------------------------------------------------------------------ public loop
     def reset(self) -> None:
@@ -360,7 +353,6 @@ class NMPC:
         if self.options.nlp_solver is not NLPSolver.SQP_RTI:
             raise ControllerArgumentError("prepare()/feedback() split needs nlp_solver=NLPSolver.SQP_RTI")
         ref, feats = self._check_step_args(reference, features)
-        self._features_now = feats[0].copy()
         if self._needs_init:
             # No iterate yet: the feedback phase would linearise around zeros.
             self._pending = (ref, feats)
@@ -413,22 +405,20 @@ class NMPC:
     # ------------------------------------------------------------------ internals
     def _run(self, x, ref, feats, t0, feedback_only: bool = False) -> StepResult:
         b = self._buf
-        features_now = self._features_now if feedback_only else feats[0]
-        x0 = self._x0_with_perception(x, features_now)
-        if not self._state_in_range(x0):
-            return self._fallback(x0, Failure.NAN if not np.isfinite(x0).all() else Failure.STATE_OUT_OF_RANGE, t0)
-        b.x0[:] = x0
+        if not self._state_in_range(x):
+            failure = Failure.NAN if not np.isfinite(x).all() else Failure.STATE_OUT_OF_RANGE
+            return self._fallback(x, failure, t0)
+        b.x0[:] = x  # the C step replaces its c_beta by the value from the pose
         if feedback_only:
             cmd = _CMD_FEEDBACK
             prepare_ms = self._prepare_time_ms
         else:
             self._fill_params(ref, feats)
-            cmd = _CMD_SOLVE if self.options.nlp_solver is NLPSolver.SQP else _CMD_PREPARE | _CMD_FEEDBACK
+            cmd = _CMD_SOLVE if self._full_sqp else _CMD_PREPARE | _CMD_FEEDBACK
             if self._needs_init:
-                self._initial_guess(x0)
                 cmd |= _CMD_LOAD
                 self._needs_init = False
-            elif cmd & _CMD_SOLVE:
+            elif self._full_sqp:
                 cmd |= _CMD_SHIFT
             prepare_ms = 0.0
         b.header[0] = cmd
@@ -436,34 +426,37 @@ class NMPC:
         rc = self._custom(self._capsule, b.pointer, b.length)
         stats = b.stats
         status = int(stats[0])
+        u0 = b.us[0]
         failure = Failure.NONE
         if rc != 0:
             failure = Failure.SOLVER_ERROR
-        elif status == _ACADOS_NAN or not (np.isfinite(b.us[0]).all() and np.isfinite(b.xs).all()):
+        elif status == _ACADOS_NAN or not np.isfinite(stats[1] + u0.sum() + b.xs.sum()):
             failure = Failure.NAN
-        elif status not in (_ACADOS_SUCCESS, _ACADOS_MAXITER):
+        elif status != _ACADOS_SUCCESS and status != _ACADOS_MAXITER:
             failure = Failure.QP_FAILURE
         if failure is not Failure.NONE:
-            return self._fallback(x0, failure, t0, solve_ms=1e3 * stats[2])
-        u = np.clip(b.us[0], *self.u_bounds)
+            return self._fallback(b.x0.copy(), failure, t0, solve_ms=1e3 * stats[2])
+        u = np.minimum(np.maximum(u0, self.u_bounds[0]), self.u_bounds[1])
+        predicted_x = b.xs.copy()
+        predicted_u = b.us.copy()
         self._consecutive_failures = 0
-        self._last_plan_u = b.us.copy()
+        self._last_plan_u = predicted_u
         self._steps_since_plan = 0
         if self.n_features:
-            self._prev_c_beta = b.xs[:, self.layout.c_beta].copy()
-        feedback_ms = 1e3 * stats[7]
+            self._prev_c_beta = predicted_x[:, self.layout.c_beta]
+        gamma = predicted_x[0, self.layout.gamma]
         return self._result(
-            x0,
+            gamma,
             u,
-            SolverStatus.MAX_ITERATIONS if status == _ACADOS_MAXITER and self.options.nlp_solver is NLPSolver.SQP else SolverStatus.SUCCESS,
+            SolverStatus.MAX_ITERATIONS if status == _ACADOS_MAXITER and self._full_sqp else SolverStatus.SUCCESS,
             Failure.NONE,
             qp_iterations=int(stats[1]),
             solve_ms=prepare_ms + 1e3 * stats[2],
-            feedback_ms=feedback_ms,
+            feedback_ms=1e3 * stats[7],
             max_slack=float(stats[5]),
             t0=t0,
-            predicted_x=b.xs.copy(),
-            predicted_u=b.us.copy(),
+            predicted_x=predicted_x,
+            predicted_u=predicted_u,
         )
 
     def _fallback(self, x0: np.ndarray, failure: Failure, t0: float, solve_ms: float = 0.0) -> StepResult:
@@ -493,7 +486,7 @@ class NMPC:
         u = np.clip(u, (lo - gamma) / self.control_period, (hi - gamma) / self.control_period)
         predicted_x = np.repeat(np.nan_to_num(x0)[None, :], self.N + 1, axis=0)
         return self._result(
-            np.nan_to_num(x0),
+            gamma,
             u,
             status,
             failure,
@@ -504,20 +497,20 @@ class NMPC:
             t0=t0,
             predicted_x=predicted_x,
             predicted_u=predicted_u,
-            gamma=gamma,
         )
 
-    def _result(self, x0, u, status, failure, *, qp_iterations, solve_ms, feedback_ms, max_slack, t0,
-                predicted_x, predicted_u, gamma=None) -> StepResult:
-        L = self.layout
-        if gamma is None:
-            gamma = np.clip(x0[L.gamma], *self.gamma_bounds)
-        gamma_next = np.clip(gamma + u * self.control_period, *self.gamma_bounds)
+    def _result(self, gamma, u, status, failure, *, qp_iterations, solve_ms, feedback_ms, max_slack, t0,
+                predicted_x, predicted_u) -> StepResult:
+        lo, hi = self.gamma_bounds
+        gamma = np.minimum(np.maximum(gamma, lo), hi)
+        gamma_next = np.minimum(np.maximum(gamma + u * self.control_period, lo), hi)
+        w = np.sqrt(gamma * self._inv_c_f)
         return StepResult(
             u=u,
             gamma_command=gamma_next,
-            motor_torque=self.platform.torque_from_gamma_dot(u, gamma),
-            rotor_speed=self.platform.speed_from_thrust(gamma),
+            # tau_m = J_r u / (2 c_f w) + c_tau w^2, the motor model of CONVENTIONS.md
+            motor_torque=self._half_Jr_over_cf * u / w + self._c_tau * w * w,
+            rotor_speed=w,
             predicted_x=predicted_x,
             predicted_u=predicted_u,
             status=status,

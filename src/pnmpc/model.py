@@ -16,7 +16,8 @@ discretisation (:func:`rk4_step`) moves each feature at its constant
 velocity, ``M_j(t_k + tau) = M_j + tau M_j_dot``, so the position the
 integrator sees and the velocity that ``c_beta_dot`` uses agree.  This costs
 no extra states, unlike carrying ``M_j`` as states with ``M_dot = M_j_dot``,
-which gives the same trajectory.
+which gives the same trajectory.  The controller's default discretisation
+(:func:`discrete_step`) integrates the perception states exactly.
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ __all__ = [
     "SymbolicModel",
     "build_model",
     "perception_cosines",
+    "discrete_step",
     "rk4_step",
     "state_derivative",
 ]
@@ -281,6 +283,26 @@ def _advance_features(features: ca.SX, n_features: int, tau: float) -> ca.SX:
         M_dot = features[FEATURE_DIM * j + 3 : FEATURE_DIM * (j + 1)]
         parts += [M + tau * M_dot, M_dot]
     return ca.vertcat(*parts)
+
+
+def discrete_step(model: SymbolicModel, dt: float) -> ca.SX:
+    """One shooting interval as SX: RK4 for body and actuators, exact for ``c_beta``.
+
+    ``c_beta_j_dot`` is the time derivative of the algebraic ``c_beta_j``
+    (pose and feature), so its integral over the interval is a difference:
+    ``c_beta_{k+1} = c_beta_k + cb(x_{k+1}, M(t_k + dt)) - cb(x_k, M(t_k))``.
+    This keeps the augmented state of eq. 13 consistent with the pose it
+    predicts, and its Jacobian costs half as much as four RK4 stages of the
+    perception dynamics.
+    """
+    x_next = rk4_step(model, dt)
+    if model.n_features == 0:
+        return x_next
+    layout = model.layout
+    cb = model.function("c_beta", [model.c_beta_algebraic])
+    moved = _advance_features(model.features, model.n_features, dt)
+    c_beta_next = model.x[layout.c_beta] + cb(x_next, model.u, moved) - cb(model.x, model.u, model.features)
+    return ca.vertcat(x_next[: layout.c_beta.start], c_beta_next)
 
 
 def rk4_step(model: SymbolicModel, dt: float, steps: int = 1) -> ca.SX:

@@ -21,11 +21,11 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .model import FEATURE_DIM, REFERENCE_DIM, SymbolicModel, build_model, rk4_step
+from .model import FEATURE_DIM, REFERENCE_DIM, SymbolicModel, build_model, discrete_step
 from .options import InputBounds, Integrator, NLPSolver, NMPCOptions
 from .platform import Platform
 
-__all__ = ["ParameterLayout", "OcpDescription", "formulate_ocp"]
+__all__ = ["ParameterLayout", "OcpDescription", "batched_step_sources", "formulate_ocp", "hover_state"]
 
 # c_beta is a cosine; its upper box is never active but acados wants one.
 C_BETA_UPPER = 2.0
@@ -116,7 +116,7 @@ def formulate_ocp(
     am.u = model.u
     am.p = p
     if options.integrator is Integrator.DISCRETE_RK4:
-        am.disc_dyn_expr = with_params(rk4_step(model, dt))
+        am.disc_dyn_expr = with_params(discrete_step(model, dt))
     else:
         am.f_expl_expr = with_params(model.x_dot)
         am.xdot = ca.SX.sym("xdot", layout.nx)
@@ -208,7 +208,7 @@ def formulate_ocp(
         so.nlp_solver_max_iter = options.sqp_max_iter
         so.tol = options.sqp_tol
         so.qp_tol = min(options.qp_tol, options.sqp_tol * 1e-2)
-    so.ext_fun_compile_flags = "-O2"
+    so.ext_fun_compile_flags = options.compile_flags
 
     desc = OcpDescription(
         model=model,
@@ -219,6 +219,27 @@ def formulate_ocp(
         gamma_bounds=(g_lo, g_hi),
     )
     return ocp, desc
+
+
+def batched_step_sources(desc: OcpDescription, model_name: str) -> tuple[dict, dict]:
+    """CasADi functions and ``#define`` values that ``csrc/pnmpc_rti.c`` compiles with.
+
+    The helper recomputes x0's ``c_beta`` in C from the same symbolic
+    expression as the model, so the hot path needs no Python evaluation.
+    """
+    m = desc.model
+    functions = {}
+    if m.n_features:
+        name = f"{model_name}_x0_c_beta"
+        functions[name] = ca.Function(name, [m.x, m.features], [m.c_beta_algebraic])
+    config = {
+        "PNMPC_NCB": m.n_features,
+        "PNMPC_CB_START": m.layout.c_beta.start,
+        "PNMPC_FEATURE_OFFSET": desc.params.features.start,
+        "PNMPC_CB_SZ_W": max((f.sz_w() for f in functions.values()), default=0),
+        "PNMPC_CB_SZ_IW": max((f.sz_iw() for f in functions.values()), default=0),
+    }
+    return functions, config
 
 
 def hover_state(platform: Platform, n_features: int) -> np.ndarray:

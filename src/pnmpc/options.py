@@ -24,6 +24,7 @@ __all__ = [
     "NLPSolver",
     "NMPCOptions",
     "QPSolver",
+    "WarmStart",
 ]
 
 
@@ -47,11 +48,19 @@ class Integrator(enum.Enum):
 
     # Explicit RK4 written in CasADi and handed to acados as DISCRETE dynamics:
     # the compiled Jacobian of the RK4 step is cheaper than ERK's forward
-    # sensitivities, and the features move at constant velocity inside the step.
+    # sensitivities, the features move at constant velocity inside the step,
+    # and c_beta is integrated exactly (see pnmpc.model.discrete_step).
     DISCRETE_RK4 = "DISCRETE_RK4"
     # acados ERK, 4 stages, 1 step: the same scheme; the features are held at
     # their node position within the interval (acados gives no stage time).
     ERK = "ERK"
+
+
+class WarmStart(enum.Enum):
+    """Initial guess of each step."""
+
+    SHIFT = "shift"  # the previous solution moved forward by one control period
+    PREVIOUS = "previous"  # the previous solution as it is (repeated steps on a fixed problem)
 
 
 class InputBounds(enum.Enum):
@@ -66,14 +75,20 @@ class CostWeights:
     """Diagonal weights ``Q`` of the output error (eq. 14a), per component.
 
     Units are those of the inverse squared error, e.g. 1/m^2 for position.
+    acados integrates each stage cost over its interval (it scales it by
+    ``dt``), so stage weights are per second of horizon; the terminal cost,
+    ``terminal_scale * Q``, is not scaled.
     """
 
     position: tuple[float, float, float] = (60.0, 60.0, 80.0)  # 1/m^2
     velocity: tuple[float, float, float] = (3.0, 3.0, 3.0)  # s^2/m^2
-    attitude: tuple[float, float, float] = (0.5, 0.5, 5.0)  # 1/rad^2 (roll, pitch, yaw)
-    angular_rate: tuple[float, float, float] = (0.1, 0.1, 0.5)  # s^2/rad^2
+    # Attitude, rate and angular acceleration weights keep the plans smooth:
+    # with them low, the linearised FoV constraint invites large attitude
+    # wiggles that a single RTI step cannot follow (seen as oscillation).
+    attitude: tuple[float, float, float] = (3.0, 3.0, 10.0)  # 1/rad^2 (roll, pitch, yaw)
+    angular_rate: tuple[float, float, float] = (1.0, 1.0, 1.0)  # s^2/rad^2
     acceleration: tuple[float, float, float] = (0.05, 0.05, 0.05)  # s^4/m^2
-    angular_acceleration: tuple[float, float, float] = (1e-4, 1e-4, 1e-4)  # s^4/rad^2
+    angular_acceleration: tuple[float, float, float] = (1e-2, 1e-2, 1e-2)  # s^4/rad^2
     # Not in the paper: u does not enter y, so without this the QP Hessian is
     # singular in u.  Tiny, so that it only regularises.
     input_rate: float = 1e-4  # (s/N)^2, on gamma_dot
@@ -127,20 +142,22 @@ class NMPCOptions:
     perception: bool = True  # False drops the FoV constraint and its cost term (ablation)
     input_bounds: InputBounds = InputBounds.CONSTANT
     # Exact L1 penalty (must exceed the constraint's multiplier) plus a small L2 term.
-    slack_l1: float = 2.0e3
-    slack_l2: float = 50.0
+    slack_l1: float = 200.0
+    slack_l2: float = 10.0
     nlp_solver: NLPSolver = NLPSolver.SQP_RTI
     qp_solver: QPSolver = QPSolver.PARTIAL_CONDENSING_HPIPM
     integrator: Integrator = Integrator.DISCRETE_RK4
     qp_solver_cond_n: int | None = 5  # partial condensing horizon; None = N
     qp_solver_iter_max: int = 50
-    hpipm_mode: str = "SPEED"
+    hpipm_mode: str = "SPEED_ABS"
     qp_tol: float = 1e-6  # HPIPM stationarity/feasibility/complementarity tolerance
     qp_warm_start: int = 1  # 0 cold, 1 primal, 2 primal and dual
+    compile_flags: str = "-O2"  # for the generated CasADi functions
     qp_ric_alg: int = 1  # HPIPM Riccati recursion: 0 classical, 1 square-root
     sqp_max_iter: int = 100  # only for NLPSolver.SQP
     sqp_tol: float = 1e-8  # only for NLPSolver.SQP
-    levenberg_marquardt: float = 0.0
+    levenberg_marquardt: float = 0.0  # Hessian regularisation mu*I; the GN Hessian is already PD
+    warm_start: WarmStart = WarmStart.SHIFT
     control_period_s: float | None = None  # warm-start shift; None = one shooting interval
     max_consecutive_failures: int = 5  # K: then the safe hover command
     max_abs_attitude_rad: float = 1.45  # a state beyond this is out of range (Euler singularity)
@@ -166,6 +183,7 @@ class NMPCOptions:
             "nlp_solver": NLPSolver,
             "qp_solver": QPSolver,
             "integrator": Integrator,
+            "warm_start": WarmStart,
         }
         for name, kind in enums.items():
             if not isinstance(getattr(self, name), kind):

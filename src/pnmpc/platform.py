@@ -203,7 +203,7 @@ class Platform:
     def from_yaml_text(cls, text: str, source: str = "<string>") -> "Platform":
         """Parse YAML text (safe loader only) and validate it."""
         try:
-            data = yaml.safe_load(text)
+            data = load_yaml(text)
         except yaml.YAMLError as exc:
             mark = getattr(exc, "problem_mark", None)
             where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
@@ -410,6 +410,33 @@ class Platform:
         return describe_platform(self)
 
 
+# --------------------------------------------------------------------------- YAML
+
+
+class _StrictSafeLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` that refuses a key given twice in one mapping."""
+
+
+def _construct_mapping(loader: _StrictSafeLoader, node: yaml.MappingNode, deep: bool = False):
+    seen = set()
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=deep)
+        if key in seen:
+            raise yaml.constructor.ConstructorError(
+                None, None, f"duplicate key {key!r}", key_node.start_mark
+            )
+        seen.add(key)
+    return loader.construct_mapping(node, deep)
+
+
+_StrictSafeLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+
+
+def load_yaml(text: str) -> Any:
+    """Parse YAML with the safe loader, refusing duplicate keys."""
+    return yaml.load(text, Loader=_StrictSafeLoader)  # noqa: S506 - a SafeLoader subclass
+
+
 # --------------------------------------------------------------------------- hover
 
 
@@ -429,19 +456,31 @@ def _hover_thrusts(platform: Platform) -> np.ndarray:
         if np.linalg.norm(G @ gamma - w) <= tol:
             return np.clip(gamma, lo, hi)
     # The minimum-norm solution violates a bound: trade a tiny norm penalty
-    # against the exact wrench, inside the box.
+    # against the exact wrench, inside the box ...
     weight = 1e4
     A = np.vstack([weight * G, np.eye(platform.n_rotors)])
     b = np.concatenate([weight * w, np.zeros(platform.n_rotors)])
-    res = lsq_linear(A, b, bounds=(lo, hi), method="bvls", tol=1e-12)
-    gamma = res.x
-    if np.linalg.norm(G @ gamma - w) > 1e-4 * platform.weight:
-        raise PlatformError(
-            f"{platform.source}: key 'rotors': the platform cannot hover: no propeller forces "
-            f"within the thrust limits [{lo.min():.4g}, {hi.max():.4g}] N produce the hover "
-            f"wrench (weight {platform.weight:.4g} N, zero moment)"
-        )
-    return gamma
+    gamma = lsq_linear(A, b, bounds=(lo, hi), method="bvls", tol=1e-12).x
+    # ... then make the wrench exact with the rotors that are not at a bound.
+    at_bound = (gamma <= lo + 1e-9) | (gamma >= hi - 1e-9)
+    if (~at_bound).any():
+        polished = gamma.copy()
+        rest = w - G[:, at_bound] @ gamma[at_bound]
+        polished[~at_bound] = np.linalg.pinv(G[:, ~at_bound]) @ rest
+        if np.all(polished >= lo - 1e-12) and np.all(polished <= hi + 1e-12):
+            gamma = np.clip(polished, lo, hi)
+    if np.linalg.norm(G @ gamma - w) <= tol:
+        return gamma
+    from scipy.optimize import linprog
+
+    res = linprog(np.zeros(platform.n_rotors), A_eq=G, b_eq=w, bounds=list(zip(lo, hi)), method="highs")
+    if res.success and np.linalg.norm(G @ res.x - w) <= tol:
+        return np.clip(res.x, lo, hi)
+    raise PlatformError(
+        f"{platform.source}: key 'rotors': the platform cannot hover: no propeller forces "
+        f"within the thrust limits [{lo.min():.4g}, {hi.max():.4g}] N produce the hover "
+        f"wrench (weight {platform.weight:.4g} N, zero moment)"
+    )
 
 
 def _max_vertical_force(platform: Platform) -> float:
@@ -568,7 +607,7 @@ class _PlatformParser:
         spin = raw["spin"]
         if isinstance(spin, bool) or spin not in (1, -1):
             raise self.fail(f"{key}.spin", f"must be +1 or -1, got {spin!r}")
-        values = {}
+        values, origin = {}, {}
         for name in sorted(_PROPELLER_KEYS):
             if name in raw:
                 where, v = f"{key}.{name}", raw[name]
@@ -578,14 +617,15 @@ class _PlatformParser:
                 raise self.fail(f"propeller.{name}", f"missing (not in 'propeller' nor in {key})")
             positive = name in {"thrust_coefficient", "drag_coefficient", "rotor_inertia", "speed_max"}
             values[name] = self.number(v, where, positive=positive, nonneg=name == "speed_min")
+            origin[name] = where
         if values["speed_min"] >= values["speed_max"]:
             raise self.fail(
-                f"{key}.speed_min",
+                origin["speed_min"],
                 f"speed_min ({values['speed_min']}) must be < speed_max ({values['speed_max']}), rad/s",
             )
         if values["torque_min"] >= values["torque_max"]:
             raise self.fail(
-                f"{key}.torque_min",
+                origin["torque_min"],
                 f"torque_min ({values['torque_min']}) must be < torque_max ({values['torque_max']}), N m",
             )
         prop = Propeller(**values)

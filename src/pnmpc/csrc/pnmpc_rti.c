@@ -8,7 +8,7 @@
  *
  *   [0]            command, a bit mask of PNMPC_CMD_*
  *   [1]            warm-start shift, in shooting nodes (may be fractional)
- *   [2, 2+NX)      x0
+ *   [2, 2+NX)      in/out: x0 (its c_beta is recomputed from the pose)
  *   next (N+1)*NP  parameters of every node
  *   next (N+1)*NX  in/out: state trajectory
  *   next N*NU      in/out: input trajectory
@@ -23,6 +23,10 @@
 #include "acados_c/ocp_nlp_interface.h"
 #include "acados_solver_@MODEL@.h"
 #include "pnmpc_rti.h"
+#include "pnmpc_config.h"   /* sizes and offsets, written at build time */
+#if PNMPC_NCB > 0
+#include "pnmpc_helpers.c"  /* CasADi-generated @MODEL@_x0_c_beta from pnmpc.model */
+#endif
 
 #define NX @MODEL_UPPER@_NX
 #define NU @MODEL_UPPER@_NU
@@ -78,6 +82,27 @@ static void shift_iterate(@MODEL@_solver_capsule *c, double shift)
             ocp_nlp_out_set(cfg, dims, out, k, "u", uk);
         }
     }
+}
+
+#if PNMPC_NCB > 0
+static casadi_real cb_w[PNMPC_CB_SZ_W + 1];
+static casadi_int cb_iw[PNMPC_CB_SZ_IW + 1];
+#endif
+
+/* x0's perception states from its pose and the features of node 0: the
+ * augmented c_beta starts from the measurement, never from the prediction. */
+static void recompute_c_beta(double *x0, const double *params0)
+{
+#if PNMPC_NCB > 0
+    double cb[PNMPC_NCB];
+    const casadi_real *arg[2] = {x0, params0 + PNMPC_FEATURE_OFFSET};
+    casadi_real *res[1] = {cb};
+    @MODEL@_x0_c_beta(arg, res, cb_iw, cb_w, 0);
+    for (int j = 0; j < PNMPC_NCB; j++) x0[PNMPC_CB_START + j] = cb[j];
+#else
+    (void)x0;
+    (void)params0;
+#endif
 }
 
 static void set_x0(@MODEL@_solver_capsule *c, double *x0)
@@ -143,6 +168,11 @@ int custom_update_function(@MODEL@_solver_capsule *capsule, double *data, int da
     double t_prepare = 0.0;
 
     if (cmd & PNMPC_CMD_LOAD) {
+        if (cmd & (PNMPC_CMD_FEEDBACK | PNMPC_CMD_SOLVE)) {
+            /* a fresh guess starts at x0, perception states included */
+            recompute_c_beta(x0, params);
+            for (int k = 0; k <= NN; k++) memcpy(xs + k * NX, x0, NX * sizeof(double));
+        }
         for (int k = 0; k <= NN; k++) ocp_nlp_out_set(cfg, capsule->nlp_dims, capsule->nlp_out, k, "x", xs + k * NX);
         for (int k = 0; k < NN; k++) ocp_nlp_out_set(cfg, capsule->nlp_dims, capsule->nlp_out, k, "u", us + k * NU);
     }
@@ -160,6 +190,7 @@ int custom_update_function(@MODEL@_solver_capsule *capsule, double *data, int da
         stats[7] = 0.0;
     }
     if (cmd & PNMPC_CMD_FEEDBACK) {
+        recompute_c_beta(x0, params);
         set_x0(capsule, x0);
         int phase = 2;
         ocp_nlp_solver_opts_set(cfg, capsule->nlp_opts, "rti_phase", &phase);
@@ -171,6 +202,7 @@ int custom_update_function(@MODEL@_solver_capsule *capsule, double *data, int da
     }
     if (cmd & PNMPC_CMD_SOLVE) {
         if (cmd & PNMPC_CMD_SHIFT) shift_iterate(capsule, shift);
+        recompute_c_beta(x0, params);
         set_x0(capsule, x0);
         int phase = 0;
         ocp_nlp_solver_opts_set(cfg, capsule->nlp_opts, "rti_phase", &phase);

@@ -1,0 +1,66 @@
+"""Closed-loop simulation: plant, scenarios, the simulate loop, logs and plots.
+
+``from pnmpc.sim import Scenario, simulate`` is all a user needs::
+
+    result = simulate(Scenario.load("increasing-speed"), out_dir="runs/demo")
+    print(result.summary["min_c_beta"])
+
+Importing this package does not load acados; :func:`simulate` does.
+"""
+
+from .log import LogColumns, RunLog, read_log, summarize, write_summary
+from .motions import (
+    BackAndForthMotion,
+    CircleMotion,
+    FigureEightMotion,
+    Motion,
+    MotionType,
+    StaticMotion,
+    motion_from_spec,
+)
+from .plant import EstimateNoise, Gust, Plant, PlantDisturbances, PlantStep
+from .reference import FollowFeatureReference, HoverReference, ReferenceType
+from .scenario import (
+    CameraConfig,
+    ControllerConfig,
+    InitialState,
+    PlantConfig,
+    PredictorConfig,
+    Scenario,
+    builtin_scenarios,
+)
+from .simulate import PlotKind, SimulationDivergedError, SimulationResult, simulate
+
+__all__ = [
+    "BackAndForthMotion",
+    "CameraConfig",
+    "CircleMotion",
+    "ControllerConfig",
+    "EstimateNoise",
+    "FigureEightMotion",
+    "FollowFeatureReference",
+    "Gust",
+    "HoverReference",
+    "InitialState",
+    "LogColumns",
+    "Motion",
+    "MotionType",
+    "Plant",
+    "PlantConfig",
+    "PlantDisturbances",
+    "PlantStep",
+    "PlotKind",
+    "PredictorConfig",
+    "ReferenceType",
+    "RunLog",
+    "Scenario",
+    "SimulationDivergedError",
+    "SimulationResult",
+    "StaticMotion",
+    "builtin_scenarios",
+    "motion_from_spec",
+    "read_log",
+    "simulate",
+    "summarize",
+    "write_summary",
+]

@@ -1,0 +1,494 @@
+"""Motor-torque-level multirotor plant for the closed-loop simulation.
+
+The plant is the "real" vehicle the controller flies.  Its state is the rigid
+body ``[p (3), v (3), eta (3), omega (3)]`` (the first 12 entries of the
+controller's state, same frames and units as ``CONVENTIONS.md``) plus the
+rotor speeds ``w`` (n, rad/s).  Its input is the motor torque ``tau_m`` (n, N m),
+held constant over one control period (zero-order hold):
+
+* rotors:      ``J_r w_dot = tau_m - c_tau w^2``, with ``tau_m`` saturated at
+  ``[tau_min, tau_max]`` and ``w`` kept in ``[w_min, w_upper]``
+  (:attr:`pnmpc.Platform.speed_bounds`): at a bound, a derivative that would
+  leave the interval is zero (an idle/limit-speed ESC), and the speed is
+  clipped after every sub-step;
+* propellers:  ``gamma = c_f w^2``;
+* rigid body:  the symbolic model of :mod:`pnmpc.model` (eq. 5-6) evaluated
+  with those forces, plus the optional disturbances of
+  :class:`PlantDisturbances`.
+
+One CasADi function integrates a whole control period with a fixed number of
+classic RK4 sub-steps (``substep_s``, 1 ms by default, so >= 1 kHz) and is
+called once per control step.  The body dynamics are *the* model expressions
+(:func:`pnmpc.model.build_model`), not a re-implementation.
+
+Mismatch and disturbances (all off by default)
+----------------------------------------------
+* ``mass_scale``, ``inertia_scale``: the plant's true mass / inertia are the
+  platform's times these factors (the controller keeps the nominal ones).
+* ``linear_drag``: body-frame linear drag ``F_B = -D R_WB^T v`` (N s/m).
+* ``rotor_inertia_effects``: the gyroscopic torque of the spinning rotors
+  ``-omega x sum_i s_i J_r,i w_i a_i`` and the reaction to the rotor
+  acceleration ``-sum_i s_i J_r,i w_dot_i a_i`` (the steady drag reaction is
+  already in ``G``).
+* ``gust``: a constant world-frame force over a time window.
+* ``estimate_noise``: Gaussian noise on the state handed to the controller
+  (:meth:`Plant.measured_state`); the plant itself is unaffected.
+
+All randomness comes from one seeded :class:`numpy.random.Generator`, so a run
+is deterministic for a given seed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Sequence
+
+import casadi as ca
+import numpy as np
+
+from ..model import StateLayout, build_model, c_beta_from_pose, rotation_wb
+from ..platform import Platform
+
+__all__ = [
+    "EstimateNoise",
+    "Gust",
+    "Plant",
+    "PlantDisturbances",
+    "PlantStep",
+    "DEFAULT_SUBSTEP_S",
+]
+
+DEFAULT_SUBSTEP_S = 1e-3  # s: the rigid body is integrated at >= 1 kHz
+
+Vec3 = tuple[float, float, float]
+
+
+def _vec3(value: float | Sequence[float], name: str) -> Vec3:
+    arr = np.broadcast_to(np.asarray(value, dtype=float), (3,))
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    return (float(arr[0]), float(arr[1]), float(arr[2]))
+
+
+@dataclass(frozen=True)
+class Gust:
+    """A constant world-frame force acting over a time window.
+
+    Attributes
+    ----------
+    start_s : float
+        Time the gust starts, s (>= 0).
+    duration_s : float
+        How long it lasts, s (> 0).
+    force_n : tuple of 3 float
+        Force on the body in W, N.
+    """
+
+    start_s: float
+    duration_s: float
+    force_n: Vec3
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "force_n", _vec3(self.force_n, "gust force_n"))
+        if not (math.isfinite(self.start_s) and self.start_s >= 0.0):
+            raise ValueError(f"gust start_s must be >= 0 s, got {self.start_s!r}")
+        if not (math.isfinite(self.duration_s) and self.duration_s > 0.0):
+            raise ValueError(f"gust duration_s must be > 0 s, got {self.duration_s!r}")
+
+    def force_at(self, t: np.ndarray) -> np.ndarray:
+        """Force at times ``t`` (K,), shape (K, 3), N."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        on = (t >= self.start_s) & (t < self.start_s + self.duration_s)
+        return on[:, None] * np.asarray(self.force_n)[None, :]
+
+
+@dataclass(frozen=True)
+class EstimateNoise:
+    """Standard deviations of the noise on the state handed to the controller.
+
+    Each entry is one value for all three components, or three values.  The
+    noise is white (drawn afresh every control step) and Gaussian.
+
+    Attributes
+    ----------
+    position : m
+    velocity : m/s
+    attitude : rad
+    angular_rate : rad/s
+    thrust : N, on every propeller force
+    """
+
+    position: Vec3 = (0.0, 0.0, 0.0)
+    velocity: Vec3 = (0.0, 0.0, 0.0)
+    attitude: Vec3 = (0.0, 0.0, 0.0)
+    angular_rate: Vec3 = (0.0, 0.0, 0.0)
+    thrust: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("position", "velocity", "attitude", "angular_rate"):
+            v = _vec3(getattr(self, name), name)
+            if min(v) < 0.0:
+                raise ValueError(f"estimate noise {name} must be >= 0, got {v}")
+            object.__setattr__(self, name, v)
+        if not (math.isfinite(self.thrust) and self.thrust >= 0.0):
+            raise ValueError(f"estimate noise thrust must be >= 0 N, got {self.thrust!r}")
+
+    @property
+    def body_std(self) -> np.ndarray:
+        """The 12 standard deviations of ``[p, v, eta, omega]``."""
+        return np.concatenate([self.position, self.velocity, self.attitude, self.angular_rate])
+
+    @property
+    def active(self) -> bool:
+        return bool(np.any(self.body_std > 0.0) or self.thrust > 0.0)
+
+
+@dataclass(frozen=True)
+class PlantDisturbances:
+    """Model mismatch and disturbances of the plant; the defaults are all off.
+
+    Attributes
+    ----------
+    mass_scale : float
+        True mass = ``mass_scale * platform.mass`` (> 0).
+    inertia_scale : tuple of 3 float
+        True inertia = ``diag(s) J diag(s)`` with ``s = sqrt(inertia_scale)``,
+        i.e. the diagonal scales by ``inertia_scale`` (each > 0).
+    linear_drag : tuple of 3 float
+        Body-frame linear drag coefficients ``D``, N s/m (>= 0):
+        ``F_B = -diag(D) R_WB^T v``.
+    rotor_inertia_effects : bool
+        Add the rotors' gyroscopic and acceleration-reaction torques.
+    gust : Gust or None
+    estimate_noise : EstimateNoise
+    """
+
+    mass_scale: float = 1.0
+    inertia_scale: Vec3 = (1.0, 1.0, 1.0)
+    linear_drag: Vec3 = (0.0, 0.0, 0.0)
+    rotor_inertia_effects: bool = False
+    gust: Gust | None = None
+    estimate_noise: EstimateNoise = field(default_factory=EstimateNoise)
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.mass_scale) and self.mass_scale > 0.0):
+            raise ValueError(f"mass_scale must be > 0, got {self.mass_scale!r}")
+        scale = _vec3(self.inertia_scale, "inertia_scale")
+        if min(scale) <= 0.0:
+            raise ValueError(f"inertia_scale must be > 0, got {scale}")
+        object.__setattr__(self, "inertia_scale", scale)
+        drag = _vec3(self.linear_drag, "linear_drag")
+        if min(drag) < 0.0:
+            raise ValueError(f"linear_drag must be >= 0 N s/m, got {drag}")
+        object.__setattr__(self, "linear_drag", drag)
+
+    @property
+    def nominal(self) -> bool:
+        """True when the plant equals the controller's model (no mismatch, no disturbance)."""
+        return self == PlantDisturbances()
+
+
+@dataclass(frozen=True)
+class PlantStep:
+    """What the plant reports after one control period.
+
+    Attributes
+    ----------
+    t : float
+        Time at the end of the period, s.
+    applied_torque : ndarray (n,)
+        The saturated torques actually held over the period, N m.
+    saturated : ndarray of bool (n,)
+        Which commands hit a torque limit.
+    acceleration_start : ndarray (3,)
+        World acceleration ``v_dot`` at the *start* of the period (the state
+        before the step), m/s^2: the true value, disturbances included.
+    """
+
+    t: float
+    applied_torque: np.ndarray
+    saturated: np.ndarray
+    acceleration_start: np.ndarray
+
+
+def _true_platform(platform: Platform, dist: PlantDisturbances) -> Platform:
+    """The platform with the plant's true mass and inertia."""
+    if dist.mass_scale == 1.0 and dist.inertia_scale == (1.0, 1.0, 1.0):
+        return platform
+    s = np.sqrt(np.asarray(dist.inertia_scale))
+    inertia = np.diag(s) @ platform.inertia @ np.diag(s)
+    inertia.setflags(write=False)
+    return replace(platform, mass=platform.mass * dist.mass_scale, inertia=inertia)
+
+
+def _build_period_function(
+    platform: Platform, dist: PlantDisturbances, n_sub: int, h: float
+) -> ca.Function:
+    """CasADi function ``(s0, tau, f_ext) -> (s1, acc0)`` over one control period.
+
+    ``s = [body (12), w (n)]``; ``tau`` (n) the saturated torques; ``f_ext``
+    (3 x n_sub) the world-frame external force per sub-step.  ``acc0`` is the
+    world acceleration at ``s0`` with ``f_ext[:, 0]``.
+    """
+    true = _true_platform(platform, dist)
+    n = platform.n_rotors
+    model = build_model(true, 0)
+    layout = model.layout
+    f_model = model.function("f", [model.x_dot])
+    w_lo, w_hi = platform.speed_bounds
+    c_f = ca.DM(platform.thrust_coefficients)
+    c_tau = ca.DM(platform.drag_coefficients)
+    J_r = ca.DM(platform.rotor_inertias)
+    axes = np.array([r.axis for r in platform.rotors]).T  # 3 x n
+    spin_axes = ca.DM(axes * platform.spins[None, :])  # s_i a_i, 3 x n
+    J_inv = ca.DM(np.linalg.inv(true.inertia))
+    drag = ca.DM(np.asarray(dist.linear_drag))
+
+    s = ca.SX.sym("s", 12 + n)
+    tau = ca.SX.sym("tau", n)
+    fe = ca.SX.sym("f_ext", 3)
+
+    def rhs(state, force_w):
+        body, w = state[0:12], state[12:]
+        w_dot_raw = (tau - c_tau * w**2) / J_r
+        at_lo = ca.logic_and(w <= ca.DM(w_lo), w_dot_raw < 0)
+        at_hi = ca.logic_and(w >= ca.DM(w_hi), w_dot_raw > 0)
+        w_dot = ca.if_else(ca.logic_or(at_lo, at_hi), 0, w_dot_raw)
+        gamma = c_f * w**2
+        x = ca.vertcat(body, gamma)
+        body_dot = f_model(x, ca.SX.zeros(n), ca.SX(0, 1))[0:12]
+        R = rotation_wb(body[layout.eta])
+        v, omega = body[layout.v], body[layout.omega]
+        extra_force_w = force_w
+        if float(np.max(dist.linear_drag)) > 0.0:
+            extra_force_w = extra_force_w - ca.mtimes(R, drag * ca.mtimes(R.T, v))
+        extra_moment_b = ca.SX.zeros(3)
+        if dist.rotor_inertia_effects:
+            h_rot = ca.mtimes(spin_axes, J_r * w)  # rotor angular momentum, B
+            extra_moment_b = -ca.cross(omega, h_rot) - ca.mtimes(spin_axes, J_r * w_dot)
+        acc_extra = extra_force_w / true.mass
+        omega_dot_extra = ca.mtimes(J_inv, extra_moment_b)
+        body_dot = ca.vertcat(
+            body_dot[0:3],
+            body_dot[3:6] + acc_extra,
+            body_dot[6:9],
+            body_dot[9:12] + omega_dot_extra,
+        )
+        return ca.vertcat(body_dot, w_dot)
+
+    rhs_fun = ca.Function("plant_rhs", [s, tau, fe], [rhs(s, fe)])
+    f_ext = ca.SX.sym("f_ext_all", 3, n_sub)
+    state = s
+    lo = ca.DM(np.concatenate([np.full(12, -np.inf), w_lo]))
+    hi = ca.DM(np.concatenate([np.full(12, np.inf), w_hi]))
+    for k in range(n_sub):
+        fk = f_ext[:, k]
+        k1 = rhs_fun(state, tau, fk)
+        k2 = rhs_fun(state + 0.5 * h * k1, tau, fk)
+        k3 = rhs_fun(state + 0.5 * h * k2, tau, fk)
+        k4 = rhs_fun(state + h * k3, tau, fk)
+        state = state + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+        state = ca.fmin(ca.fmax(state, lo), hi)
+    acc0 = rhs_fun(s, tau, f_ext[:, 0])[3:6]
+    return ca.Function(
+        "plant_period", [s, tau, f_ext], [state, acc0], ["s0", "tau", "f_ext"], ["s1", "acc0"]
+    )
+
+
+class Plant:
+    """Simulated multirotor driven by motor torques.
+
+    Parameters
+    ----------
+    platform : Platform
+        The nominal platform (the one the controller uses).
+    control_period_s : float
+        Zero-order-hold period of the torque command, s (> 0).
+    substep_s : float
+        Largest RK4 sub-step, s (> 0, default 1 ms).  The period is split
+        into ``ceil(control_period_s / substep_s)`` equal sub-steps.
+    disturbances : PlantDisturbances, optional
+        Mismatch and disturbances; none by default.
+    rng : numpy.random.Generator or int, optional
+        Source of the state-estimate noise (or its seed; default seed 0).
+
+    Attributes
+    ----------
+    body : ndarray (12,)
+        ``[p, v, eta, omega]``, SI units.
+    rotor_speeds : ndarray (n,)
+        ``w``, rad/s.
+    """
+
+    def __init__(
+        self,
+        platform: Platform,
+        control_period_s: float,
+        *,
+        substep_s: float = DEFAULT_SUBSTEP_S,
+        disturbances: PlantDisturbances | None = None,
+        rng: np.random.Generator | int | None = None,
+    ) -> None:
+        if not (isinstance(control_period_s, (int, float)) and math.isfinite(control_period_s) and control_period_s > 0):
+            raise ValueError(f"control_period_s must be > 0 s, got {control_period_s!r}")
+        if not (isinstance(substep_s, (int, float)) and math.isfinite(substep_s) and substep_s > 0):
+            raise ValueError(f"substep_s must be > 0 s, got {substep_s!r}")
+        self.platform = platform
+        self.disturbances = disturbances if disturbances is not None else PlantDisturbances()
+        self.control_period_s = float(control_period_s)
+        self.n_substeps = max(1, math.ceil(self.control_period_s / substep_s - 1e-9))
+        self.substep_s = self.control_period_s / self.n_substeps
+        self.rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(0 if rng is None else rng)
+        self.true_platform = _true_platform(platform, self.disturbances)
+        self._fun = _build_period_function(platform, self.disturbances, self.n_substeps, self.substep_s)
+        self._tau_lo, self._tau_hi = platform.torque_bounds
+        self._w_lo, self._w_hi = platform.speed_bounds
+        self._c_f = platform.thrust_coefficients
+        self._c_tau = platform.drag_coefficients
+        self._sub_offsets = self.substep_s * np.arange(self.n_substeps)
+        self._last_torque = self._c_tau * platform.speed_from_thrust(platform.hover_thrusts()) ** 2
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(
+        self,
+        position: Sequence[float] = (0.0, 0.0, 0.0),
+        *,
+        velocity: Sequence[float] = (0.0, 0.0, 0.0),
+        attitude: Sequence[float] = (0.0, 0.0, 0.0),
+        angular_rate: Sequence[float] = (0.0, 0.0, 0.0),
+        rotor_speeds: Sequence[float] | None = None,
+        t: float = 0.0,
+    ) -> None:
+        """Set the state; the rotor speeds default to those of the nominal hover forces.
+
+        Parameters
+        ----------
+        position : (3,), m
+        velocity : (3,), m/s
+        attitude : (3,), rad ``[roll, pitch, yaw]``
+        angular_rate : (3,), rad/s, body frame
+        rotor_speeds : (n,), rad/s, optional
+        t : float, s
+        """
+        body = np.concatenate([position, velocity, attitude, angular_rate]).astype(float)
+        if body.shape != (12,):
+            raise ValueError("position, velocity, attitude and angular_rate must have 3 values each")
+        if rotor_speeds is None:
+            w = self.platform.speed_from_thrust(self.platform.hover_thrusts())
+        else:
+            w = np.asarray(rotor_speeds, dtype=float)
+            if w.shape != (self.platform.n_rotors,):
+                raise ValueError(f"rotor_speeds must have shape ({self.platform.n_rotors},), got {w.shape}")
+        self._s = np.concatenate([body, np.clip(w, self._w_lo, self._w_hi)])
+        self._t0 = float(t)
+        self._steps = 0
+        self._last_torque = self._c_tau * self._s[12:] ** 2
+
+    @property
+    def t(self) -> float:
+        """Plant time, s (start time plus whole control periods, no drift)."""
+        return self._t0 + self._steps * self.control_period_s
+
+    @property
+    def body(self) -> np.ndarray:
+        """Rigid-body state ``[p, v, eta, omega]`` (12,) (a copy)."""
+        return self._s[:12].copy()
+
+    @property
+    def rotor_speeds(self) -> np.ndarray:
+        """Rotor speeds ``w`` (n,), rad/s (a copy)."""
+        return self._s[12:].copy()
+
+    @property
+    def thrusts(self) -> np.ndarray:
+        """Propeller forces ``gamma = c_f w^2`` (n,), N."""
+        return self._c_f * self._s[12:] ** 2
+
+    def acceleration(self, torque: np.ndarray | None = None) -> np.ndarray:
+        """World acceleration ``v_dot`` (3,) at the current state, m/s^2.
+
+        ``torque`` (n, N m; default: the last applied one) only matters with
+        the rotor-inertia effects.  Costs one extra function call: the loop
+        uses :attr:`PlantStep.acceleration_start` instead.
+        """
+        tau = self._last_torque if torque is None else self.saturate(torque)
+        _, acc = self._fun(self._s, tau, self._external_force(self.t))
+        return np.asarray(acc).ravel()
+
+    def true_state(self, features: np.ndarray | None = None) -> np.ndarray:
+        """Controller-layout state ``[p, v, eta, omega, gamma, c_beta]`` without noise.
+
+        Parameters
+        ----------
+        features : ndarray (P, 6) or (P, 3), optional
+            World positions of the features, m; ``c_beta`` is computed from
+            the pose with :func:`pnmpc.c_beta_from_pose`.  None gives P = 0.
+
+        Returns
+        -------
+        ndarray (12 + n + P,)
+        """
+        return self._controller_state(self._s[:12], self.thrusts, features)
+
+    def measured_state(self, features: np.ndarray | None = None) -> np.ndarray:
+        """Like :meth:`true_state`, with the estimate noise of the disturbances added.
+
+        ``c_beta`` is computed from the noisy pose.  Draws from :attr:`rng`
+        only when the noise is active.
+        """
+        noise = self.disturbances.estimate_noise
+        body = self._s[:12].copy()
+        gamma = self.thrusts
+        if noise.active:
+            body += noise.body_std * self.rng.standard_normal(12)
+            gamma = np.maximum(gamma + noise.thrust * self.rng.standard_normal(gamma.size), 0.0)
+        return self._controller_state(body, gamma, features)
+
+    def _controller_state(self, body, gamma, features) -> np.ndarray:
+        if features is None:
+            return np.concatenate([body, gamma])
+        feats = np.asarray(features, dtype=float)
+        feats = np.atleast_2d(feats)
+        if feats.shape[1] == 3:
+            feats = np.hstack([feats, np.zeros_like(feats)])
+        x = np.concatenate([body, gamma, np.zeros(feats.shape[0])])
+        if feats.shape[0]:
+            x[12 + gamma.size :] = c_beta_from_pose(self.platform, x, feats)
+        return x
+
+    # ------------------------------------------------------------------ dynamics
+    def saturate(self, torque: np.ndarray) -> np.ndarray:
+        """Clip torques to the platform's motor limits, N m, (n,)."""
+        return np.clip(np.asarray(torque, dtype=float), self._tau_lo, self._tau_hi)
+
+    def _external_force(self, t0: float) -> np.ndarray:
+        gust = self.disturbances.gust
+        if gust is None:
+            return np.zeros((3, self.n_substeps))
+        return gust.force_at(t0 + self._sub_offsets).T
+
+    def step(self, torque: np.ndarray) -> PlantStep:
+        """Hold ``torque`` (n,), N m, for one control period and advance the plant.
+
+        The torques are saturated first.  Raises ValueError if the command is
+        not finite (the caller decides what a non-finite command means).
+        """
+        torque = np.asarray(torque, dtype=float)
+        if torque.shape != (self.platform.n_rotors,) or not np.all(np.isfinite(torque)):
+            raise ValueError(f"torque must be {self.platform.n_rotors} finite values (N m), got {torque!r}")
+        tau = self.saturate(torque)
+        saturated = (torque < self._tau_lo) | (torque > self._tau_hi)
+        s1, acc0 = self._fun(self._s, tau, self._external_force(self.t))
+        self._s = np.asarray(s1).ravel()
+        self._steps += 1
+        self._last_torque = tau
+        return PlantStep(
+            t=self.t, applied_torque=tau, saturated=saturated, acceleration_start=np.asarray(acc0).ravel()
+        )
+
+    @property
+    def layout(self) -> StateLayout:
+        """Layout of the controller state for P = 0 (for reference)."""
+        return StateLayout(self.platform.n_rotors, 0)

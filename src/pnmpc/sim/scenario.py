@@ -1,0 +1,748 @@
+"""Scenario files: what to fly, with which platform, camera, predictor and controller.
+
+A scenario is a YAML file (``CONVENTIONS.md``, "Scenario file") loaded with
+``yaml.safe_load`` into a frozen :class:`Scenario`.  Every key is checked:
+unknown keys, wrong types and values out of range raise
+:class:`pnmpc.ScenarioError` with a message that names the file, the key and
+what is allowed.  Built-in scenarios ship in ``pnmpc/scenarios/*.yaml``.
+
+Keys (optional ones with their defaults)::
+
+    name: my_run                      # letters, digits, '_' and '-'
+    description: one line             # optional, shown by `pnmpc scenarios`
+    platform: quad_x                  # preset name, or platform file (relative to this file)
+    duration_s: 20.0                  # > 0
+    control_rate_hz: 200              # > 0
+    seed: 0                           # optional integer >= 0
+    camera: {rate_hz: 60, latency_s: 0.0, pixel_noise: 0.5, dropout: 0.0, tag_size_m: 0.1}
+    features:                         # one or more motion specs (pnmpc.sim.motions)
+      - {motion: back_and_forth, start: [0, 0, 0], end: [2, 0, 0], speed_start_mps: 0.3, speed_end_mps: 3.0}
+    reference: {type: follow_feature, offset: [0, 0, 1.5], yaw: 0.0}   # or yaw_deg
+    #          {type: hover, position: [x, y, z], yaw: 0.0}
+    controller:
+      horizon_steps: 20
+      horizon_s: 1.0
+      perception: true                # false: the --no-perception ablation
+      input_bounds: constant          # or motor_torque
+      qp_solver: PARTIAL_CONDENSING_HPIPM      # optional, pnmpc.QPSolver names
+      nlp_solver: SQP_RTI                      # optional, pnmpc.NLPSolver names
+      slack_l1: 2000.0                # optional, exact penalty of the soft FoV constraint
+      slack_l2: 50.0                  # optional
+      weights: {position: [60, 60, 80], velocity: [...], attitude: [...], angular_rate: [...],
+                acceleration: [...], angular_acceleration: [...], input_rate: 1e-4, terminal_scale: 2.0}
+      c_beta_weight: {low: 2, high: 400, high_until_fraction: 0.3, low_from_fraction: 0.8}
+    initial:                          # default: level hover at the reference's first point
+      position: [0, 0, 1.5]           # m
+      velocity: [0, 0, 0]             # m/s
+      attitude_deg: [0, 0, 0]         # or attitude (rad); roll, pitch, yaw
+    predictor: {model: constant_velocity, process_noise: 20.0, initial_position_std_m: 1.0}
+    plant:                            # all optional; the defaults are the nominal plant
+      substep_s: 0.001
+      mass_scale: 1.0
+      inertia_scale: 1.0              # one value or three
+      linear_drag: 0.0                # N s/m, one value or three (body frame)
+      rotor_inertia_effects: false
+      gust: {start_s: 5.0, duration_s: 0.5, force: [3, 0, 0]}
+      estimate_noise: {position: 0.0, velocity: 0.0, attitude: 0.0, angular_rate: 0.0, thrust: 0.0}
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, field, fields, replace
+from importlib import resources
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+import yaml
+
+from ..errors import ScenarioError
+from ..model import c_beta_from_pose
+from ..options import CBetaWeightLaw, CostWeights, InputBounds, NLPSolver, QPSolver
+from ..perception import MotionModel
+from ..platform import Platform, PlatformPreset
+from .motions import Motion, motion_from_spec
+from .plant import DEFAULT_SUBSTEP_S, EstimateNoise, Gust, PlantDisturbances
+from .reference import FollowFeatureReference, HoverReference, ReferenceType
+
+__all__ = [
+    "CameraConfig",
+    "ControllerConfig",
+    "InitialState",
+    "PlantConfig",
+    "PredictorConfig",
+    "Scenario",
+    "builtin_scenarios",
+]
+
+_NAME_RE = re.compile(r"^[A-Za-z0-9_-]+$")
+
+
+# --------------------------------------------------------------------------- config records
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """Virtual camera settings (see :class:`pnmpc.perception.VirtualCamera`).
+
+    Attributes
+    ----------
+    rate_hz : float
+        Frame rate, Hz (> 0).
+    latency_s : float
+        Capture-to-delivery delay, s (>= 0).
+    pixel_noise : float
+        Standard deviation of the pixel noise, px (>= 0).
+    dropout : float
+        Probability of losing a frame, in [0, 1).
+    tag_size_m : float
+        Side of the marker, m (> 0); sets the depth noise.
+    """
+
+    rate_hz: float = 60.0
+    latency_s: float = 0.0
+    pixel_noise: float = 0.0
+    dropout: float = 0.0
+    tag_size_m: float = 0.1
+
+
+@dataclass(frozen=True)
+class PredictorConfig:
+    """Feature predictor settings (see :class:`pnmpc.perception.FeaturePredictor`).
+
+    Attributes
+    ----------
+    model : MotionModel
+    process_noise : float
+        Spectral density ``q`` of the white acceleration (CV, m^2/s^3) or jerk
+        (CA, m^2/s^5), > 0.
+    initial_position_std_m : float
+        Prior standard deviation of the feature position before the first
+        measurement, m (> 0).  The prior mean is the true initial position.
+    """
+
+    model: MotionModel = MotionModel.CONSTANT_VELOCITY
+    process_noise: float = 20.0
+    initial_position_std_m: float = 1.0
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """NMPC settings; :meth:`nmpc_kwargs` maps them to :class:`pnmpc.NMPC` arguments.
+
+    ``None`` means "the NMPC's default".
+    """
+
+    horizon_steps: int = 20
+    horizon_s: float = 1.0
+    perception: bool = True
+    input_bounds: InputBounds = InputBounds.CONSTANT
+    qp_solver: QPSolver | None = None
+    nlp_solver: NLPSolver | None = None
+    slack_l1: float | None = None
+    slack_l2: float | None = None
+    weights: CostWeights | None = None
+    c_beta_weight: CBetaWeightLaw | None = None
+
+    def nmpc_kwargs(self, control_period_s: float) -> dict[str, Any]:
+        """Keyword arguments of ``pnmpc.NMPC(platform, n_features=P, **kwargs)``."""
+        kw: dict[str, Any] = {
+            "horizon_steps": self.horizon_steps,
+            "horizon_s": self.horizon_s,
+            "control_period_s": control_period_s,
+            "perception": self.perception,
+            "input_bounds": self.input_bounds,
+        }
+        for name in ("qp_solver", "nlp_solver", "slack_l1", "slack_l2", "weights", "c_beta_weight"):
+            value = getattr(self, name)
+            if value is not None:
+                kw[name] = value
+        return kw
+
+
+@dataclass(frozen=True)
+class InitialState:
+    """Initial plant state.  ``position=None``: the reference's first point.
+
+    Attributes
+    ----------
+    position : tuple of 3 float or None, m
+    velocity : tuple of 3 float, m/s
+    attitude : tuple of 3 float or None, rad (roll, pitch, yaw); None: level
+        with the reference's yaw.
+    """
+
+    position: tuple[float, float, float] | None = None
+    velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    attitude: tuple[float, float, float] | None = None
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """Plant integration step and disturbances."""
+
+    substep_s: float = DEFAULT_SUBSTEP_S
+    disturbances: PlantDisturbances = field(default_factory=PlantDisturbances)
+
+
+@dataclass(frozen=True)
+class ReferenceConfig:
+    """The reference generator of the scenario."""
+
+    type: ReferenceType
+    generator: FollowFeatureReference | HoverReference
+
+
+# --------------------------------------------------------------------------- scenario
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario.  Build it with :meth:`load` or :meth:`from_dict`.
+
+    Attributes
+    ----------
+    name : str
+    description : str
+    source : str
+        The file it was read from (or ``builtin:<name>``).
+    platform : Platform
+    duration_s : float
+    control_rate_hz : float
+    seed : int
+    camera : CameraConfig
+    features : tuple of Motion
+        True feature motions (``P = len(features)``).
+    feature_specs : tuple of dict
+        The motion entries as written (for the record).
+    reference : ReferenceConfig
+    controller : ControllerConfig
+    initial : InitialState
+    predictor : PredictorConfig
+    plant : PlantConfig
+    """
+
+    name: str
+    description: str
+    source: str
+    platform: Platform
+    duration_s: float
+    control_rate_hz: float
+    seed: int
+    camera: CameraConfig
+    features: tuple[Motion, ...]
+    feature_specs: tuple[Mapping[str, Any], ...] = field(compare=False)
+    reference: ReferenceConfig
+    controller: ControllerConfig
+    initial: InitialState
+    predictor: PredictorConfig
+    plant: PlantConfig
+
+    # ------------------------------------------------------------ loading
+    @classmethod
+    def load(cls, name_or_path: str | Path) -> "Scenario":
+        """Load a built-in scenario by name, or a scenario file.
+
+        Raises
+        ------
+        ScenarioError
+            If it is neither a built-in nor a readable file, or is invalid.
+        PlatformError
+            If the platform file it names is invalid.
+        """
+        text = str(name_or_path)
+        builtins = builtin_scenarios()
+        if text in builtins and not Path(text).is_file():
+            ref = resources.files("pnmpc") / "scenarios" / f"{text}.yaml"
+            return cls.from_yaml_text(ref.read_text(), source=f"builtin:{text}", base_dir=None)
+        path = Path(text)
+        if not path.exists():
+            raise ScenarioError(
+                f"{text}: no such scenario file, and not a built-in scenario "
+                f"(built-ins: {', '.join(sorted(builtins))})"
+            )
+        try:
+            content = path.read_text()
+        except OSError as exc:
+            raise ScenarioError(f"{path}: cannot read scenario file ({exc.strerror})") from None
+        return cls.from_yaml_text(content, source=str(path), base_dir=path.resolve().parent)
+
+    @classmethod
+    def from_yaml_text(cls, text: str, source: str = "<string>", base_dir: Path | None = None) -> "Scenario":
+        """Parse YAML text (safe loader) and validate it.
+
+        ``base_dir`` is where relative platform paths resolve (the scenario
+        file's folder); None means the current directory.
+        """
+        try:
+            data = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            mark = getattr(exc, "problem_mark", None)
+            where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+            problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+            raise ScenarioError(f"{source}: malformed YAML{where}: {problem}") from None
+        return cls.from_dict(data, source=source, base_dir=base_dir)
+
+    @classmethod
+    def from_dict(cls, data: Any, source: str = "<dict>", base_dir: Path | None = None) -> "Scenario":
+        """Validate a mapping with the scenario file's keys."""
+        return _ScenarioParser(source, base_dir).parse(data)
+
+    # ------------------------------------------------------------ derived
+    @property
+    def n_features(self) -> int:
+        """Number of features ``P``."""
+        return len(self.features)
+
+    @property
+    def control_period_s(self) -> float:
+        """``1 / control_rate_hz``, s."""
+        return 1.0 / self.control_rate_hz
+
+    @property
+    def n_steps(self) -> int:
+        """Number of control steps of the run."""
+        return max(1, int(round(self.duration_s * self.control_rate_hz)))
+
+    @property
+    def perception(self) -> bool:
+        return self.controller.perception
+
+    def feature_states(self, t: float) -> np.ndarray:
+        """True ``[M_j, M_j_dot]`` of every feature at ``t``, shape (P, 6)."""
+        return np.array([m.state(float(t)) for m in self.features]).reshape(-1, 6)
+
+    def initial_body_state(self) -> np.ndarray:
+        """Initial ``[p, v, eta, omega]`` (12,) of the plant."""
+        gen = self.reference.generator
+        p0 = (
+            np.asarray(self.initial.position)
+            if self.initial.position is not None
+            else gen.initial_position(self.feature_states(0.0)[:, 0:3])
+        )
+        eta0 = np.asarray(self.initial.attitude) if self.initial.attitude is not None else np.array([0.0, 0.0, gen.yaw])
+        return np.concatenate([p0, self.initial.velocity, eta0, np.zeros(3)])
+
+    def initial_c_beta(self) -> np.ndarray:
+        """``c_beta`` of each feature at the initial pose, shape (P,)."""
+        x = np.concatenate([self.initial_body_state(), self.platform.hover_thrusts(), np.zeros(self.n_features)])
+        return c_beta_from_pose(self.platform, x, self.feature_states(0.0))
+
+    # ------------------------------------------------------------ overrides
+    def with_overrides(
+        self,
+        *,
+        platform: str | Path | Platform | None = None,
+        duration: float | None = None,
+        seed: int | None = None,
+        perception: bool | None = None,
+    ) -> "Scenario":
+        """A copy with some settings replaced (the command line's options).
+
+        Parameters
+        ----------
+        platform : preset name, platform file or Platform, optional
+            A relative path resolves against the current directory.
+        duration : float, optional
+            Run length, s (> 0).
+        seed : int, optional
+            Seed of every random source (>= 0).
+        perception : bool, optional
+            False drops the FoV constraint and its cost term.
+
+        Raises
+        ------
+        ScenarioError, PlatformError
+        """
+        changes: dict[str, Any] = {}
+        if platform is not None:
+            changes["platform"] = _resolve_platform(platform, "--platform", None, "override")
+        if duration is not None:
+            if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not (
+                math.isfinite(duration) and duration > 0
+            ):
+                raise ScenarioError(f"{self.source}: override 'duration': must be > 0 s, got {duration!r}")
+            changes["duration_s"] = float(duration)
+        if seed is not None:
+            if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+                raise ScenarioError(f"{self.source}: override 'seed': must be an integer >= 0, got {seed!r}")
+            changes["seed"] = int(seed)
+        if perception is not None:
+            changes["controller"] = replace(self.controller, perception=bool(perception))
+        out = replace(self, **changes)
+        if platform is not None:
+            _check_features_visible(out, self.source)
+        return out
+
+    def summary_line(self) -> str:
+        """One line: name, platform, duration, features."""
+        return (
+            f"{self.name}: {self.platform.name}, {self.duration_s:g} s at {self.control_rate_hz:g} Hz, "
+            f"{self.n_features} feature(s), reference {self.reference.type.value}"
+        )
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def builtin_scenarios() -> dict[str, str]:
+    """Built-in scenario names and their one-line descriptions."""
+    out: dict[str, str] = {}
+    folder = resources.files("pnmpc") / "scenarios"
+    for entry in sorted(folder.iterdir(), key=lambda e: e.name):
+        if not entry.name.endswith(".yaml"):
+            continue
+        name = entry.name[: -len(".yaml")]
+        try:
+            data = yaml.safe_load(entry.read_text()) or {}
+        except yaml.YAMLError:
+            data = {}
+        out[name] = str(data.get("description", "")).strip() if isinstance(data, Mapping) else ""
+    return out
+
+
+def _resolve_platform(spec: Any, key: str, base_dir: Path | None, source: str) -> Platform:
+    if isinstance(spec, Platform):
+        return spec
+    if isinstance(spec, PlatformPreset):
+        return Platform.preset(spec)
+    if not isinstance(spec, (str, Path)) or not str(spec).strip():
+        raise ScenarioError(f"{source}: key '{key}': must be a preset name or a platform file path, got {spec!r}")
+    text = str(spec)
+    presets = [p.value for p in PlatformPreset]
+    if text in presets:
+        return Platform.preset(text)
+    path = Path(text).expanduser()
+    if not path.is_absolute() and base_dir is not None:
+        path = base_dir / path
+    if not path.is_file():
+        raise ScenarioError(
+            f"{source}: key '{key}': no such platform file {text!r}"
+            + (f" (looked for {path})" if str(path) != text else "")
+            + f", and not a preset (presets: {', '.join(presets)})"
+        )
+    return Platform.from_yaml(path)
+
+
+def _check_features_visible(scenario: Scenario, source: str) -> None:
+    """A feature behind the camera at the initial pose can never be acquired."""
+    cb = scenario.initial_c_beta()
+    cos_alpha = scenario.platform.sensor.cos_fov
+    for i, c in enumerate(cb):
+        if not c > 0.0:
+            raise ScenarioError(
+                f"{source}: key 'features[{i}]': the feature starts behind the camera of platform "
+                f"'{scenario.platform.name}' at the initial pose (c_beta = {c:.3f}; it must be > 0, "
+                f"and >= cos(alpha) = {cos_alpha:.3f} to be in view); move the feature or set 'initial.position'"
+            )
+
+
+_TOP_KEYS = {
+    "name", "description", "platform", "duration_s", "control_rate_hz", "seed", "camera",
+    "features", "reference", "controller", "initial", "predictor", "plant",
+}
+_REQUIRED_TOP = {"name", "platform", "duration_s", "control_rate_hz", "features", "reference"}
+_CAMERA_KEYS = {"rate_hz", "latency_s", "pixel_noise", "dropout", "tag_size_m"}
+_CONTROLLER_KEYS = {
+    "horizon_steps", "horizon_s", "perception", "input_bounds", "qp_solver", "nlp_solver",
+    "slack_l1", "slack_l2", "weights", "c_beta_weight",
+}
+_WEIGHT_VECTORS = ("position", "velocity", "attitude", "angular_rate", "acceleration", "angular_acceleration")
+_WEIGHT_KEYS = set(_WEIGHT_VECTORS) | {"input_rate", "terminal_scale"}
+_CB_WEIGHT_KEYS = {f.name for f in fields(CBetaWeightLaw)}
+_INITIAL_KEYS = {"position", "velocity", "attitude", "attitude_deg"}
+_PREDICTOR_KEYS = {"model", "process_noise", "initial_position_std_m"}
+_PLANT_KEYS = {
+    "substep_s", "mass_scale", "inertia_scale", "linear_drag", "rotor_inertia_effects", "gust", "estimate_noise",
+}
+_GUST_KEYS = {"start_s", "duration_s", "force"}
+_NOISE_KEYS = {"position", "velocity", "attitude", "angular_rate", "thrust"}
+
+
+class _ScenarioParser:
+    """Validates the raw mapping; every error names the file and the key."""
+
+    def __init__(self, source: str, base_dir: Path | None):
+        self.source = source
+        self.base_dir = base_dir
+
+    # ------------------------------------------------------------ primitives
+    def fail(self, key: str, message: str) -> ScenarioError:
+        return ScenarioError(f"{self.source}: key '{key}': {message}")
+
+    def mapping(self, value: Any, key: str, allowed: set[str], required: set[str] = frozenset()) -> Mapping:
+        if not isinstance(value, Mapping):
+            raise self.fail(key, f"must be a mapping, got {type(value).__name__}")
+        unknown = sorted(set(map(str, value)) - allowed)
+        if unknown:
+            where = f"{key}.{unknown[0]}" if key else unknown[0]
+            raise self.fail(where, f"unknown key; allowed keys: {', '.join(sorted(allowed))}")
+        missing = sorted(set(required) - set(value))
+        if missing:
+            where = f"{key}.{missing[0]}" if key else missing[0]
+            raise self.fail(where, "missing required key")
+        return value
+
+    def number(
+        self, value: Any, key: str, unit: str = "", *, positive: bool = False, nonneg: bool = False,
+        below: float | None = None,
+    ) -> float:
+        u = f" {unit}" if unit else ""
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise self.fail(key, f"must be a number{u}, got {value!r}")
+        x = float(value)
+        if not math.isfinite(x):
+            raise self.fail(key, f"must be finite, got {value!r}")
+        if positive and x <= 0:
+            raise self.fail(key, f"must be > 0{u}, got {value!r}")
+        if nonneg and x < 0:
+            raise self.fail(key, f"must be >= 0{u}, got {value!r}")
+        if below is not None and x >= below:
+            raise self.fail(key, f"must be < {below:g}{u}, got {value!r}")
+        return x
+
+    def integer(self, value: Any, key: str, minimum: int) -> int:
+        if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+            raise self.fail(key, f"must be an integer >= {minimum}, got {value!r}")
+        return int(value)
+
+    def boolean(self, value: Any, key: str) -> bool:
+        if not isinstance(value, bool):
+            raise self.fail(key, f"must be true or false, got {value!r}")
+        return value
+
+    def vector(self, value: Any, key: str, unit: str = "", *, nonneg: bool = False, positive: bool = False,
+               scalar_ok: bool = False) -> tuple[float, float, float]:
+        if scalar_ok and isinstance(value, (int, float)) and not isinstance(value, bool):
+            x = self.number(value, key, unit, nonneg=nonneg, positive=positive)
+            return (x, x, x)
+        if not isinstance(value, Sequence) or isinstance(value, str) or len(value) != 3:
+            what = "a number or a list of 3 numbers" if scalar_ok else "a list of 3 numbers"
+            raise self.fail(key, f"must be {what}{' in ' + unit if unit else ''}, got {value!r}")
+        vals = [self.number(v, f"{key}[{i}]", unit, nonneg=nonneg, positive=positive) for i, v in enumerate(value)]
+        return (vals[0], vals[1], vals[2])
+
+    def choice(self, value: Any, key: str, enum_cls, by: str = "value"):
+        options = {(m.value if by == "value" else m.name): m for m in enum_cls}
+        lowered = {str(k).lower(): m for k, m in options.items()}
+        if isinstance(value, str) and value.lower() in lowered:
+            return lowered[value.lower()]
+        raise self.fail(key, f"must be one of {', '.join(map(str, options))}, got {value!r}")
+
+    def yaw(self, raw: Mapping, key: str) -> float:
+        if "yaw" in raw and "yaw_deg" in raw:
+            raise self.fail(f"{key}.yaw_deg", "give 'yaw' (rad) or 'yaw_deg', not both")
+        if "yaw_deg" in raw:
+            return math.radians(self.number(raw["yaw_deg"], f"{key}.yaw_deg", "deg"))
+        return self.number(raw.get("yaw", 0.0), f"{key}.yaw", "rad")
+
+    # ------------------------------------------------------------ sections
+    def parse(self, data: Any) -> Scenario:
+        if data is None:
+            raise self.fail("name", "the scenario file is empty")
+        top = self.mapping(data, "", _TOP_KEYS, set())
+        missing = sorted(_REQUIRED_TOP - set(top))
+        if missing:
+            hint = " (a preset such as quad_x, or a platform file)" if missing[0] == "platform" else ""
+            raise self.fail(missing[0], f"missing required key{hint}")
+        name = top["name"]
+        if not isinstance(name, str) or not _NAME_RE.match(name):
+            raise self.fail("name", f"must use letters, digits, '_' and '-' only, got {name!r}")
+        description = top.get("description", "")
+        if not isinstance(description, str):
+            raise self.fail("description", f"must be a string, got {description!r}")
+        if top["platform"] is None:
+            raise self.fail("platform", "missing value (a preset such as quad_x, or a platform file)")
+        platform = _resolve_platform(top["platform"], "platform", self.base_dir, self.source)
+        duration = self.number(top["duration_s"], "duration_s", "s", positive=True)
+        rate = self.number(top["control_rate_hz"], "control_rate_hz", "Hz", positive=True)
+        seed = self.integer(top.get("seed", 0), "seed", 0)
+        camera = self.camera(top.get("camera", {}))
+        specs, motions = self.features(top["features"])
+        reference = self.reference(top["reference"])
+        controller = self.controller(top.get("controller", {}))
+        if controller.horizon_s / controller.horizon_steps < 1.0 / rate - 1e-12:
+            raise self.fail(
+                "control_rate_hz",
+                f"the control period 1/{rate:g} s must not exceed the shooting interval "
+                f"horizon_s / horizon_steps = {controller.horizon_s / controller.horizon_steps:g} s",
+            )
+        initial = self.initial(top.get("initial", {}))
+        predictor = self.predictor(top.get("predictor", {}))
+        plant = self.plant(top.get("plant", {}))
+        scenario = Scenario(
+            name=name,
+            description=description.strip(),
+            source=self.source,
+            platform=platform,
+            duration_s=duration,
+            control_rate_hz=rate,
+            seed=seed,
+            camera=camera,
+            features=motions,
+            feature_specs=specs,
+            reference=reference,
+            controller=controller,
+            initial=initial,
+            predictor=predictor,
+            plant=plant,
+        )
+        _check_features_visible(scenario, self.source)
+        return scenario
+
+    def camera(self, value: Any) -> CameraConfig:
+        raw = self.mapping(value, "camera", _CAMERA_KEYS)
+        d = CameraConfig()
+        return CameraConfig(
+            rate_hz=self.number(raw.get("rate_hz", d.rate_hz), "camera.rate_hz", "Hz", positive=True),
+            latency_s=self.number(raw.get("latency_s", d.latency_s), "camera.latency_s", "s", nonneg=True),
+            pixel_noise=self.number(raw.get("pixel_noise", d.pixel_noise), "camera.pixel_noise", "px", nonneg=True),
+            dropout=self.number(raw.get("dropout", d.dropout), "camera.dropout", nonneg=True, below=1.0),
+            tag_size_m=self.number(raw.get("tag_size_m", d.tag_size_m), "camera.tag_size_m", "m", positive=True),
+        )
+
+    def features(self, value: Any) -> tuple[tuple[Mapping, ...], tuple[Motion, ...]]:
+        if not isinstance(value, Sequence) or isinstance(value, str) or len(value) == 0:
+            raise self.fail("features", f"must be a list of one or more motion specs, got {value!r}")
+        if len(value) > 16:
+            raise self.fail("features", f"at most 16 features, got {len(value)}")
+        motions = tuple(motion_from_spec(spec, where=f"{self.source}: features[{i}]") for i, spec in enumerate(value))
+        return tuple(dict(s) for s in value), motions
+
+    def reference(self, value: Any) -> ReferenceConfig:
+        if not isinstance(value, Mapping) or "type" not in value:
+            raise self.fail("reference.type", "missing (follow_feature or hover)")
+        kind = self.choice(value["type"], "reference.type", ReferenceType)
+        if kind is ReferenceType.FOLLOW_FEATURE:
+            raw = self.mapping(value, "reference", {"type", "offset", "yaw", "yaw_deg", "feature"}, {"offset"})
+            offset = self.vector(raw["offset"], "reference.offset", "m")
+            feature = self.integer(raw.get("feature", 0), "reference.feature", 0)
+            gen = FollowFeatureReference(offset=offset, yaw=self.yaw(raw, "reference"), feature=feature)
+        else:
+            raw = self.mapping(value, "reference", {"type", "position", "yaw", "yaw_deg"}, {"position"})
+            gen = HoverReference(position=self.vector(raw["position"], "reference.position", "m"),
+                                 yaw=self.yaw(raw, "reference"))
+        return ReferenceConfig(type=kind, generator=gen)
+
+    def controller(self, value: Any) -> ControllerConfig:
+        raw = self.mapping(value, "controller", _CONTROLLER_KEYS)
+        d = ControllerConfig()
+        steps = raw.get("horizon_steps", d.horizon_steps)
+        if isinstance(steps, bool) or not isinstance(steps, int) or not 2 <= steps <= 500:
+            raise self.fail("controller.horizon_steps", f"must be an integer in [2, 500], got {steps!r}")
+        horizon = self.number(raw.get("horizon_s", d.horizon_s), "controller.horizon_s", "s", positive=True)
+        if horizon > 60:
+            raise self.fail("controller.horizon_s", f"must be in (0, 60] s, got {horizon!r}")
+        kw: dict[str, Any] = {
+            "horizon_steps": steps,
+            "horizon_s": horizon,
+            "perception": self.boolean(raw.get("perception", True), "controller.perception"),
+        }
+        if "input_bounds" in raw:
+            kw["input_bounds"] = self.choice(raw["input_bounds"], "controller.input_bounds", InputBounds)
+        if "qp_solver" in raw:
+            kw["qp_solver"] = self.choice(raw["qp_solver"], "controller.qp_solver", QPSolver, by="name")
+        if "nlp_solver" in raw:
+            kw["nlp_solver"] = self.choice(raw["nlp_solver"], "controller.nlp_solver", NLPSolver, by="name")
+        for name in ("slack_l1", "slack_l2"):
+            if name in raw:
+                kw[name] = self.number(raw[name], f"controller.{name}", positive=True)
+        if "weights" in raw:
+            kw["weights"] = self.weights(raw["weights"])
+        if "c_beta_weight" in raw:
+            kw["c_beta_weight"] = self.c_beta_weight(raw["c_beta_weight"])
+        return ControllerConfig(**kw)
+
+    def weights(self, value: Any) -> CostWeights:
+        raw = self.mapping(value, "controller.weights", _WEIGHT_KEYS)
+        kw: dict[str, Any] = {}
+        for name in _WEIGHT_VECTORS:
+            if name in raw:
+                kw[name] = self.vector(raw[name], f"controller.weights.{name}", nonneg=True)
+        if "input_rate" in raw:
+            kw["input_rate"] = self.number(raw["input_rate"], "controller.weights.input_rate", positive=True)
+        if "terminal_scale" in raw:
+            kw["terminal_scale"] = self.number(raw["terminal_scale"], "controller.weights.terminal_scale", nonneg=True)
+        return CostWeights(**kw)
+
+    def c_beta_weight(self, value: Any) -> CBetaWeightLaw:
+        raw = self.mapping(value, "controller.c_beta_weight", _CB_WEIGHT_KEYS)
+        d = CBetaWeightLaw()
+        kw = {n: self.number(raw.get(n, getattr(d, n)), f"controller.c_beta_weight.{n}", nonneg=True)
+              for n in _CB_WEIGHT_KEYS}
+        if not kw["low"] <= kw["high"]:
+            raise self.fail("controller.c_beta_weight.low", f"must be <= high ({kw['high']}), got {kw['low']}")
+        if not 0.0 <= kw["high_until_fraction"] < kw["low_from_fraction"] <= 1.0:
+            raise self.fail(
+                "controller.c_beta_weight.high_until_fraction",
+                "need 0 <= high_until_fraction < low_from_fraction <= 1, got "
+                f"{kw['high_until_fraction']} and {kw['low_from_fraction']}",
+            )
+        return CBetaWeightLaw(**kw)
+
+    def initial(self, value: Any) -> InitialState:
+        raw = self.mapping(value, "initial", _INITIAL_KEYS)
+        if "attitude" in raw and "attitude_deg" in raw:
+            raise self.fail("initial.attitude_deg", "give 'attitude' (rad) or 'attitude_deg', not both")
+        attitude = None
+        if "attitude" in raw:
+            attitude = self.vector(raw["attitude"], "initial.attitude", "rad")
+        elif "attitude_deg" in raw:
+            attitude = tuple(math.radians(a) for a in self.vector(raw["attitude_deg"], "initial.attitude_deg", "deg"))
+        if attitude is not None and max(abs(attitude[0]), abs(attitude[1])) >= math.radians(80):
+            raise self.fail("initial.attitude", "roll and pitch must be within (-80, 80) deg")
+        return InitialState(
+            position=self.vector(raw["position"], "initial.position", "m") if "position" in raw else None,
+            velocity=self.vector(raw.get("velocity", (0.0, 0.0, 0.0)), "initial.velocity", "m/s"),
+            attitude=attitude,  # type: ignore[arg-type]
+        )
+
+    def predictor(self, value: Any) -> PredictorConfig:
+        raw = self.mapping(value, "predictor", _PREDICTOR_KEYS)
+        d = PredictorConfig()
+        model = self.choice(raw["model"], "predictor.model", MotionModel) if "model" in raw else d.model
+        return PredictorConfig(
+            model=model,
+            process_noise=self.number(raw.get("process_noise", d.process_noise), "predictor.process_noise",
+                                      positive=True),
+            initial_position_std_m=self.number(raw.get("initial_position_std_m", d.initial_position_std_m),
+                                               "predictor.initial_position_std_m", "m", positive=True),
+        )
+
+    def plant(self, value: Any) -> PlantConfig:
+        raw = self.mapping(value, "plant", _PLANT_KEYS)
+        substep = self.number(raw.get("substep_s", DEFAULT_SUBSTEP_S), "plant.substep_s", "s", positive=True)
+        if substep > DEFAULT_SUBSTEP_S:
+            raise self.fail("plant.substep_s", f"must be <= {DEFAULT_SUBSTEP_S:g} s (>= 1 kHz), got {substep!r}")
+        gust = None
+        if raw.get("gust") is not None:
+            g = self.mapping(raw["gust"], "plant.gust", _GUST_KEYS, _GUST_KEYS)
+            gust = Gust(
+                start_s=self.number(g["start_s"], "plant.gust.start_s", "s", nonneg=True),
+                duration_s=self.number(g["duration_s"], "plant.gust.duration_s", "s", positive=True),
+                force_n=self.vector(g["force"], "plant.gust.force", "N"),
+            )
+        noise = EstimateNoise()
+        if raw.get("estimate_noise") is not None:
+            n = self.mapping(raw["estimate_noise"], "plant.estimate_noise", _NOISE_KEYS)
+            noise = EstimateNoise(
+                **{k: self.vector(n[k], f"plant.estimate_noise.{k}", nonneg=True, scalar_ok=True)
+                   for k in ("position", "velocity", "attitude", "angular_rate") if k in n},
+                **({"thrust": self.number(n["thrust"], "plant.estimate_noise.thrust", "N", nonneg=True)}
+                   if "thrust" in n else {}),
+            )
+        dist = PlantDisturbances(
+            mass_scale=self.number(raw.get("mass_scale", 1.0), "plant.mass_scale", positive=True),
+            inertia_scale=self.vector(raw.get("inertia_scale", 1.0), "plant.inertia_scale", positive=True,
+                                      scalar_ok=True),
+            linear_drag=self.vector(raw.get("linear_drag", 0.0), "plant.linear_drag", "N s/m", nonneg=True,
+                                    scalar_ok=True),
+            rotor_inertia_effects=self.boolean(raw.get("rotor_inertia_effects", False),
+                                               "plant.rotor_inertia_effects"),
+            gust=gust,
+            estimate_noise=noise,
+        )
+        return PlantConfig(substep_s=substep, disturbances=dist)
+

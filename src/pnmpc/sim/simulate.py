@@ -1,0 +1,412 @@
+"""The closed loop: plant, virtual camera, feature predictors, reference and NMPC.
+
+:func:`simulate` runs a :class:`~pnmpc.sim.scenario.Scenario` and returns a
+:class:`SimulationResult` that holds the logged arrays and the summary, and
+plots itself.  One control step at time ``t = k / control_rate_hz``:
+
+1. poll the camera with the plant's *true* pose and the true feature positions;
+2. fuse every delivered measurement (expressed in W with the pose at its
+   capture time) into that feature's predictor;
+3. predict ``[M_j, M_j_dot]`` at the node times ``t + i * ctrl.dt``, i = 0..N;
+4. build the reference from the prediction;
+5. ``ctrl.step`` with the (possibly noisy) state estimate;
+6. hold the returned motor torques on the plant for one control period.
+
+Before the first measurement of a feature, its predictor holds the feature's
+true initial position with a large covariance
+(``predictor.initial_position_std_m``, 1 m by default) and zero velocity
+(1 m/s spread); the first measurement then overrides that prior almost
+entirely.  This stands for "the operator points the camera at the marker".
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from ..errors import PnmpcError
+from ..model import _numeric_functions
+from ..perception import CameraIntrinsics, FeaturePredictor, VirtualCamera
+from ..platform import rotation_zyx
+from .log import LogColumns, RunLog, summarize, write_summary
+from .plant import Plant
+from .reference import ReferenceType
+from .scenario import Scenario
+
+__all__ = ["PlotKind", "SimulationDivergedError", "SimulationResult", "simulate"]
+
+# Beyond this roll/pitch the Euler angles are near their singularity: the run is lost.
+_MAX_TILT_RAD = math.radians(85.0)
+
+
+class SimulationDivergedError(PnmpcError, RuntimeError):
+    """The plant left the range where the simulation means anything (NaN, flipped over)."""
+
+
+class PlotKind(enum.Enum):
+    """Pages :meth:`SimulationResult.plot` can draw."""
+
+    TRACKING = "tracking"  # Fig. 5 style: position/reference, c_beta, gamma, u
+    TIMING = "timing"  # Fig. 7 style: position, c_beta, solve time
+
+
+@dataclass
+class SimulationResult:
+    """The outcome of :func:`simulate`.
+
+    Attributes
+    ----------
+    scenario : Scenario
+    log : dict of str -> ndarray
+        Every ``log.csv`` column, length K (text columns as str arrays).
+    summary : dict
+        What ``summary.json`` holds.
+    out_dir : Path or None
+        Where the files went.
+    """
+
+    scenario: Scenario
+    log: dict[str, np.ndarray]
+    summary: dict[str, Any]
+    out_dir: Path | None = None
+    plots: list[Path] = field(default_factory=list)
+
+    # ------------------------------------------------------------ arrays
+    def _cols(self, names) -> np.ndarray:
+        return np.column_stack([self.log[c] for c in names]) if len(self.log["t"]) else np.zeros((0, len(names)))
+
+    @property
+    def t(self) -> np.ndarray:
+        """Time (K,), s."""
+        return self.log["t"]
+
+    @property
+    def position(self) -> np.ndarray:
+        """Position (K, 3), m."""
+        return self._cols(["px", "py", "pz"])
+
+    @property
+    def attitude(self) -> np.ndarray:
+        """``[roll, pitch, yaw]`` (K, 3), rad."""
+        return self._cols(["roll", "pitch", "yaw"])
+
+    @property
+    def reference_position(self) -> np.ndarray:
+        """Reference position at node 0 (K, 3), m."""
+        return self._cols(["ref_px", "ref_py", "ref_pz"])
+
+    @property
+    def thrust(self) -> np.ndarray:
+        """Propeller forces (K, n), N."""
+        return self._cols([f"f{i + 1}" for i in range(self.scenario.platform.n_rotors)])
+
+    @property
+    def u(self) -> np.ndarray:
+        """``gamma_dot`` (K, n), N/s."""
+        return self._cols([f"u{i + 1}" for i in range(self.scenario.platform.n_rotors)])
+
+    @property
+    def torque(self) -> np.ndarray:
+        """Applied motor torques (K, n), N m."""
+        return self._cols([f"tau{i + 1}" for i in range(self.scenario.platform.n_rotors)])
+
+    @property
+    def c_beta(self) -> np.ndarray:
+        """``c_beta`` from the true pose and features (K, P)."""
+        return self._cols([f"cb{j + 1}" for j in range(self.scenario.n_features)])
+
+    @property
+    def features(self) -> np.ndarray:
+        """True feature positions (K, P, 3), m."""
+        P = self.scenario.n_features
+        return self._cols([f"feat{j + 1}_{a}" for j in range(P) for a in "xyz"]).reshape(-1, P, 3)
+
+    # ------------------------------------------------------------ plots
+    def plot(self, path: str | Path | None = None, kind: PlotKind | str = PlotKind.TRACKING) -> Path:
+        """Draw one page and save it as PNG.
+
+        Parameters
+        ----------
+        path : str or Path, optional
+            Output file; default ``<out_dir>/<kind>.png`` (needs ``out_dir``).
+        kind : PlotKind or its value
+
+        Returns
+        -------
+        Path
+        """
+        from . import plots
+
+        kind = PlotKind(kind) if not isinstance(kind, PlotKind) else kind
+        if path is None:
+            if self.out_dir is None:
+                raise ValueError("give a path: this result has no out_dir")
+            path = self.out_dir / f"{kind.value}.png"
+        path = Path(path)
+        draw = plots.tracking_page if kind is PlotKind.TRACKING else plots.timing_page
+        draw(self.log, self.scenario.platform, path, title=_title(self.summary))
+        return path
+
+    def plot_all(self, out_dir: str | Path | None = None) -> list[Path]:
+        """Every page into ``out_dir`` (default :attr:`out_dir`); returns the paths."""
+        folder = Path(out_dir) if out_dir is not None else self.out_dir
+        if folder is None:
+            raise ValueError("give out_dir: this result has none")
+        return [self.plot(folder / f"{k.value}.png", k) for k in PlotKind]
+
+
+def _title(summary: dict) -> str:
+    mode = "perception" if summary.get("perception") else "no perception"
+    return f"{summary.get('scenario')} - {summary.get('platform')} - {mode} - seed {summary.get('seed')}"
+
+
+def _safe_summary(arrays, **kwargs) -> dict[str, Any]:
+    """:func:`summarize`, but never raising (it runs while an error propagates)."""
+    try:
+        return summarize(arrays, **kwargs)
+    except Exception as exc:  # noqa: BLE001 - the original error matters more
+        extra = kwargs.get("extra") or {}
+        return {
+            "scenario": kwargs.get("scenario_name"),
+            "platform": kwargs["platform"].name,
+            "seed": kwargs.get("seed"),
+            "perception": kwargs.get("perception"),
+            "status": kwargs.get("status"),
+            "steps": int(len(arrays.get("t", []))),
+            "summary_error": f"{type(exc).__name__}: {exc}",
+            **extra,
+        }
+
+
+def _camera(scenario: Scenario, rng: np.random.Generator) -> VirtualCamera:
+    s = scenario.platform.sensor
+    intr = s.intrinsics if s.intrinsics is not None else CameraIntrinsics.from_fov(s.fov_half_angle)
+    c = scenario.camera
+    return VirtualCamera(
+        intr,
+        s.rotation,
+        s.position,
+        rate_hz=c.rate_hz,
+        latency_s=c.latency_s,
+        pixel_noise_px=c.pixel_noise,
+        dropout_probability=c.dropout,
+        tag_size_m=c.tag_size_m,
+        rng=rng,
+    )
+
+
+def simulate(
+    scenario: Scenario,
+    out_dir: str | Path | None = None,
+    seed: int | None = None,
+    progress: bool = True,
+    *,
+    plots: bool = True,
+    callback: Callable[[int, float, Any], None] | None = None,
+) -> SimulationResult:
+    """Run a scenario in closed loop.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    out_dir : str or Path, optional
+        Folder for ``log.csv`` (written as the run goes), ``summary.json`` and,
+        with ``plots``, the PNG pages.  Created if needed.  None: in memory only.
+    seed : int, optional
+        Seed of the camera and plant noise; default ``scenario.seed``.
+    progress : bool
+        Show a progress bar on stderr.
+    plots : bool
+        Write the PNG pages into ``out_dir`` at the end of a completed run.
+    callback : callable, optional
+        ``callback(k, t, step_result)`` after every control step.
+
+    Returns
+    -------
+    SimulationResult
+
+    Raises
+    ------
+    SimulationDivergedError
+        If the plant state becomes non-finite or flips over.
+    Any exception of the loop (and KeyboardInterrupt) is re-raised after
+    ``log.csv`` has been closed and ``summary.json`` written with the status
+    ``"interrupted"`` or ``"failed: <error>"``.
+    """
+    from ..controller import NMPC  # lazy: loads acados
+
+    seed = scenario.seed if seed is None else int(seed)
+    if seed != scenario.seed:
+        scenario = scenario.with_overrides(seed=seed)
+    folder = Path(out_dir) if out_dir is not None else None
+    if folder is not None:
+        folder.mkdir(parents=True, exist_ok=True)
+
+    platform = scenario.platform
+    n, P = platform.n_rotors, scenario.n_features
+    Tc = scenario.control_period_s
+    cam_seq, plant_seq = np.random.SeedSequence(seed).spawn(2)
+    ctrl = NMPC(platform, n_features=P, **scenario.controller.nmpc_kwargs(Tc))
+    plant = Plant(
+        platform,
+        Tc,
+        substep_s=scenario.plant.substep_s,
+        disturbances=scenario.plant.disturbances,
+        rng=np.random.default_rng(plant_seq),
+    )
+    body0 = scenario.initial_body_state()
+    plant.reset(body0[0:3], velocity=body0[3:6], attitude=body0[6:9], angular_rate=body0[9:12])
+    camera = _camera(scenario, np.random.default_rng(cam_seq))
+    pc = scenario.predictor
+    predictors = [FeaturePredictor(pc.model, pc.process_noise) for _ in range(P)]
+    feats0 = scenario.feature_states(0.0)
+    for j, pred in enumerate(predictors):
+        pred.initialize(0.0, feats0[j, 0:3], pc.initial_position_std_m**2 * np.eye(3))
+    generator = scenario.reference.generator
+    offset = generator.offset if scenario.reference.type is ReferenceType.FOLLOW_FEATURE else None
+
+    columns = LogColumns(n, P)
+    K = scenario.n_steps
+    log = RunLog(columns, K, folder / "log.csv" if folder is not None else None)
+    ix = columns.index
+    sl = lambda names: [ix[c] for c in names]  # noqa: E731
+    i_body = sl(["px", "py", "pz", "vx", "vy", "vz", "roll", "pitch", "yaw", "wx", "wy", "wz"])
+    i_f, i_u, i_tau = sl(columns.group("f", n)), sl(columns.group("u", n)), sl(columns.group("tau", n))
+    i_cb = sl(columns.group("cb", P))
+    i_ref, i_refv = sl(["ref_px", "ref_py", "ref_pz"]), sl(["ref_vx", "ref_vy", "ref_vz"])
+    i_feat = sl([f"feat{j + 1}_{a}" for j in range(P) for a in "xyz"])
+    i_featv = sl([f"featv{j + 1}_{a}" for j in range(P) for a in "xyz"])
+    i_est = sl([f"est{j + 1}_{a}" for j in range(P) for a in "xyz"])
+    i_estv = sl([f"est{j + 1}_v{a}" for j in range(P) for a in "xyz"])
+    i_acc = sl(["ax", "ay", "az"])
+    i_speed, i_cmd = sl(columns.group("speed", n)), sl(columns.group("tau_cmd", n))
+    node_offsets = ctrl.dt * np.arange(ctrl.N + 1)
+    w_hold_tau = platform.drag_coefficients
+    cb_pair = _numeric_functions(platform, P)[2].map(2) if P else None
+
+    status = "completed"
+    measurements = 0
+    t_wall0 = time.perf_counter()
+    bar = None
+    try:
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=K, file=sys.stderr, unit="step", desc=scenario.name, leave=False,
+                       mininterval=0.25, dynamic_ncols=True)
+        for k in range(K):
+            t = k * Tc
+            body = plant.body
+            feats_true = scenario.feature_states(t)
+            R = rotation_zyx(*body[6:9])
+            delivered = camera.poll(t, body[0:3], R, feats_true[:, 0:3])
+            for m in delivered:
+                M_W, cov_W = camera.measurement_to_world(m)
+                predictors[m.feature_index].update(m.capture_time, M_W, cov_W)
+            measurements += len(delivered)
+            pred = np.stack([p.predict_horizon(t, ctrl.dt, ctrl.N) for p in predictors], axis=1)
+            ref = generator(t + node_offsets, pred)
+            x_ctrl = plant.measured_state()
+            x_true = plant.true_state()
+            gamma = x_true[12 : 12 + n]
+            if P:
+                # One mapped call: c_beta of the estimate (for the controller, which
+                # recomputes it anyway) and of the true pose and feature (for the log).
+                cb_both = np.asarray(
+                    cb_pair(
+                        np.column_stack([np.concatenate([x_ctrl, np.zeros(P)]), np.concatenate([x_true, np.zeros(P)])]),
+                        np.zeros((n, 2)),
+                        np.column_stack([pred[0].ravel(), feats_true.ravel()]),
+                    )
+                )
+                x_ctrl = np.concatenate([x_ctrl, cb_both[:, 0]])
+            res = ctrl.step(x_ctrl, ref, pred)
+            tau_cmd = np.asarray(res.motor_torque, dtype=float)
+            if not np.all(np.isfinite(tau_cmd)):  # never expected: hold the rotor speeds
+                tau_cmd = w_hold_tau * plant.rotor_speeds**2
+            step = plant.step(tau_cmd)
+
+            row = log.new_row()
+            row[ix["t"]] = t
+            row[i_body] = body
+            row[i_f] = gamma
+            row[i_u] = res.u
+            row[i_tau] = step.applied_torque
+            if P:
+                row[i_cb] = cb_both[:, 1]
+                row[i_feat] = feats_true[:, 0:3].ravel()
+                row[i_featv] = feats_true[:, 3:6].ravel()
+                row[i_est] = pred[0, :, 0:3].ravel()
+                row[i_estv] = pred[0, :, 3:6].ravel()
+            row[i_ref] = ref[0, 0:3]
+            row[i_refv] = ref[0, 3:6]
+            row[i_acc] = step.acceleration_start
+            row[i_speed] = np.sqrt(gamma / platform.thrust_coefficients)
+            row[i_cmd] = tau_cmd
+            row[ix["solve_ms"]] = res.solve_time_ms
+            row[ix["feedback_ms"]] = res.feedback_time_ms
+            row[ix["step_ms"]] = res.step_time_ms
+            row[ix["qp_iter"]] = res.qp_iterations
+            row[ix["slack"]] = res.max_slack
+            row[ix["n_meas"]] = len(delivered)
+            log.append(row, res.status.value, res.failure.value)
+
+            if bar is not None:
+                bar.update(1)
+            if callback is not None:
+                callback(k, t, res)
+            nb = plant.body
+            if not np.all(np.isfinite(nb)) or max(abs(nb[6]), abs(nb[7])) > _MAX_TILT_RAD:
+                raise SimulationDivergedError(
+                    f"{scenario.name}: the vehicle diverged at t = {plant.t:.3f} s "
+                    f"(roll {math.degrees(nb[6]):.1f} deg, pitch {math.degrees(nb[7]):.1f} deg)"
+                )
+    except KeyboardInterrupt:
+        status = "interrupted"
+        raise
+    except BaseException as exc:
+        status = f"failed: {type(exc).__name__}: {exc}"
+        raise
+    finally:
+        if bar is not None:
+            bar.close()
+        log.close()
+        wall = time.perf_counter() - t_wall0
+        arrays = log.arrays()
+        summary = _safe_summary(
+            arrays,
+            platform=platform,
+            scenario_name=scenario.name,
+            seed=seed,
+            perception=scenario.perception,
+            status=status,
+            wall_time_s=wall,
+            reference_offset=offset,
+            extra={
+                "source": scenario.source,
+                "reference_type": scenario.reference.type.value,
+                "control_rate_hz": scenario.control_rate_hz,
+                "camera_rate_hz": scenario.camera.rate_hz,
+                "camera_measurements": int(measurements),
+                "horizon_steps": ctrl.N,
+                "horizon_s": ctrl.T,
+                "input_bounds": scenario.controller.input_bounds.value,
+                "predictor_model": scenario.predictor.model.value,
+                "plant_substep_s": plant.substep_s,
+                "plant_nominal": scenario.plant.disturbances.nominal,
+                "solver_failures": {f.value: int(c) for f, c in ctrl.failure_counts.items()},
+            },
+        )
+        if folder is not None:
+            write_summary(folder / "summary.json", summary)
+    result = SimulationResult(scenario=scenario, log=arrays, summary=summary, out_dir=folder)
+    if folder is not None and plots:
+        result.plots = result.plot_all(folder)
+    return result
