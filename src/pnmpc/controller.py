@@ -53,7 +53,7 @@ __all__ = [
 ]
 
 # Command bits of the C helper (pnmpc_rti.c).
-_CMD_PREPARE, _CMD_FEEDBACK, _CMD_SOLVE, _CMD_LOAD, _CMD_SHIFT = 1, 2, 4, 8, 16
+_CMD_PREPARE, _CMD_FEEDBACK, _CMD_SOLVE, _CMD_LOAD, _CMD_SHIFT, _CMD_WEIGHTS = 1, 2, 4, 8, 16, 32
 _N_STATS = 8
 # Time constant of the safe hover command that steers the forces to hover.
 _HOVER_RECOVERY_TIME_S = 0.05
@@ -138,7 +138,7 @@ class _StepBuffer:
     """The one contiguous buffer shared with ``pnmpc_rti.c`` (same layout)."""
 
     def __init__(self, nx: int, nu: int, n_params: int, N: int):
-        sizes = [2, nx, (N + 1) * n_params, (N + 1) * nx, N * nu, _N_STATS]
+        sizes = [2, nx, (N + 1) * n_params, (N + 1) * nx, N * nu, _N_STATS, nu, nu, nu, nu]
         self.data = np.zeros(sum(sizes))
         offsets = np.cumsum([0] + sizes)
         view = lambda i: self.data[offsets[i] : offsets[i + 1]]  # noqa: E731
@@ -148,6 +148,10 @@ class _StepBuffer:
         self.xs = view(3).reshape(N + 1, nx)
         self.us = view(4).reshape(N, nu)
         self.stats = view(5)
+        self.u0 = view(6)  # within the input box
+        self.gamma_next = view(7)
+        self.rotor_speed = view(8)
+        self.motor_torque = view(9)
         self.pointer = self.data.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
         self.length = ctypes.c_int(self.data.size)
 
@@ -211,13 +215,17 @@ class NMPC:
         self._hover_gamma = platform.hover_thrusts()
         self._c_beta_fun = _numeric_functions(platform, self.n_features)[2]
         self._full_sqp = self.options.nlp_solver is NLPSolver.SQP
+        self._n_user_params = self.params.features.stop
+        self._weights_flag = _CMD_WEIGHTS if (self.options.perception and self.n_features) else 0
         o = self.options
         L = self.layout
-        limits = np.full(L.gamma.stop, np.inf)
+        limits = np.full(L.nx, np.inf)
         limits[L.eta.start : L.eta.start + 2] = o.max_abs_attitude_rad  # roll, pitch (Euler singularity)
         limits[L.v] = o.max_speed_mps
         limits[L.omega] = o.max_rate_radps
         limits[L.gamma] = 10.0 * platform.thrust_bounds[1] + 1.0  # N, a wildly wrong force estimate
+        limits[L.p] = 1e6  # m: only non-finite positions are out of range
+        limits[L.c_beta] = 1e6  # recomputed from the pose anyway
         self._range_limits = limits
         self._inv_c_f = 1.0 / platform.thrust_coefficients
         self._half_Jr_over_cf = 0.5 * platform.rotor_inertias / platform.thrust_coefficients
@@ -227,7 +235,6 @@ class NMPC:
         self._last_plan_u: np.ndarray | None = None
         self._steps_since_plan = 0
         self._consecutive_failures = 0
-        self._prev_c_beta: np.ndarray | None = None
         self._needs_init = True
         self._prepared = False
         self._prepare_time_ms = 0.0
@@ -249,7 +256,7 @@ class NMPC:
 
         def make_ocp():
             ocp, desc = formulate_ocp(self.platform, self.n_features, self.N, self.T, self.options, self.model_name)
-            return (ocp, *batched_step_sources(desc, self.model_name))
+            return (ocp, *batched_step_sources(desc, self.model_name, self.options, self.control_period))
 
         self.cache_entry = _solver_cache.get_or_build(key, self.model_name, make_ocp)
         at = _acados.acados_template()
@@ -264,9 +271,18 @@ class NMPC:
         self._custom = getattr(lib, f"{self.model_name}_acados_custom_update")
         self._custom.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_double), ctypes.c_int]
         self._custom.restype = ctypes.c_int
+        if self.options.qp_solver is not QPSolver.FULL_CONDENSING_QPOASES:
+            self._set_solver_option(b"qp_mu0", ctypes.c_double(self.options.qp_mu0))
         self._reset_fn = getattr(lib, f"{self.model_name}_acados_reset")
         self._reset_fn.argtypes = [ctypes.c_void_p, ctypes.c_int]
         self._reset_fn.restype = ctypes.c_int
+
+    def _set_solver_option(self, field: bytes, value) -> None:
+        """A run-time solver option that acados_template does not expose."""
+        fn = self._solver.shared_lib.ocp_nlp_solver_opts_set
+        fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_char_p, ctypes.c_void_p]
+        fn.restype = None
+        fn(self._solver.nlp_config, self._solver.nlp_opts, field, ctypes.byref(value))
 
     @property
     def acados_solver(self):
@@ -303,9 +319,6 @@ class NMPC:
                 f"features must have shape (N+1, P, 6) = ({self.N + 1}, {self.n_features}, {FEATURE_DIM}), "
                 f"got {feats.shape}{hint}"
             )
-        if not (np.isfinite(ref).all() and np.isfinite(feats).all()):
-            bad = "reference" if not np.isfinite(ref).all() else "features"
-            raise ControllerArgumentError(f"{bad} must be finite (found NaN or inf)")
         return ref, feats
 
     def _check_state_shape(self, x) -> np.ndarray:
@@ -317,22 +330,20 @@ class NMPC:
         return x
 
     def _state_in_range(self, x: np.ndarray) -> bool:
-        # One vectorised comparison; NaN compares False, so it fails too.
-        return bool((np.abs(x[: self._range_limits.size]) < self._range_limits).all() and np.isfinite(x).all())
+        # One vectorised comparison: NaN and inf compare False, so they fail too.
+        return bool((np.abs(x) < self._range_limits).all())
 
     def _fill_params(self, ref: np.ndarray, feats: np.ndarray) -> None:
-        P = self.params
+        # The adaptive c_beta weights are written by the C step (_CMD_WEIGHTS);
+        # without perception they stay zero.
         buf = self._buf.params
-        buf[:, P.reference] = ref
+        buf[:, :REFERENCE_DIM] = ref
         if self.n_features:
-            buf[:, P.features] = feats.reshape(self.N + 1, -1)
-            if self.options.perception:
-                cb = self._prev_c_beta
-                if cb is None:
-                    cb = np.broadcast_to(self.c_beta_from_pose(self._buf.x0, feats[0]), (self.N + 1, self.n_features))
-                buf[:, P.sqrt_weight] = np.sqrt(self.options.c_beta_weight(cb, self._cos_alpha))
-            else:
-                buf[:, P.sqrt_weight] = 0.0
+            buf[:, self.params.features] = feats.reshape(self.N + 1, -1)
+        # One finiteness test of everything just written (NaN * 0 is NaN).
+        if not np.isfinite(buf[:, : self._n_user_params].sum()):
+            bad = "reference" if not np.isfinite(ref).all() else "features"
+            raise ControllerArgumentError(f"{bad} must be finite (found NaN or inf)")
 
     # ------------------------------------------------------------------ public loop
     def reset(self) -> None:
@@ -340,7 +351,6 @@ class NMPC:
         self._reset_fn(self._capsule, 1)
         self._last_plan_u = None
         self._consecutive_failures = 0
-        self._prev_c_beta = None
         self._needs_init = True
         self._prepared = False
 
@@ -361,7 +371,7 @@ class NMPC:
             return
         self._fill_params(ref, feats)
         b = self._buf
-        b.header[0] = _CMD_PREPARE
+        b.header[0] = _CMD_PREPARE | self._weights_flag
         b.header[1] = self._shift_nodes
         self._custom(self._capsule, b.pointer, b.length)
         self._prepare_time_ms = 1e3 * b.stats[2]
@@ -414,7 +424,7 @@ class NMPC:
             prepare_ms = self._prepare_time_ms
         else:
             self._fill_params(ref, feats)
-            cmd = _CMD_SOLVE if self._full_sqp else _CMD_PREPARE | _CMD_FEEDBACK
+            cmd = (_CMD_SOLVE if self._full_sqp else _CMD_PREPARE | _CMD_FEEDBACK) | self._weights_flag
             if self._needs_init:
                 cmd |= _CMD_LOAD
                 self._needs_init = False
@@ -425,38 +435,29 @@ class NMPC:
         b.header[1] = self._shift_nodes
         rc = self._custom(self._capsule, b.pointer, b.length)
         stats = b.stats
-        status = int(stats[0])
-        u0 = b.us[0]
-        failure = Failure.NONE
-        if rc != 0:
-            failure = Failure.SOLVER_ERROR
-        elif status == _ACADOS_NAN or not np.isfinite(stats[1] + u0.sum() + b.xs.sum()):
-            failure = Failure.NAN
-        elif status != _ACADOS_SUCCESS and status != _ACADOS_MAXITER:
-            failure = Failure.QP_FAILURE
-        if failure is not Failure.NONE:
+        status = int(stats[0])  # the C step reports non-finite outputs as acados's NaN status
+        if rc != 0 or (status != _ACADOS_SUCCESS and status != _ACADOS_MAXITER):
+            failure = Failure.SOLVER_ERROR if rc != 0 else Failure.NAN if status == _ACADOS_NAN else Failure.QP_FAILURE
             return self._fallback(b.x0.copy(), failure, t0, solve_ms=1e3 * stats[2])
-        u = np.minimum(np.maximum(u0, self.u_bounds[0]), self.u_bounds[1])
-        predicted_x = b.xs.copy()
         predicted_u = b.us.copy()
         self._consecutive_failures = 0
         self._last_plan_u = predicted_u
         self._steps_since_plan = 0
-        if self.n_features:
-            self._prev_c_beta = predicted_x[:, self.layout.c_beta]
-        gamma = predicted_x[0, self.layout.gamma]
-        return self._result(
-            gamma,
-            u,
-            SolverStatus.MAX_ITERATIONS if status == _ACADOS_MAXITER and self._full_sqp else SolverStatus.SUCCESS,
-            Failure.NONE,
-            qp_iterations=int(stats[1]),
-            solve_ms=prepare_ms + 1e3 * stats[2],
-            feedback_ms=1e3 * stats[7],
-            max_slack=float(stats[5]),
-            t0=t0,
-            predicted_x=predicted_x,
+        return StepResult(
+            u=b.u0.copy(),
+            gamma_command=b.gamma_next.copy(),
+            motor_torque=b.motor_torque.copy(),
+            rotor_speed=b.rotor_speed.copy(),
+            predicted_x=b.xs.copy(),
             predicted_u=predicted_u,
+            status=SolverStatus.MAX_ITERATIONS if status == _ACADOS_MAXITER and self._full_sqp else SolverStatus.SUCCESS,
+            failure=Failure.NONE,
+            qp_iterations=int(stats[1]),
+            solve_time_ms=prepare_ms + 1e3 * stats[2],
+            feedback_time_ms=1e3 * stats[7],
+            step_time_ms=1e3 * (time.perf_counter() - t0),
+            max_slack=float(stats[5]),
+            consecutive_failures=0,
         )
 
     def _fallback(self, x0: np.ndarray, failure: Failure, t0: float, solve_ms: float = 0.0) -> StepResult:
@@ -465,7 +466,6 @@ class NMPC:
         # Reset the solver memory and restart from a guess around the current state.
         self._reset_fn(self._capsule, 1)
         self._needs_init = True
-        self._prev_c_beta = None
         L = self.layout
         gamma = x0[L.gamma] if np.isfinite(x0[L.gamma]).all() else self._hover_gamma
         gamma = np.clip(gamma, *self.gamma_bounds)

@@ -221,23 +221,44 @@ def formulate_ocp(
     return ocp, desc
 
 
-def batched_step_sources(desc: OcpDescription, model_name: str) -> tuple[dict, dict]:
+def batched_step_sources(
+    desc: OcpDescription, model_name: str, options: NMPCOptions, control_period_s: float
+) -> tuple[dict, dict]:
     """CasADi functions and ``#define`` values that ``csrc/pnmpc_rti.c`` compiles with.
 
     The helper recomputes x0's ``c_beta`` in C from the same symbolic
-    expression as the model, so the hot path needs no Python evaluation.
+    expression as the model, evaluates the adaptive weight law and the motor
+    model, so the hot path needs no Python arithmetic.
     """
     m = desc.model
+    platform = m.platform
     functions = {}
     if m.n_features:
         name = f"{model_name}_x0_c_beta"
         functions[name] = ca.Function(name, [m.x, m.features], [m.c_beta_algebraic])
+    c_high, c_low = options.c_beta_weight.breakpoints(platform.sensor.cos_fov)
+    g_lo, g_hi = desc.gamma_bounds
+    u_lo, u_hi = desc.u_bounds
     config = {
         "PNMPC_NCB": m.n_features,
         "PNMPC_CB_START": m.layout.c_beta.start,
+        "PNMPC_GAMMA_START": m.layout.gamma.start,
         "PNMPC_FEATURE_OFFSET": desc.params.features.start,
+        "PNMPC_SQRT_WEIGHT_OFFSET": desc.params.sqrt_weight.start,
         "PNMPC_CB_SZ_W": max((f.sz_w() for f in functions.values()), default=0),
         "PNMPC_CB_SZ_IW": max((f.sz_iw() for f in functions.values()), default=0),
+        "PNMPC_WEIGHT_LOW": float(options.c_beta_weight.low),
+        "PNMPC_WEIGHT_HIGH": float(options.c_beta_weight.high),
+        "PNMPC_WEIGHT_C_HIGH": float(c_high),
+        "PNMPC_WEIGHT_C_LOW": float(c_low),
+        "PNMPC_CONTROL_PERIOD": float(control_period_s),
+        "PNMPC_THRUST_COEFFICIENTS": platform.thrust_coefficients,
+        "PNMPC_DRAG_COEFFICIENTS": platform.drag_coefficients,
+        "PNMPC_ROTOR_INERTIAS": platform.rotor_inertias,
+        "PNMPC_GAMMA_MIN": g_lo,
+        "PNMPC_GAMMA_MAX": g_hi,
+        "PNMPC_U_MIN": u_lo,
+        "PNMPC_U_MAX": u_hi,
     }
     return functions, config
 

@@ -152,6 +152,9 @@ class NMPCOptions:
     hpipm_mode: str = "SPEED_ABS"
     qp_tol: float = 1e-6  # HPIPM stationarity/feasibility/complementarity tolerance
     qp_warm_start: int = 1  # 0 cold, 1 primal, 2 primal and dual
+    # HPIPM's initial barrier parameter: 1e2 takes 4 IPM iterations a step
+    # where acados's default takes 6 on the quadrotor benchmark.
+    qp_mu0: float = 1e2
     compile_flags: str = "-O2"  # for the generated CasADi functions
     qp_ric_alg: int = 1  # HPIPM Riccati recursion: 0 classical, 1 square-root
     sqp_max_iter: int = 100  # only for NLPSolver.SQP
@@ -189,7 +192,7 @@ class NMPCOptions:
             if not isinstance(getattr(self, name), kind):
                 allowed = ", ".join(f"{kind.__name__}.{m.name}" for m in kind)
                 raise ControllerArgumentError(f"option {name!r} must be one of {allowed}, got {getattr(self, name)!r}")
-        for name in ("slack_l1", "slack_l2", "sqp_tol", "max_abs_attitude_rad", "max_speed_mps", "max_rate_radps"):
+        for name in ("slack_l1", "slack_l2", "sqp_tol", "qp_mu0", "qp_tol", "max_abs_attitude_rad", "max_speed_mps", "max_rate_radps"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ControllerArgumentError(f"option {name!r} must be a finite number > 0, got {value!r}")

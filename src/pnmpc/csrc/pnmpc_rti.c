@@ -2,20 +2,27 @@
  * pnmpc's batched step for an acados OCP solver, compiled into the generated
  * solver library through acados's custom_update hook.
  *
- * One call moves all per-step data between Python and the solver, so a
- * control step costs one ctypes call instead of 3 x (N+1) Python set() calls.
+ * One call does everything that happens between two control steps: it moves
+ * the per-node data of the whole horizon into the solver, shifts the warm
+ * start, evaluates the adaptive perception weights, runs the RTI phases and
+ * turns the first input into motor commands.  A control step therefore costs
+ * one ctypes call instead of 3 x (N+1) Python set() calls.
+ *
  * The buffer layout (doubles) is mirrored by pnmpc.controller._StepBuffer:
  *
  *   [0]            command, a bit mask of PNMPC_CMD_*
  *   [1]            warm-start shift, in shooting nodes (may be fractional)
  *   [2, 2+NX)      in/out: x0 (its c_beta is recomputed from the pose)
- *   next (N+1)*NP  parameters of every node
+ *   next (N+1)*NP  in/out: parameters of every node (the weights are written here)
  *   next (N+1)*NX  in/out: state trajectory
  *   next N*NU      in/out: input trajectory
  *   next 8         out: status, qp_iter, time_tot (s, all phases run), time_lin,
  *                       time_qp, max lower slack, sqp_iter, feedback-phase time
+ *   next 4*NU      out: u0 within its box, gamma at the end of the period,
+ *                       rotor speed, motor torque
  *
- * @MODEL@ is replaced by the acados model name when the file is rendered.
+ * @MODEL@ is replaced by the acados model name when the file is rendered;
+ * pnmpc_config.h holds the sizes, offsets and platform constants.
  */
 #include <math.h>
 #include <string.h>
@@ -23,9 +30,9 @@
 #include "acados_c/ocp_nlp_interface.h"
 #include "acados_solver_@MODEL@.h"
 #include "pnmpc_rti.h"
-#include "pnmpc_config.h"   /* sizes and offsets, written at build time */
+#include "pnmpc_config.h"
 #if PNMPC_NCB > 0
-#include "pnmpc_helpers.c"  /* CasADi-generated @MODEL@_x0_c_beta from pnmpc.model */
+#include "pnmpc_helpers.c" /* CasADi-generated @MODEL@_x0_c_beta from pnmpc.model */
 #endif
 
 #define NX @MODEL_UPPER@_NX
@@ -37,18 +44,35 @@ enum {
     PNMPC_CMD_PREPARE = 1,  /* set parameters, shift the iterate, RTI phase 1 */
     PNMPC_CMD_FEEDBACK = 2, /* set x0, RTI phase 2, read the solution */
     PNMPC_CMD_SOLVE = 4,    /* set parameters and x0, full solve (SQP), read */
-    PNMPC_CMD_LOAD = 8,     /* write the buffer's trajectory into the iterate */
-    PNMPC_CMD_SHIFT = 16    /* shift the iterate before a SOLVE */
+    PNMPC_CMD_LOAD = 8,     /* start from x0 at every node and u = 0 */
+    PNMPC_CMD_SHIFT = 16,   /* shift the iterate before a SOLVE */
+    PNMPC_CMD_WEIGHTS = 32  /* evaluate the adaptive c_beta weights (eq. 12) */
 };
+
+
 
 #define STAT_BUF 4096
 static double stat_buf[STAT_BUF];
 static double traj_x[(NN + 1) * NX];
-static double traj_u[NN * (NU > 0 ? NU : 1)];
+static double traj_u[NN * NU];
 
 int custom_update_init_function(@MODEL@_solver_capsule *capsule) { (void)capsule; return 0; }
 int custom_update_terminate_function(@MODEL@_solver_capsule *capsule) { (void)capsule; return 0; }
 
+/* Linear interpolation of a trajectory of n rows of width w at row s. */
+static void interpolate(const double *traj, int rows, int w, double s, double *out)
+{
+    int i = (int)floor(s);
+    double f = s - i;
+    if (i >= rows - 1) { i = rows - 1; f = 0.0; }
+    for (int j = 0; j < w; j++) {
+        double a = traj[i * w + j];
+        double b = (f > 0.0) ? traj[(i + 1) * w + j] : a;
+        out[j] = (1.0 - f) * a + f * b;
+    }
+}
+
+/* Move the iterate forward by `shift` nodes; the tail repeats the last node. */
 static void shift_iterate(@MODEL@_solver_capsule *c, double shift)
 {
     ocp_nlp_config *cfg = c->nlp_config;
@@ -57,28 +81,12 @@ static void shift_iterate(@MODEL@_solver_capsule *c, double shift)
     if (shift <= 0.0) return;
     for (int k = 0; k <= NN; k++) ocp_nlp_out_get(cfg, dims, out, k, "x", traj_x + k * NX);
     for (int k = 0; k < NN; k++) ocp_nlp_out_get(cfg, dims, out, k, "u", traj_u + k * NU);
-    double xk[NX], uk[NU > 0 ? NU : 1];
+    double xk[NX], uk[NU];
     for (int k = 0; k <= NN; k++) {
-        double s = k + shift;
-        int i = (int)floor(s);
-        double f = s - i;
-        if (i >= NN) { i = NN; f = 0.0; }
-        for (int j = 0; j < NX; j++) {
-            double a = traj_x[i * NX + j];
-            double b = (i < NN) ? traj_x[(i + 1) * NX + j] : a;
-            xk[j] = (1.0 - f) * a + f * b;
-        }
+        interpolate(traj_x, NN + 1, NX, k + shift, xk);
         ocp_nlp_out_set(cfg, dims, out, k, "x", xk);
         if (k < NN) {
-            double su = k + shift;
-            int iu = (int)floor(su);
-            double fu = su - iu;
-            if (iu >= NN - 1) { iu = NN - 1; fu = 0.0; }
-            for (int j = 0; j < NU; j++) {
-                double a = traj_u[iu * NU + j];
-                double b = (iu < NN - 1) ? traj_u[(iu + 1) * NU + j] : a;
-                uk[j] = (1.0 - fu) * a + fu * b;
-            }
+            interpolate(traj_u, NN, NU, k + shift, uk);
             ocp_nlp_out_set(cfg, dims, out, k, "u", uk);
         }
     }
@@ -105,10 +113,61 @@ static void recompute_c_beta(double *x0, const double *params0)
 #endif
 }
 
+/* sqrt(q(c_beta)) of eq. 12 / Fig. 2 at the iterate's c_beta of every node:
+ * the previous solution's prediction, after the shift. */
+static void adaptive_weights(@MODEL@_solver_capsule *c, double *params)
+{
+#if PNMPC_NCB > 0
+    double xk[NX];
+    const double lo = PNMPC_WEIGHT_LOW, hi = PNMPC_WEIGHT_HIGH;
+    const double c_hi = PNMPC_WEIGHT_C_HIGH, c_lo = PNMPC_WEIGHT_C_LOW;
+    for (int k = 0; k <= NN; k++) {
+        ocp_nlp_out_get(c->nlp_config, c->nlp_dims, c->nlp_out, k, "x", xk);
+        for (int j = 0; j < PNMPC_NCB; j++) {
+            double cb = xk[PNMPC_CB_START + j], q;
+            if (cb <= c_hi) q = hi;
+            else if (cb >= c_lo) q = lo;
+            else q = hi + (lo - hi) * (cb - c_hi) / (c_lo - c_hi);
+            params[k * NP + PNMPC_SQRT_WEIGHT_OFFSET + j] = sqrt(q);
+        }
+    }
+#else
+    (void)c;
+    (void)params;
+#endif
+}
+
 static void set_x0(@MODEL@_solver_capsule *c, double *x0)
 {
     ocp_nlp_constraints_model_set(c->nlp_config, c->nlp_dims, c->nlp_in, 0, "lbx", x0);
     ocp_nlp_constraints_model_set(c->nlp_config, c->nlp_dims, c->nlp_in, 0, "ubx", x0);
+}
+
+static double clamp(double v, double lo, double hi) { return v < lo ? lo : (v > hi ? hi : v); }
+
+/* The first input as motor commands, with the motor model of CONVENTIONS.md. */
+static void motor_commands(const double *x0, const double *u_plan, double *out)
+{
+    static const double c_f[NU] = PNMPC_THRUST_COEFFICIENTS;
+    static const double c_tau[NU] = PNMPC_DRAG_COEFFICIENTS;
+    static const double J_r[NU] = PNMPC_ROTOR_INERTIAS;
+    static const double g_lo[NU] = PNMPC_GAMMA_MIN, g_hi[NU] = PNMPC_GAMMA_MAX;
+    static const double u_lo[NU] = PNMPC_U_MIN, u_hi[NU] = PNMPC_U_MAX;
+    double *u = out, *gamma_next = out + NU, *w = out + 2 * NU, *tau = out + 3 * NU;
+    for (int i = 0; i < NU; i++) {
+        double gamma = clamp(x0[PNMPC_GAMMA_START + i], g_lo[i], g_hi[i]);
+        u[i] = clamp(u_plan[i], u_lo[i], u_hi[i]);
+        gamma_next[i] = clamp(gamma + u[i] * PNMPC_CONTROL_PERIOD, g_lo[i], g_hi[i]);
+        w[i] = sqrt(gamma / c_f[i]);
+        tau[i] = J_r[i] * u[i] / (2.0 * c_f[i] * w[i]) + c_tau[i] * w[i] * w[i];
+    }
+}
+
+static int all_finite(const double *v, int n)
+{
+    double s = 0.0;
+    for (int i = 0; i < n; i++) s += v[i] * 0.0;  /* NaN or inf poisons the sum */
+    return s == 0.0;
 }
 
 static void read_solution(@MODEL@_solver_capsule *c, double *xs, double *us, double *stats, int status)
@@ -118,6 +177,7 @@ static void read_solution(@MODEL@_solver_capsule *c, double *xs, double *us, dou
     ocp_nlp_out *out = c->nlp_out;
     for (int k = 0; k <= NN; k++) ocp_nlp_out_get(cfg, dims, out, k, "x", xs + k * NX);
     for (int k = 0; k < NN; k++) ocp_nlp_out_get(cfg, dims, out, k, "u", us + k * NU);
+    if (!all_finite(xs, (NN + 1) * NX) || !all_finite(us, NN * NU)) status = ACADOS_NAN_DETECTED;
 
     int sqp_iter = 0, stat_m = 0, stat_n = 0;
     ocp_nlp_get(cfg, c->nlp_solver, "sqp_iter", &sqp_iter);
@@ -152,9 +212,23 @@ static void read_solution(@MODEL@_solver_capsule *c, double *xs, double *us, dou
     stats[6] = sqp_iter;
 }
 
+static void load_guess(@MODEL@_solver_capsule *c, const double *x0)
+{
+    double zero_u[NU];
+    memset(zero_u, 0, sizeof zero_u);
+    for (int k = 0; k <= NN; k++) ocp_nlp_out_set(c->nlp_config, c->nlp_dims, c->nlp_out, k, "x", (void *)x0);
+    for (int k = 0; k < NN; k++) ocp_nlp_out_set(c->nlp_config, c->nlp_dims, c->nlp_out, k, "u", zero_u);
+}
+
+static int solve_phase(@MODEL@_solver_capsule *c, int phase)
+{
+    ocp_nlp_solver_opts_set(c->nlp_config, c->nlp_opts, "rti_phase", &phase);
+    return @MODEL@_acados_solve(c);
+}
+
 int custom_update_function(@MODEL@_solver_capsule *capsule, double *data, int data_len)
 {
-    const int need = 2 + NX + (NN + 1) * NP + (NN + 1) * NX + NN * NU + 8;
+    const int need = 2 + NX + (NN + 1) * NP + (NN + 1) * NX + NN * NU + 8 + 4 * NU;
     if (data_len < need) return -1;
     int cmd = (int)data[0];
     double shift = data[1];
@@ -163,52 +237,32 @@ int custom_update_function(@MODEL@_solver_capsule *capsule, double *data, int da
     double *xs = params + (NN + 1) * NP;
     double *us = xs + (NN + 1) * NX;
     double *stats = us + NN * NU;
-    ocp_nlp_config *cfg = capsule->nlp_config;
+    double *commands = stats + 8;
     int status = 0;
     double t_prepare = 0.0;
 
-    if (cmd & PNMPC_CMD_LOAD) {
-        if (cmd & (PNMPC_CMD_FEEDBACK | PNMPC_CMD_SOLVE)) {
-            /* a fresh guess starts at x0, perception states included */
-            recompute_c_beta(x0, params);
-            for (int k = 0; k <= NN; k++) memcpy(xs + k * NX, x0, NX * sizeof(double));
-        }
-        for (int k = 0; k <= NN; k++) ocp_nlp_out_set(cfg, capsule->nlp_dims, capsule->nlp_out, k, "x", xs + k * NX);
-        for (int k = 0; k < NN; k++) ocp_nlp_out_set(cfg, capsule->nlp_dims, capsule->nlp_out, k, "u", us + k * NU);
-    }
+    if (cmd & (PNMPC_CMD_FEEDBACK | PNMPC_CMD_SOLVE)) recompute_c_beta(x0, params);
+    if (cmd & PNMPC_CMD_LOAD) load_guess(capsule, x0);
     if (cmd & (PNMPC_CMD_PREPARE | PNMPC_CMD_SOLVE)) {
+        if ((cmd & PNMPC_CMD_PREPARE) || (cmd & PNMPC_CMD_SHIFT)) shift_iterate(capsule, shift);
+        if (cmd & PNMPC_CMD_WEIGHTS) adaptive_weights(capsule, params);
         for (int k = 0; k <= NN; k++) @MODEL@_acados_update_params(capsule, k, params + k * NP, NP);
     }
     if (cmd & PNMPC_CMD_PREPARE) {
-        shift_iterate(capsule, shift);
-        int phase = 1;
-        ocp_nlp_solver_opts_set(cfg, capsule->nlp_opts, "rti_phase", &phase);
-        status = @MODEL@_acados_solve(capsule);
-        ocp_nlp_get(cfg, capsule->nlp_solver, "time_tot", &t_prepare);
+        status = solve_phase(capsule, 1);
+        ocp_nlp_get(capsule->nlp_config, capsule->nlp_solver, "time_tot", &t_prepare);
         stats[0] = status;
         stats[2] = t_prepare;
         stats[7] = 0.0;
     }
-    if (cmd & PNMPC_CMD_FEEDBACK) {
-        recompute_c_beta(x0, params);
+    if (cmd & (PNMPC_CMD_FEEDBACK | PNMPC_CMD_SOLVE)) {
         set_x0(capsule, x0);
-        int phase = 2;
-        ocp_nlp_solver_opts_set(cfg, capsule->nlp_opts, "rti_phase", &phase);
-        status = @MODEL@_acados_solve(capsule);
+        status = solve_phase(capsule, (cmd & PNMPC_CMD_SOLVE) ? 0 : 2);
         read_solution(capsule, xs, us, stats, status);
-        stats[7] = stats[2];  /* the feedback phase alone */
+        stats[7] = stats[2]; /* the phase that saw x0 */
         stats[2] += t_prepare;
-        stats[3] = t_prepare;  /* RTI: the preparation phase is the linearisation */
-    }
-    if (cmd & PNMPC_CMD_SOLVE) {
-        if (cmd & PNMPC_CMD_SHIFT) shift_iterate(capsule, shift);
-        recompute_c_beta(x0, params);
-        set_x0(capsule, x0);
-        int phase = 0;
-        ocp_nlp_solver_opts_set(cfg, capsule->nlp_opts, "rti_phase", &phase);
-        status = @MODEL@_acados_solve(capsule);
-        read_solution(capsule, xs, us, stats, status);
-        stats[7] = stats[2];
+        if (cmd & PNMPC_CMD_FEEDBACK) stats[3] = t_prepare; /* RTI: preparation = linearisation */
+        motor_commands(x0, us, commands);
     }
     return 0;
 }

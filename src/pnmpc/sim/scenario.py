@@ -62,7 +62,7 @@ from ..errors import ScenarioError
 from ..model import c_beta_from_pose
 from ..options import CBetaWeightLaw, CostWeights, InputBounds, NLPSolver, QPSolver
 from ..perception import MotionModel
-from ..platform import Platform, PlatformPreset
+from ..platform import Platform, PlatformPreset, load_yaml
 from .motions import Motion, motion_from_spec
 from .plant import DEFAULT_SUBSTEP_S, EstimateNoise, Gust, PlantDisturbances
 from .reference import FollowFeatureReference, HoverReference, ReferenceType
@@ -277,7 +277,7 @@ class Scenario:
         file's folder); None means the current directory.
         """
         try:
-            data = yaml.safe_load(text)
+            data = load_yaml(text)  # the safe loader, refusing duplicate keys
         except yaml.YAMLError as exc:
             mark = getattr(exc, "problem_mark", None)
             where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""

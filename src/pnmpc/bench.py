@@ -1,0 +1,244 @@
+"""``pnmpc bench``: timing of ``NMPC.step()`` against a naive acados_template loop.
+
+The benchmark runs the controller in closed loop on its own model (quad_x by
+default, N = 20, P = 1): the vehicle follows a marker that moves back and
+forth under it.  It records every (state, reference, features) triple, then
+replays the same sequence through a *naive* loop on the same generated
+solver: one ``AcadosOcpSolver.set()`` per node for the parameters, Python
+``get``/``set`` for the warm-start shift and for reading the plan, and the
+``c_beta`` re-initialisation in Python.  Both loops solve the same problems
+from the same warm starts, so their commands agree to round-off (checked),
+and the ratio of their times is the cost of the interface alone.
+
+Speed is measured here and written down; it is never asserted in a unit test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform as host
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .controller import NMPC
+from .model import FEATURE_DIM, _numeric_functions
+from .ocp import hover_state
+from .platform import Platform
+
+__all__ = ["BenchResult", "run_benchmark", "main"]
+
+
+def _percentiles(ms: np.ndarray) -> dict:
+    return {
+        "median_ms": float(np.median(ms)),
+        "p99_ms": float(np.percentile(ms, 99)),
+        "max_ms": float(np.max(ms)),
+    }
+
+
+@dataclass
+class BenchResult:
+    """Timings in ms (median, p99, max) and the ratio to the naive loop."""
+
+    platform: str
+    horizon_steps: int
+    n_features: int
+    steps: int
+    step: dict
+    feedback: dict
+    solve: dict
+    naive_step: dict
+    ratio_median: float
+    qp_iterations_median: float
+    max_command_difference: float
+    machine: str
+
+    def to_dict(self) -> dict:
+        return dict(self.__dict__)
+
+    def report(self) -> str:
+        s, f, v, n = self.step, self.feedback, self.solve, self.naive_step
+        return "\n".join(
+            [
+                f"pnmpc bench: {self.platform}, N = {self.horizon_steps}, P = {self.n_features}, "
+                f"{self.steps} closed-loop steps ({self.machine})",
+                f"  NMPC.step()         median {s['median_ms']:.3f} ms  p99 {s['p99_ms']:.3f} ms  max {s['max_ms']:.3f} ms",
+                f"  acados solve        median {v['median_ms']:.3f} ms  p99 {v['p99_ms']:.3f} ms  max {v['max_ms']:.3f} ms",
+                f"  feedback phase      median {f['median_ms']:.3f} ms  p99 {f['p99_ms']:.3f} ms  max {f['max_ms']:.3f} ms",
+                f"  naive template loop median {n['median_ms']:.3f} ms  p99 {n['p99_ms']:.3f} ms  max {n['max_ms']:.3f} ms",
+                f"  step / naive (medians) = {self.ratio_median:.2f};  QP iterations median {self.qp_iterations_median:.0f};"
+                f"  max |u - u_naive| = {self.max_command_difference:.2e} N/s",
+                f"  rate: {1e3 / s['median_ms']:.0f} Hz at the median step",
+            ]
+        )
+
+
+def _marker(t: np.ndarray) -> np.ndarray:
+    """Back and forth along x, 0.8 m amplitude, 2.5 s period: [M, M_dot] per time."""
+    w = 2 * np.pi / 2.5
+    out = np.zeros((len(t), FEATURE_DIM))
+    out[:, 0] = 0.8 * np.sin(w * t)
+    out[:, 3] = 0.8 * w * np.cos(w * t)
+    return out
+
+
+def run_benchmark(
+    platform_name: str = "quad_x",
+    steps: int = 2000,
+    control_rate_hz: float = 200.0,
+    options: dict | None = None,
+) -> BenchResult:
+    """Run both loops and return the timings.
+
+    ``options`` are extra :class:`pnmpc.NMPCOptions` fields (e.g. another QP solver).
+    """
+    platform = Platform.from_spec(platform_name)
+    period = 1.0 / control_rate_hz
+    ctrl = NMPC(platform, n_features=1, horizon_steps=20, horizon_s=1.0, control_period_s=period, **(options or {}))
+    f, _, cb_fun = _numeric_functions(platform, 1)
+    layout = ctrl.layout
+    x = hover_state(platform, 1)
+    x[2] = 1.5
+    offset = np.array([0.0, 0.0, 1.5])
+    records, step_ms, fb_ms, solve_ms, qp_it, commands = [], [], [], [], [], []
+    sub = 5
+    h = period / sub
+    for k in range(steps):
+        t = k * period
+        feats = _marker(t + ctrl.dt * np.arange(ctrl.N + 1))[:, None, :]
+        ref = ctrl.hover_reference()
+        ref[:, 0:3] = feats[:, 0, 0:3] + offset
+        ref[:, 3:6] = feats[:, 0, 3:6]
+        records.append((x.copy(), ref, feats))
+        res = ctrl.step(x, ref, feats)
+        step_ms.append(res.step_time_ms)
+        fb_ms.append(res.feedback_time_ms)
+        solve_ms.append(res.solve_time_ms)
+        qp_it.append(res.qp_iterations)
+        commands.append(res.u)
+        fe = feats[0, 0]
+        for _ in range(sub):  # RK4 on the nominal model
+            k1 = np.asarray(f(x, res.u, fe)).ravel()
+            k2 = np.asarray(f(x + 0.5 * h * k1, res.u, fe)).ravel()
+            k3 = np.asarray(f(x + 0.5 * h * k2, res.u, fe)).ravel()
+            k4 = np.asarray(f(x + h * k3, res.u, fe)).ravel()
+            x = x + (h / 6) * (k1 + 2 * k2 + 2 * k3 + k4)
+
+    naive = _NaiveLoop(ctrl, cb_fun)
+    naive_ms, diffs = [], []
+    for (xk, ref, feats), u in zip(records, commands):
+        t0 = time.perf_counter()
+        u_naive = naive.step(xk, ref, feats)
+        naive_ms.append(1e3 * (time.perf_counter() - t0))
+        diffs.append(np.abs(u_naive - u).max())
+
+    warm = slice(min(50, steps // 10), None)  # leave out the start-up transient
+    step_arr = np.asarray(step_ms)[warm]
+    naive_arr = np.asarray(naive_ms)[warm]
+    return BenchResult(
+        platform=platform.name,
+        horizon_steps=ctrl.N,
+        n_features=1,
+        steps=int(step_arr.size),
+        step=_percentiles(step_arr),
+        feedback=_percentiles(np.asarray(fb_ms)[warm]),
+        solve=_percentiles(np.asarray(solve_ms)[warm]),
+        naive_step=_percentiles(naive_arr),
+        ratio_median=float(np.median(step_arr) / np.median(naive_arr)),
+        qp_iterations_median=float(np.median(qp_it)),
+        max_command_difference=float(np.max(diffs)),
+        machine=f"{host.machine()}, {host.processor() or 'cpu'}, {_cpu_model()}",
+    )
+
+
+def _cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return "unknown cpu"
+
+
+class _NaiveLoop:
+    """The textbook acados_template loop on the same solver (for comparison only).
+
+    A second ``AcadosOcpSolver`` on the cached library keeps its own memory,
+    so both loops start from the same state.
+    """
+
+    def __init__(self, ctrl: NMPC, cb_fun):
+        from . import _acados
+
+        at = _acados.acados_template()
+        with _acados.quiet_stdout():
+            self.s = at.AcadosOcpSolver(None, json_file=str(ctrl.cache_entry.json_file), build=False, generate=False)
+        self.ctrl = ctrl
+        self.cb_fun = cb_fun
+        self.N = ctrl.N
+        self.first = True
+        self.prev_cb = None
+        self.shift = ctrl._shift_nodes
+
+    def step(self, x, ref, feats):
+        s, N, ctrl = self.s, self.N, self.ctrl
+        P = ctrl.params
+        x0 = x.copy()
+        x0[ctrl.layout.c_beta] = np.asarray(self.cb_fun(x0, np.zeros(ctrl.layout.nu), feats[0].ravel())).ravel()
+        cb = self.prev_cb if self.prev_cb is not None else np.full((N + 1, 1), x0[ctrl.layout.c_beta][0])
+        q = ctrl.options.c_beta_weight(cb, ctrl.platform.sensor.cos_fov)
+        for k in range(N + 1):
+            p = np.zeros(P.n_params)
+            p[P.reference] = ref[k]
+            p[P.features] = feats[k].ravel()
+            p[P.sqrt_weight] = np.sqrt(q[k])
+            s.set(k, "p", p)
+        if self.first:
+            for k in range(N + 1):
+                s.set(k, "x", x0)
+            for k in range(N):
+                s.set(k, "u", np.zeros(ctrl.layout.nu))
+            self.first = False
+        else:  # shift by a fraction of a node, as the batched step does
+            xs = [s.get(k, "x") for k in range(N + 1)]
+            us = [s.get(k, "u") for k in range(N)]
+            for k in range(N + 1):
+                i = min(int(np.floor(k + self.shift)), N)
+                fr = (k + self.shift - i) if i < N else 0.0
+                s.set(k, "x", (1 - fr) * xs[i] + fr * xs[min(i + 1, N)])
+            for k in range(N):
+                i = min(int(np.floor(k + self.shift)), N - 1)
+                fr = (k + self.shift - i) if i < N - 1 else 0.0
+                s.set(k, "u", (1 - fr) * us[i] + fr * us[min(i + 1, N - 1)])
+        s.constraints_set(0, "lbx", x0)
+        s.constraints_set(0, "ubx", x0)
+        s.options_set("rti_phase", 0)
+        s.solve()
+        u = s.get(0, "u")
+        xs = np.array([s.get(k, "x") for k in range(N + 1)])
+        self.prev_cb = xs[:, ctrl.layout.c_beta]
+        return u
+
+
+def main(argv=None) -> int:
+    """Entry point of ``pnmpc bench``."""
+    parser = argparse.ArgumentParser(prog="pnmpc bench", description=__doc__.splitlines()[0])
+    parser.add_argument("--json", type=Path, help="also write the figures to this JSON file")
+    parser.add_argument("--platform", default="quad_x", help="preset name or platform file (default quad_x)")
+    parser.add_argument("--steps", type=int, default=2000, help="closed-loop steps (default 2000)")
+    args = parser.parse_args(argv)
+    result = run_benchmark(args.platform, steps=args.steps)
+    print(result.report())
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(result.to_dict(), indent=2))
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
