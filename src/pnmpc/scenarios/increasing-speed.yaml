@@ -1,14 +1,45 @@
 # Fig. 5 of the paper: the quadrotor follows a marker that goes back and forth
-# at increasing speed, 1.5 m above it.  Over 2 m the far end is outside the
-# view while hovering above the near one (view radius 1.45 m * tan 40 deg = 1.22 m).
+# along 2 m at increasing speed, 1.5 m above it.  From 1.45 m (the camera's
+# height) a 40 deg half-angle sees 1.22 m around the point below, so the far end
+# is out of view while hovering above the near one.  The speed ramps from
+# 0.3 m/s to 3 m/s over the whole run (peak accelerations near 9 m/s^2 at the
+# ends): tracking x exactly would tilt the camera past the field of view, so the
+# controller tracks x and modulates y and z (it climbs) to keep the marker in view.
+#
+# `pnmpc simulate increasing-speed --no-perception` is the ablation: without the
+# constraint the marker leaves the view.
+#
+# Tuning notes (the values below are pinned so that a change of the library's
+# defaults does not change this scenario):
+# * constant-acceleration predictor: it sees the turn-arounds coming; with
+#   constant velocity the preview overshoots every end by v*T and the vehicle,
+#   once past the marker, cannot brake without turning the camera away from it;
+# * horizon 0.5 s and a small terminal weight: the preview of a 3 m/s
+#   back-and-forth is poor beyond ~0.3 s (0.15 m error at 0.25 s, 0.6 m at 0.5 s);
+# * a stiff slack penalty, so that the field-of-view constraint is effectively hard.
 name: increasing-speed
-description: "Fig. 5: quad_x 1.5 m above a marker going back and forth over 2 m, speed ramping up to 3 m/s"
+description: "Fig. 5: quad_x 1.5 m above a marker going back and forth over 2 m, speed ramping 0.3 -> 3 m/s"
 platform: quad_x
 duration_s: 20.0
 control_rate_hz: 200
-camera: {rate_hz: 60, latency_s: 0.0, pixel_noise: 0.5}
+camera: {rate_hz: 60, latency_s: 0.0, pixel_noise: 0.5, tag_size_m: 0.2}
 features:
-  - {motion: back_and_forth, start: [0, 0, 0], end: [2, 0, 0], speed_start_mps: 0.3, speed_end_mps: 3.0, ramp_time_s: 15.0}
-reference: {type: follow_feature, offset: [0, 0, 1.5]}
-controller: {horizon_steps: 20, horizon_s: 1.0}
-predictor: {model: constant_velocity, process_noise: 20.0}
+  - {motion: back_and_forth, start: [0, 0, 0], end: [2, 0, 0], speed_start_mps: 0.3, speed_end_mps: 3.0, ramp_time_s: 20.0}
+reference: {type: follow_feature, offset: [0, 0, 1.5], yaw: 0.0}
+controller:
+  horizon_steps: 20
+  horizon_s: 0.5
+  input_bounds: constant
+  slack_l1: 5000.0
+  slack_l2: 100.0
+  weights:
+    position: [60, 60, 80]
+    velocity: [3, 3, 3]
+    attitude: [3, 3, 10]
+    angular_rate: [1, 1, 1]
+    acceleration: [0.05, 0.05, 0.05]
+    angular_acceleration: [0.01, 0.01, 0.01]
+    input_rate: 1.0e-4
+    terminal_scale: 0.5
+  c_beta_weight: {low: 2.0, high: 400.0, high_until_fraction: 0.3, low_from_fraction: 0.8}
+predictor: {model: constant_acceleration, process_noise: 100.0, lost_after_s: 0.25}

@@ -24,6 +24,7 @@ Extra columns follow, after ``status``::
     feedback_ms step_ms qp_iter slack
     fallback                         why the step fell back ("none" when it did not)
     n_meas                           camera measurements delivered this step
+    meas_age1..meas_ageP             time since the capture of each feature's last fused measurement, s
 
 The writer opens the file line-buffered, so every row is on disk as soon as it
 is written: a run that crashes or is interrupted leaves a readable log.
@@ -81,6 +82,7 @@ class LogColumns:
         cols += [f"tau_cmd{i + 1}" for i in range(n)]
         cols += ["ref_vx", "ref_vy", "ref_vz"]
         cols += ["feedback_ms", "step_ms", "qp_iter", "slack", "fallback", "n_meas"]
+        cols += [f"meas_age{j + 1}" for j in range(P)]
         return tuple(cols)
 
     @cached_property

@@ -99,7 +99,10 @@ class Gust:
     def force_at(self, t: np.ndarray) -> np.ndarray:
         """Force at times ``t`` (K,), shape (K, 3), N."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
-        on = (t >= self.start_s) & (t < self.start_s + self.duration_s)
+        # Sub-step times are built as t0 + k h and land a few ulps off the
+        # window's edges: compare with a tolerance far below any sub-step.
+        eps = 1e-9
+        on = (t >= self.start_s - eps) & (t < self.start_s + self.duration_s - eps)
         return on[:, None] * np.asarray(self.force_n)[None, :]
 
 
@@ -224,12 +227,13 @@ def _true_platform(platform: Platform, dist: PlantDisturbances) -> Platform:
 
 def _build_period_function(
     platform: Platform, dist: PlantDisturbances, n_sub: int, h: float
-) -> ca.Function:
-    """CasADi function ``(s0, tau, f_ext) -> (s1, acc0)`` over one control period.
+) -> tuple[ca.Function, ca.Function]:
+    """CasADi functions of the plant: one control period, and the right-hand side.
 
-    ``s = [body (12), w (n)]``; ``tau`` (n) the saturated torques; ``f_ext``
-    (3 x n_sub) the world-frame external force per sub-step.  ``acc0`` is the
-    world acceleration at ``s0`` with ``f_ext[:, 0]``.
+    ``period(s0, tau, f_ext) -> (s1, acc0)``: ``s = [body (12), w (n)]``;
+    ``tau`` (n) the saturated torques; ``f_ext`` (3 x n_sub) the world-frame
+    external force per sub-step; ``acc0`` the world acceleration at ``s0``.
+    ``rhs(s, tau, f_ext (3)) -> s_dot``.
     """
     true = _true_platform(platform, dist)
     n = platform.n_rotors
@@ -277,7 +281,7 @@ def _build_period_function(
         )
         return ca.vertcat(body_dot, w_dot)
 
-    rhs_fun = ca.Function("plant_rhs", [s, tau, fe], [rhs(s, fe)])
+    rhs_fun = ca.Function("plant_rhs", [s, tau, fe], [rhs(s, fe)], ["s", "tau", "f_ext"], ["s_dot"])
     f_ext = ca.SX.sym("f_ext_all", 3, n_sub)
     state = s
     lo = ca.DM(np.concatenate([np.full(12, -np.inf), w_lo]))
@@ -291,9 +295,10 @@ def _build_period_function(
         state = state + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
         state = ca.fmin(ca.fmax(state, lo), hi)
     acc0 = rhs_fun(s, tau, f_ext[:, 0])[3:6]
-    return ca.Function(
+    period = ca.Function(
         "plant_period", [s, tau, f_ext], [state, acc0], ["s0", "tau", "f_ext"], ["s1", "acc0"]
     )
+    return period, rhs_fun
 
 
 class Plant:
@@ -341,7 +346,7 @@ class Plant:
         self.substep_s = self.control_period_s / self.n_substeps
         self.rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(0 if rng is None else rng)
         self.true_platform = _true_platform(platform, self.disturbances)
-        self._fun = _build_period_function(platform, self.disturbances, self.n_substeps, self.substep_s)
+        self._fun, self._rhs = _build_period_function(platform, self.disturbances, self.n_substeps, self.substep_s)
         self._tau_lo, self._tau_hi = platform.torque_bounds
         self._w_lo, self._w_hi = platform.speed_bounds
         self._c_f = platform.thrust_coefficients
@@ -462,6 +467,28 @@ class Plant:
     def saturate(self, torque: np.ndarray) -> np.ndarray:
         """Clip torques to the platform's motor limits, N m, (n,)."""
         return np.clip(np.asarray(torque, dtype=float), self._tau_lo, self._tau_hi)
+
+    def derivative(
+        self, body: np.ndarray, rotor_speeds: np.ndarray, torque: np.ndarray, external_force: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The plant's right-hand side (what the RK4 sub-steps integrate).
+
+        Parameters
+        ----------
+        body : (12,) ``[p, v, eta, omega]``
+        rotor_speeds : (n,), rad/s
+        torque : (n,), N m (used as given: saturate it first if needed)
+        external_force : (3,), N in W, optional (the gust)
+
+        Returns
+        -------
+        body_dot : (12,)
+        w_dot : (n,), rad/s^2
+        """
+        fe = np.zeros(3) if external_force is None else np.asarray(external_force, dtype=float)
+        s = np.concatenate([np.asarray(body, dtype=float), np.asarray(rotor_speeds, dtype=float)])
+        out = np.asarray(self._rhs(s, np.asarray(torque, dtype=float), fe)).ravel()
+        return out[:12], out[12:]
 
     def _external_force(self, t0: float) -> np.ndarray:
         gust = self.disturbances.gust

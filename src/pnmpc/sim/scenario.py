@@ -35,7 +35,7 @@ Keys (optional ones with their defaults)::
       position: [0, 0, 1.5]           # m
       velocity: [0, 0, 0]             # m/s
       attitude_deg: [0, 0, 0]         # or attitude (rad); roll, pitch, yaw
-    predictor: {model: constant_velocity, process_noise: 20.0, initial_position_std_m: 1.0}
+    predictor: {model: constant_velocity, process_noise: 20.0, initial_position_std_m: 1.0, lost_after_s: 0.25}
     plant:                            # all optional; the defaults are the nominal plant
       substep_s: 0.001
       mass_scale: 1.0
@@ -50,6 +50,7 @@ from __future__ import annotations
 
 import math
 import re
+from types import MappingProxyType
 from dataclasses import dataclass, field, fields, replace
 from importlib import resources
 from pathlib import Path
@@ -121,11 +122,19 @@ class PredictorConfig:
     initial_position_std_m : float
         Prior standard deviation of the feature position before the first
         measurement, m (> 0).  The prior mean is the true initial position.
+    lost_after_s : float
+        A feature without a measurement for this long is *lost*: its preview
+        is frozen at the position extrapolated ``lost_after_s`` past the last
+        measurement, with zero velocity, until it is seen again (s, > 0).
+        Without this, a lost feature's extrapolation (quadratic for the CA
+        model) would drag the reference away.  The loop uses at least two
+        frame periods plus the camera latency.
     """
 
     model: MotionModel = MotionModel.CONSTANT_VELOCITY
     process_noise: float = 20.0
     initial_position_std_m: float = 1.0
+    lost_after_s: float = 0.25
 
 
 @dataclass(frozen=True)
@@ -215,7 +224,7 @@ class Scenario:
     camera : CameraConfig
     features : tuple of Motion
         True feature motions (``P = len(features)``).
-    feature_specs : tuple of dict
+    feature_specs : tuple of read-only mappings
         The motion entries as written (for the record).
     reference : ReferenceConfig
     controller : ControllerConfig
@@ -358,16 +367,16 @@ class Scenario:
         """
         changes: dict[str, Any] = {}
         if platform is not None:
-            changes["platform"] = _resolve_platform(platform, "--platform", None, "override")
+            changes["platform"] = Platform.from_spec(platform)  # PlatformError names a bad file
         if duration is not None:
             if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not (
                 math.isfinite(duration) and duration > 0
             ):
-                raise ScenarioError(f"{self.source}: override 'duration': must be > 0 s, got {duration!r}")
+                raise ScenarioError(f"{self.source}: override 'duration' (--duration): must be > 0 s, got {duration!r}")
             changes["duration_s"] = float(duration)
         if seed is not None:
             if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-                raise ScenarioError(f"{self.source}: override 'seed': must be an integer >= 0, got {seed!r}")
+                raise ScenarioError(f"{self.source}: override 'seed' (--seed): must be an integer >= 0, got {seed!r}")
             changes["seed"] = int(seed)
         if perception is not None:
             changes["controller"] = replace(self.controller, perception=bool(perception))
@@ -453,7 +462,7 @@ _WEIGHT_VECTORS = ("position", "velocity", "attitude", "angular_rate", "accelera
 _WEIGHT_KEYS = set(_WEIGHT_VECTORS) | {"input_rate", "terminal_scale"}
 _CB_WEIGHT_KEYS = {f.name for f in fields(CBetaWeightLaw)}
 _INITIAL_KEYS = {"position", "velocity", "attitude", "attitude_deg"}
-_PREDICTOR_KEYS = {"model", "process_noise", "initial_position_std_m"}
+_PREDICTOR_KEYS = {"model", "process_noise", "initial_position_std_m", "lost_after_s"}
 _PLANT_KEYS = {
     "substep_s", "mass_scale", "inertia_scale", "linear_drag", "rotor_inertia_effects", "gust", "estimate_noise",
 }
@@ -609,7 +618,7 @@ class _ScenarioParser:
         if len(value) > 16:
             raise self.fail("features", f"at most 16 features, got {len(value)}")
         motions = tuple(motion_from_spec(spec, where=f"{self.source}: features[{i}]") for i, spec in enumerate(value))
-        return tuple(dict(s) for s in value), motions
+        return tuple(MappingProxyType(dict(s)) for s in value), motions
 
     def reference(self, value: Any) -> ReferenceConfig:
         if not isinstance(value, Mapping) or "type" not in value:
@@ -709,6 +718,8 @@ class _ScenarioParser:
                                       positive=True),
             initial_position_std_m=self.number(raw.get("initial_position_std_m", d.initial_position_std_m),
                                                "predictor.initial_position_std_m", "m", positive=True),
+            lost_after_s=self.number(raw.get("lost_after_s", d.lost_after_s), "predictor.lost_after_s", "s",
+                                     positive=True),
         )
 
     def plant(self, value: Any) -> PlantConfig:

@@ -12,6 +12,10 @@ plots itself.  One control step at time ``t = k / control_rate_hz``:
 5. ``ctrl.step`` with the (possibly noisy) state estimate;
 6. hold the returned motor torques on the plant for one control period.
 
+A feature not measured for ``predictor.lost_after_s`` (at least two frame
+periods plus the camera latency) is *lost*: its preview is frozen
+(:func:`_preview`) until the camera sees it again.
+
 Before the first measurement of a feature, its predictor holds the feature's
 true initial position with a large covariance
 (``predictor.initial_position_std_m``, 1 m by default) and zero velocity
@@ -185,6 +189,23 @@ def _safe_summary(arrays, **kwargs) -> dict[str, Any]:
         }
 
 
+def _preview(predictor: FeaturePredictor, t: float, dt: float, N: int, lost_after_s: float) -> np.ndarray:
+    """``[M, M_dot]`` at the nodes ``t + i dt`` (N+1, 6), with the lost-feature policy.
+
+    While the last measurement is at most ``lost_after_s`` old this is the
+    predictor's own horizon prediction.  Beyond, the feature is taken to stay
+    where the predictor put it ``lost_after_s`` after its last measurement.
+    """
+    t_cap = predictor.time + lost_after_s
+    if t <= t_cap:
+        return predictor.predict_horizon(t, dt, N)
+    frozen = predictor.predict(t_cap)[0]
+    out = np.empty((N + 1, 6))
+    out[:, 0:3] = frozen[0:3]
+    out[:, 3:6] = 0.0
+    return out
+
+
 def _camera(scenario: Scenario, rng: np.random.Generator) -> VirtualCamera:
     s = scenario.platform.sensor
     intr = s.intrinsics if s.intrinsics is not None else CameraIntrinsics.from_fov(s.fov_half_angle)
@@ -269,6 +290,9 @@ def simulate(
     feats0 = scenario.feature_states(0.0)
     for j, pred in enumerate(predictors):
         pred.initialize(0.0, feats0[j, 0:3], pc.initial_position_std_m**2 * np.eye(3))
+    # Ages count from the capture time: never call a feature lost within two
+    # frame periods plus the latency.
+    lost_after = max(pc.lost_after_s, 2.0 / scenario.camera.rate_hz + scenario.camera.latency_s)
     generator = scenario.reference.generator
     offset = generator.offset if scenario.reference.type is ReferenceType.FOLLOW_FEATURE else None
 
@@ -286,6 +310,7 @@ def simulate(
     i_est = sl([f"est{j + 1}_{a}" for j in range(P) for a in "xyz"])
     i_estv = sl([f"est{j + 1}_v{a}" for j in range(P) for a in "xyz"])
     i_acc = sl(["ax", "ay", "az"])
+    i_age = sl(columns.group("meas_age", P))
     i_speed, i_cmd = sl(columns.group("speed", n)), sl(columns.group("tau_cmd", n))
     node_offsets = ctrl.dt * np.arange(ctrl.N + 1)
     w_hold_tau = platform.drag_coefficients
@@ -311,7 +336,7 @@ def simulate(
                 M_W, cov_W = camera.measurement_to_world(m)
                 predictors[m.feature_index].update(m.capture_time, M_W, cov_W)
             measurements += len(delivered)
-            pred = np.stack([p.predict_horizon(t, ctrl.dt, ctrl.N) for p in predictors], axis=1)
+            pred = np.stack([_preview(p, t, ctrl.dt, ctrl.N, lost_after) for p in predictors], axis=1)
             ref = generator(t + node_offsets, pred)
             x_ctrl = plant.measured_state()
             x_true = plant.true_state()
@@ -356,6 +381,7 @@ def simulate(
             row[ix["qp_iter"]] = res.qp_iterations
             row[ix["slack"]] = res.max_slack
             row[ix["n_meas"]] = len(delivered)
+            row[i_age] = [t - p.time for p in predictors]
             log.append(row, res.status.value, res.failure.value)
 
             if bar is not None:

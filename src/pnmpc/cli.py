@@ -1,0 +1,274 @@
+"""The ``pnmpc`` command line.
+
+::
+
+    pnmpc simulate SCENARIO [--platform PRESET|FILE] [--duration S] [--seed N]
+                            [--no-perception] [--out DIR] [--quiet]
+    pnmpc scenarios
+    pnmpc platform show PRESET|FILE
+    pnmpc compare RUN_A RUN_B [--out FILE]
+    pnmpc bench [--json FILE] ...
+
+User errors (a bad scenario or platform file, a missing file, a bad option)
+print one line, ``pnmpc: error: <message>``, on stderr and exit with 2; no
+traceback.  A run that diverges exits with 1, an interrupted one with 130; both
+leave their partial ``log.csv`` and ``summary.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Sequence
+
+from .errors import PnmpcError
+
+__all__ = ["main"]
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+class _UsageError(Exception):
+    """argparse's complaint, turned into our one-line error."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # noqa: D102 - argparse API
+        where = self.prog.removeprefix("pnmpc").strip()
+        raise _UsageError(f"{where}: {message}" if where else message)
+
+
+def _build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="pnmpc",
+        description="Perception-constrained, motor-level NMPC for multirotors: closed-loop simulations.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    sim = sub.add_parser("simulate", help="run a scenario in closed loop",
+                         description="Run a built-in scenario or a scenario file; write log.csv, summary.json "
+                                     "and plots into --out.")
+    sim.add_argument("scenario", metavar="SCENARIO", help="built-in scenario name (see `pnmpc scenarios`) or YAML file")
+    sim.add_argument("--platform", metavar="PRESET|FILE", help="fly this platform instead of the scenario's")
+    sim.add_argument("--duration", type=float, metavar="S", help="run length in s")
+    sim.add_argument("--seed", type=int, metavar="N", help="seed of the camera and plant noise")
+    sim.add_argument("--no-perception", action="store_true",
+                     help="drop the field-of-view constraint and its cost term (ablation)")
+    sim.add_argument("--out", type=Path, metavar="DIR",
+                     help="output folder (default runs/<scenario>, with -<platform> and -no-perception "
+                          "appended when those are overridden)")
+    sim.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    sub.add_parser("scenarios", help="list the built-in scenarios")
+
+    plat = sub.add_parser("platform", help="platform tools")
+    plat_sub = plat.add_subparsers(dest="platform_command", metavar="SUBCOMMAND", parser_class=_Parser)
+    show = plat_sub.add_parser("show", help="print a platform: G, its rank, hover forces, bounds")
+    show.add_argument("platform", metavar="PRESET|FILE")
+
+    cmp_ = sub.add_parser("compare", help="overlay two runs (Fig. 6 style)")
+    cmp_.add_argument("run_a", type=Path, metavar="RUN_A", help="run folder (with log.csv)")
+    cmp_.add_argument("run_b", type=Path, metavar="RUN_B", help="run folder (with log.csv)")
+    cmp_.add_argument("--out", type=Path, metavar="FILE", help="PNG to write (default RUN_B/compare.png)")
+
+    sub.add_parser("bench", help="performance benchmark (options: pnmpc bench --help)", add_help=False)
+    return parser
+
+
+# --------------------------------------------------------------------------- commands
+
+
+def _fmt(v, spec: str = ".3f", unit: str = "") -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "n/a"
+    return f"{v:{spec}}{unit}"
+
+
+def summary_text(summary: dict) -> str:
+    """The one-screen text summary of a run."""
+    s = summary
+    lines = [
+        f"run      {s.get('scenario')} on {s.get('platform')}, seed {s.get('seed')}, "
+        f"perception {'on' if s.get('perception') else 'OFF'}: {s.get('status')}",
+        f"time     {_fmt(s.get('simulated_s'), '.2f', ' s')} simulated in {_fmt(s.get('wall_time_s'), '.1f', ' s')} "
+        f"(real-time factor {_fmt(s.get('real_time_factor'), '.2f')})",
+    ]
+    if "min_c_beta" in s:
+        cos_a = s.get("cos_alpha")
+        lines.append(
+            f"view     min c_beta {_fmt(s.get('min_c_beta'))} (after {s.get('settle_s')} s: "
+            f"{_fmt(s.get('min_c_beta_after_settle'))}) vs cos(alpha) {_fmt(cos_a)}; "
+            f"out of view {_fmt(s.get('time_out_of_view_s'), '.2f', ' s')}"
+        )
+        lines.append(f"marker   peak speed {_fmt(s.get('marker_peak_speed_mps'), '.2f', ' m/s')}")
+    if "tracking_rms_3d_m" in s:
+        lines.append(
+            f"tracking RMS x {_fmt(s.get('tracking_rms_x_m'), '.3f', ' m')}, y {_fmt(s.get('tracking_rms_y_m'), '.3f', ' m')}, "
+            f"z {_fmt(s.get('tracking_rms_z_m'), '.3f', ' m')}, 3-D {_fmt(s.get('tracking_rms_3d_m'), '.3f', ' m')}; "
+            f"tilt RMS {_fmt(s.get('tilt_rms_deg'), '.2f', ' deg')} (max {_fmt(s.get('tilt_max_deg'), '.1f', ' deg')})"
+        )
+    if "thrust_peak_use" in s:
+        lines.append(
+            f"bounds   thrust use {_fmt(s.get('thrust_low_use'), '.2f')}..{_fmt(s.get('thrust_peak_use'), '.2f')}, "
+            f"torque use {_fmt(s.get('torque_low_use'), '.2f')}..{_fmt(s.get('torque_peak_use'), '.2f')} "
+            f"of the range; within limits: thrust {s.get('thrust_within_limits')}, torque {s.get('torque_within_limits')}; "
+            f"saturated commands in {s.get('torque_saturated_steps', 'n/a')} steps"
+        )
+    for name, label in (("solve_ms", "solve"), ("feedback_ms", "feedback"), ("step_ms", "step")):
+        st = s.get(name)
+        if isinstance(st, dict):
+            lines.append(
+                f"{label:<8} median {_fmt(st.get('median'), '.3f')} ms, p99 {_fmt(st.get('p99'), '.3f')} ms, "
+                f"max {_fmt(st.get('max'), '.3f')} ms"
+            )
+    fb = s.get("fallbacks") or {}
+    lines.append(
+        "fallback " + (", ".join(f"{k}: {v}" for k, v in fb.items()) if fb else "none")
+    )
+    return "\n".join(lines)
+
+
+def _default_out(scenario, args) -> Path:
+    name = scenario.name
+    if args.platform:
+        name += f"-{scenario.platform.name}"
+    if args.no_perception:
+        name += "-no-perception"
+    return Path("runs") / name
+
+
+def _cmd_simulate(args) -> int:
+    from .sim import Scenario, simulate
+    from .sim.simulate import SimulationDivergedError
+
+    scenario = Scenario.load(args.scenario)
+    scenario = scenario.with_overrides(
+        platform=args.platform,
+        duration=args.duration,
+        seed=args.seed,
+        perception=False if args.no_perception else None,
+    )
+    out = args.out if args.out is not None else _default_out(scenario, args)
+    if not args.quiet:
+        print(f"pnmpc: {scenario.summary_line()} -> {out}", file=sys.stderr)
+    try:
+        result = simulate(scenario, out_dir=out, progress=not args.quiet)
+    except KeyboardInterrupt:
+        print(f"pnmpc: interrupted; the partial log is in {out / 'log.csv'}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except SimulationDivergedError as exc:
+        print(f"pnmpc: error: {exc}; the partial log is in {out / 'log.csv'}", file=sys.stderr)
+        return EXIT_FAILED
+    print(summary_text(result.summary))
+    print(f"wrote {out / 'log.csv'} and {out / 'summary.json'}")
+    for p in result.plots:
+        print(f"plot  {p}")
+    return EXIT_OK
+
+
+def _cmd_scenarios(args) -> int:
+    from .sim import builtin_scenarios
+
+    items = builtin_scenarios()
+    width = max(map(len, items), default=0)
+    for name, description in items.items():
+        print(f"{name:<{width}}  {description}")
+    return EXIT_OK
+
+
+def _cmd_platform(args) -> int:
+    from .platform import Platform
+
+    if args.platform_command != "show":
+        raise _UsageError("platform: give a subcommand: show PRESET|FILE")
+    print(Platform.from_spec(args.platform).describe())
+    return EXIT_OK
+
+
+def _load_run(folder: Path):
+    from .sim import read_log
+
+    log_file = folder / "log.csv"
+    if not log_file.is_file():
+        raise FileNotFoundError(f"{folder}: not a run folder (no log.csv)")
+    log = read_log(log_file)
+    summary = {}
+    if (folder / "summary.json").is_file():
+        try:
+            summary = json.loads((folder / "summary.json").read_text())
+        except json.JSONDecodeError as exc:
+            raise PnmpcError(f"{folder / 'summary.json'}: malformed JSON ({exc.msg})") from None
+    return log, summary
+
+
+def _label(folder: Path, summary: dict) -> str:
+    if summary.get("platform"):
+        mode = "" if summary.get("perception", True) else ", no perception"
+        return f"{summary.get('platform')} ({summary.get('scenario')}{mode})"
+    return str(folder)
+
+
+def _cmd_compare(args) -> int:
+    from .sim.plots import compare_page
+
+    log_a, sum_a = _load_run(args.run_a)
+    log_b, sum_b = _load_run(args.run_b)
+    out = args.out if args.out is not None else args.run_b / "compare.png"
+    compare_page(log_a, log_b, out, label_a=_label(args.run_a, sum_a), label_b=_label(args.run_b, sum_b),
+                 title=f"{args.run_a} vs {args.run_b}")
+    for folder, s in ((args.run_a, sum_a), (args.run_b, sum_b)):
+        if s:
+            print(f"{_label(folder, s)}: position RMS {_fmt(s.get('tracking_rms_3d_m'), '.3f', ' m')}, "
+                  f"tilt RMS {_fmt(s.get('tilt_rms_deg'), '.2f', ' deg')}, min c_beta {_fmt(s.get('min_c_beta'))}")
+    print(f"plot  {out}")
+    return EXIT_OK
+
+
+# --------------------------------------------------------------------------- entry point
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; returns the exit status.
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        Arguments without the program name; ``sys.argv[1:]`` if None.
+    """
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] == "bench":
+        from . import bench  # lazy: the benchmark loads acados
+
+        return int(bench.main(argv[1:]) or 0)
+    parser = _build_parser()
+    try:
+        args = parser.parse_args(argv)
+        if args.command is None:
+            parser.print_help(sys.stderr)
+            return EXIT_USAGE
+        handler = {
+            "simulate": _cmd_simulate,
+            "scenarios": _cmd_scenarios,
+            "platform": _cmd_platform,
+            "compare": _cmd_compare,
+        }[args.command]
+        return handler(args)
+    except _UsageError as exc:
+        print(f"pnmpc: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except (PnmpcError, FileNotFoundError, IsADirectoryError, PermissionError) as exc:
+        message = str(exc)
+        if isinstance(exc, OSError) and exc.filename and str(exc.filename) not in message:
+            message = f"{exc.filename}: {exc.strerror}"
+        print(f"pnmpc: error: {message.splitlines()[0] if message else type(exc).__name__}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("pnmpc: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,195 @@
+"""Closed-loop tests (pnmpc.sim.simulate): short versions of the built-in scenarios.
+
+The short increasing-speed run compresses the speed ramp into 4 s (1.5 to
+2.5 m/s, peak accelerations ~6 m/s^2) so that it is demanding from the start;
+it uses the built-in scenario's controller, camera and predictor settings.
+Each distinct controller configuration costs one solver build (cached).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pytest
+
+from pnmpc import Platform, c_beta_from_pose, state_derivative
+from pnmpc.controller import SolverStatus
+from pnmpc.sim import BackAndForthMotion, LogColumns, Scenario, read_log, simulate
+
+CONVENTION_COLUMNS_QUAD_P1 = (
+    ["t", "px", "py", "pz", "vx", "vy", "vz", "roll", "pitch", "yaw", "wx", "wy", "wz"]
+    + ["f1", "f2", "f3", "f4", "u1", "u2", "u3", "u4", "tau1", "tau2", "tau3", "tau4", "cb1"]
+    + ["ref_px", "ref_py", "ref_pz", "feat1_x", "feat1_y", "feat1_z", "solve_ms", "status"]
+)
+
+
+def short_increasing_speed(**overrides) -> Scenario:
+    sc = Scenario.load("increasing-speed")
+    motion = BackAndForthMotion((0.0, 0.0, 0.0), (2.0, 0.0, 0.0), 1.5, 2.5, 4.0)
+    return dataclasses.replace(sc, duration_s=4.0, features=(motion,)).with_overrides(**overrides)
+
+
+@pytest.fixture(scope="module")
+def fast_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("increasing-speed")
+    return simulate(short_increasing_speed(), out_dir=out, progress=False, plots=True)
+
+
+@pytest.fixture(scope="module")
+def ablation_run():
+    return simulate(short_increasing_speed(perception=False), progress=False, plots=False)
+
+
+@pytest.fixture(scope="module")
+def circle_runs():
+    sc = Scenario.load("circle-hover").with_overrides(duration=4.0)
+    return {p: simulate(sc.with_overrides(platform=p), progress=False, plots=False) for p in ("quad_x", "hex_tilted")}
+
+
+def logged_state(log, n: int, k: int) -> np.ndarray:
+    body = [log[c][k] for c in ("px", "py", "pz", "vx", "vy", "vz", "roll", "pitch", "yaw", "wx", "wy", "wz")]
+    return np.array(body + [log[f"f{i + 1}"][k] for i in range(n)])
+
+
+# --------------------------------------------------------------------- increasing-speed
+def test_marker_stays_in_view_recomputed_from_pose_and_true_feature(fast_run):
+    log, platform = fast_run.log, fast_run.scenario.platform
+    cos_alpha = platform.sensor.cos_fov
+    K = len(log["t"])
+    assert K == 800 and fast_run.summary["status"] == "completed"
+    cb = np.empty(K)
+    for k in range(K):
+        x = np.concatenate([logged_state(log, 4, k), [0.0]])
+        feat = np.array([[log["feat1_x"][k], log["feat1_y"][k], log["feat1_z"][k], 0, 0, 0]])
+        cb[k] = c_beta_from_pose(platform, x, feat)[0]
+    np.testing.assert_allclose(cb, log["cb1"], atol=1e-8)  # the logged cb is the true one
+    after = log["t"] >= 0.5
+    assert cb[after].min() >= cos_alpha - 0.02
+    # the constraint is at work: the marker comes close to the border
+    assert cb[after].min() <= cos_alpha + 0.05
+    assert fast_run.summary["min_c_beta_after_settle"] == pytest.approx(cb[after].min(), abs=1e-8)
+
+
+def test_x_is_tracked_and_the_marker_is_fast(fast_run):
+    s = fast_run.summary
+    assert s["tracking_rms_x_m"] <= 0.35
+    assert s["marker_peak_speed_mps"] >= 2.4
+    assert s["fallback_steps"] == 0
+
+
+def test_thrusts_and_torques_stay_within_the_limits(fast_run):
+    log, platform = fast_run.log, fast_run.scenario.platform
+    f = np.column_stack([log[f"f{i + 1}"] for i in range(4)])
+    tau = np.column_stack([log[f"tau{i + 1}"] for i in range(4)])
+    g_lo, g_hi = platform.thrust_bounds
+    t_lo, t_hi = platform.torque_bounds
+    assert np.all(f >= g_lo - 1e-9) and np.all(f <= g_hi + 1e-9)
+    assert np.all(tau >= t_lo - 1e-12) and np.all(tau <= t_hi + 1e-12)
+    assert fast_run.summary["thrust_within_limits"] and fast_run.summary["torque_within_limits"]
+    assert 0.0 <= fast_run.summary["thrust_peak_use"] <= 1.0
+
+
+def test_logged_accelerations_agree_with_the_logged_forces(fast_run):
+    log, platform = fast_run.log, fast_run.scenario.platform
+    errors = []
+    for k in range(0, len(log["t"]), 8):
+        x_dot = state_derivative(platform, logged_state(log, 4, k), np.zeros(4), np.zeros((0, 6)))
+        a = np.array([log["ax"][k], log["ay"][k], log["az"][k]])
+        errors.append(np.linalg.norm(a - x_dot[3:6]))
+    assert np.median(errors) <= 0.5
+    assert np.max(errors) <= 1e-6  # the nominal plant is the model: equal up to the CSV's 10 digits
+
+
+def test_log_csv_has_the_conventions_columns_and_is_readable(fast_run):
+    path = fast_run.out_dir / "log.csv"
+    header = path.read_text().splitlines()[0].split(",")
+    assert header[: len(CONVENTION_COLUMNS_QUAD_P1)] == CONVENTION_COLUMNS_QUAD_P1
+    assert header == list(LogColumns(4, 1).names)
+    assert {"est1_x", "est1_y", "est1_z", "ax", "ay", "az", "step_ms", "feedback_ms"} <= set(header)
+    log = read_log(path)
+    assert len(log["t"]) == 800
+    np.testing.assert_allclose(log["t"], np.arange(800) * 0.005, atol=1e-9)
+    np.testing.assert_allclose(log["px"], fast_run.log["px"], rtol=1e-9, atol=1e-12)
+    assert set(log["status"]) <= {s.value for s in SolverStatus}
+    summary = json.loads((fast_run.out_dir / "summary.json").read_text())
+    assert summary["scenario"] == "increasing-speed" and summary["platform"] == "quad_x"
+    assert summary["perception"] is True and summary["seed"] == 0
+    for key in ("median", "p99", "max"):
+        assert summary["solve_ms"][key] > 0 and summary["feedback_ms"][key] >= 0
+    assert summary["real_time_factor"] > 0
+
+
+def test_pages_are_written(fast_run):
+    names = sorted(p.name for p in fast_run.plots)
+    assert names == ["timing.png", "tracking.png"]
+    for p in fast_run.plots:
+        assert p.stat().st_size > 20_000  # a full page, not an empty canvas
+
+
+def test_without_perception_the_marker_is_lost(ablation_run, fast_run):
+    cos_alpha = ablation_run.scenario.platform.sensor.cos_fov
+    assert ablation_run.summary["perception"] is False
+    assert ablation_run.summary["min_c_beta_after_settle"] < cos_alpha - 0.05
+    assert fast_run.summary["min_c_beta_after_settle"] >= cos_alpha - 0.02
+
+
+# --------------------------------------------------------------------- circle-hover
+def test_circle_hover_hexarotor_holds_position_the_quadrotor_moves(circle_runs):
+    quad, hexa = circle_runs["quad_x"].summary, circle_runs["hex_tilted"].summary
+    for s in (quad, hexa):
+        assert s["status"] == "completed"
+        assert s["min_c_beta"] >= s["cos_alpha"] - 0.02  # both keep the marker in view
+    assert hexa["tracking_rms_3d_m"] <= 0.5 * quad["tracking_rms_3d_m"]
+    assert hexa["tilt_rms_deg"] < quad["tilt_rms_deg"]
+    assert quad["tracking_rms_3d_m"] >= 0.1  # the quadrotor has to move
+
+
+# --------------------------------------------------------------------- failures and determinism
+def test_a_failing_run_leaves_a_readable_log_and_a_failed_summary(tmp_path):
+    sc = short_increasing_speed(duration=1.0)
+
+    def explode(k, t, result):
+        if k == 50:
+            raise RuntimeError("injected at step 50")
+
+    with pytest.raises(RuntimeError, match="injected"):
+        simulate(sc, out_dir=tmp_path, progress=False, callback=explode)
+    log = read_log(tmp_path / "log.csv")
+    assert len(log["t"]) == 51  # steps 0..50 were written before the callback raised
+    assert log["t"][-1] == pytest.approx(0.25)
+    assert np.all(np.isfinite(log["px"]))
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["status"].startswith("failed: RuntimeError: injected at step 50")
+    assert summary["steps"] == 51
+    assert not (tmp_path / "tracking.png").exists()
+
+
+def test_an_interrupted_run_says_so(tmp_path):
+    sc = short_increasing_speed(duration=1.0)
+
+    def ctrl_c(k, t, result):
+        if k == 20:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        simulate(sc, out_dir=tmp_path, progress=False, callback=ctrl_c)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["status"] == "interrupted" and summary["steps"] == 21
+    assert len(read_log(tmp_path / "log.csv")["t"]) == 21
+
+
+def test_runs_are_deterministic_for_a_seed():
+    sc = short_increasing_speed(duration=0.5)
+    a = simulate(sc, progress=False).log
+    b = simulate(sc, progress=False).log
+    c = simulate(sc.with_overrides(seed=1), progress=False).log
+    timing = {"solve_ms", "feedback_ms", "step_ms"}
+    for name in a:
+        if name not in timing:
+            assert np.array_equal(a[name], b[name]), name
+    assert not np.array_equal(a["est1_z"], c["est1_z"])  # the camera noise follows the seed
+    assert math.isclose(a["t"][-1], 0.495)
+    assert Platform.preset("quad_x") == sc.platform

@@ -1,0 +1,305 @@
+"""Tests of scenario files (pnmpc.sim.scenario) and the reference generators."""
+
+from __future__ import annotations
+
+import math
+import shutil
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from numpy.testing import assert_allclose
+
+from pnmpc import Platform, PlatformError, ScenarioError
+from pnmpc.options import CBetaWeightLaw, CostWeights, InputBounds, QPSolver
+from pnmpc.perception import MotionModel
+from pnmpc.sim import (
+    BackAndForthMotion,
+    FollowFeatureReference,
+    HoverReference,
+    ReferenceType,
+    Scenario,
+    builtin_scenarios,
+)
+
+BASE = {
+    "name": "unit",
+    "platform": "quad_x",
+    "duration_s": 2.0,
+    "control_rate_hz": 200,
+    "camera": {"rate_hz": 60, "latency_s": 0.0, "pixel_noise": 0.5},
+    "features": [
+        {"motion": "back_and_forth", "start": [0, 0, 0], "end": [2, 0, 0], "speed_start_mps": 0.3,
+         "speed_end_mps": 3.0}
+    ],
+    "reference": {"type": "follow_feature", "offset": [0, 0, 1.5]},
+    "controller": {"horizon_steps": 20, "horizon_s": 1.0},
+}
+
+
+def write(tmp_path: Path, data, name: str = "scenario.yaml") -> Path:
+    path = tmp_path / name
+    path.write_text(data if isinstance(data, str) else yaml.safe_dump(data))
+    return path
+
+
+def variant(**changes):
+    data = yaml.safe_load(yaml.safe_dump(BASE))
+    for dotted, value in changes.items():
+        keys = dotted.split("__")
+        node = data
+        for k in keys[:-1]:
+            node = node.setdefault(k, {})
+        if value is None:
+            node.pop(keys[-1], None)
+        else:
+            node[keys[-1]] = value
+    return data
+
+
+def load_error(tmp_path, data) -> str:
+    path = write(tmp_path, data)
+    with pytest.raises(ScenarioError) as info:
+        Scenario.load(path)
+    message = str(info.value)
+    assert str(path) in message  # every message names the file
+    return message
+
+
+# --------------------------------------------------------------------- built-ins
+def test_the_three_builtins_are_listed_with_a_description():
+    items = builtin_scenarios()
+    assert set(items) >= {"increasing-speed", "circle-hover", "flight"}
+    assert all(desc and "\n" not in desc for desc in items.values())
+
+
+@pytest.mark.parametrize("name", ["increasing-speed", "circle-hover", "flight"])
+def test_builtins_load_and_start_with_the_marker_in_view(name):
+    sc = Scenario.load(name)
+    assert sc.name == name
+    assert sc.source == f"builtin:{name}"
+    assert sc.n_features == 1
+    assert (sc.initial_c_beta() >= sc.platform.sensor.cos_fov).all()
+
+
+def test_increasing_speed_geometry_matches_the_paper():
+    sc = Scenario.load("increasing-speed")
+    motion = sc.features[0]
+    assert isinstance(motion, BackAndForthMotion)
+    assert motion.length_m == pytest.approx(2.0)
+    assert motion.speed_end_mps >= 3.0
+    offset = np.asarray(sc.reference.generator.offset)
+    assert offset[2] == pytest.approx(1.5)
+    # hovering above the near end, the far end is outside the view
+    platform = sc.platform
+    x = np.concatenate([[0, 0, 1.5], np.zeros(9), platform.hover_thrusts(), [0.0]])
+    from pnmpc import c_beta_from_pose
+
+    far = c_beta_from_pose(platform, x, np.array([[2.0, 0, 0, 0, 0, 0]]))[0]
+    assert far < platform.sensor.cos_fov
+
+
+def test_circle_hover_radius_is_just_outside_the_view_at_hover():
+    from pnmpc import c_beta_from_pose
+
+    sc = Scenario.load("circle-hover")
+    assert sc.reference.type is ReferenceType.HOVER
+    for preset in ("quad_x", "hex_tilted"):
+        platform = Platform.preset(preset)
+        x = np.concatenate([sc.reference.generator.position, np.zeros(9), platform.hover_thrusts(), [0.0]])
+        marker = sc.feature_states(0.0)
+        cb = c_beta_from_pose(platform, x, marker)[0]
+        alpha = math.degrees(math.acos(cb)) - math.degrees(platform.sensor.fov_half_angle)
+        assert 0.5 < alpha < 8.0  # just outside: a few degrees beyond the half-angle
+
+
+# --------------------------------------------------------------------- bad input
+def test_unknown_motion_type_names_file_feature_and_allowed_types(tmp_path):
+    data = variant()
+    data["features"][0] = {"motion": "spiral", "center": [0, 0, 0]}
+    msg = load_error(tmp_path, data)
+    assert "features[0]" in msg and "motion" in msg and "spiral" in msg
+    assert "back_and_forth" in msg and "circle" in msg  # the allowed values
+
+
+@pytest.mark.parametrize(
+    "key, value, named",
+    [
+        ("control_rate_hz", -200, "control_rate_hz"),
+        ("control_rate_hz", 0, "control_rate_hz"),
+        ("camera__rate_hz", -60, "camera.rate_hz"),
+        ("camera__latency_s", -0.1, "camera.latency_s"),
+        ("camera__dropout", 1.0, "camera.dropout"),
+        ("duration_s", 0, "duration_s"),
+        ("controller__horizon_s", -1.0, "controller.horizon_s"),
+        ("controller__horizon_steps", 1, "controller.horizon_steps"),
+    ],
+)
+def test_negative_or_zero_rates_and_times_are_rejected(tmp_path, key, value, named):
+    msg = load_error(tmp_path, variant(**{key: value}))
+    assert f"'{named}'" in msg
+    assert "must be" in msg  # states the allowed range
+
+
+def test_missing_platform_key(tmp_path):
+    msg = load_error(tmp_path, variant(platform=None))
+    assert "'platform'" in msg and "missing" in msg
+
+
+def test_missing_platform_file_names_the_file_and_the_presets(tmp_path):
+    msg = load_error(tmp_path, variant(platform="no_such_platform.yaml"))
+    assert "'platform'" in msg and "no_such_platform.yaml" in msg and "quad_x" in msg
+
+
+def test_feature_behind_the_camera(tmp_path):
+    data = variant()
+    data["features"] = [{"motion": "static", "position": [0, 0, 3.0]}]  # above the down-looking camera
+    data["reference"] = {"type": "hover", "position": [0, 0, 1.5]}
+    msg = load_error(tmp_path, data)
+    assert "'features[0]'" in msg and "behind the camera" in msg
+
+
+def test_feature_outside_the_view_but_in_front_is_allowed(tmp_path):
+    data = variant()
+    data["features"] = [{"motion": "static", "position": [1.4, 0, 0]}]
+    data["reference"] = {"type": "hover", "position": [0, 0, 1.5]}
+    sc = Scenario.load(write(tmp_path, data))
+    assert 0 < sc.initial_c_beta()[0] < sc.platform.sensor.cos_fov
+
+
+@pytest.mark.parametrize(
+    "dotted, named",
+    [("bogus", "bogus"), ("camera__iso", "camera.iso"), ("controller__gain", "controller.gain"),
+     ("controller__weights__jerk", "controller.weights.jerk"), ("plant__wind", "plant.wind"),
+     ("predictor__order", "predictor.order")],
+)
+def test_unknown_keys_are_rejected(tmp_path, dotted, named):
+    msg = load_error(tmp_path, variant(**{dotted: 1}))
+    assert f"'{named}'" in msg and "unknown key" in msg and "allowed keys" in msg
+
+
+def test_malformed_yaml_names_the_line(tmp_path):
+    msg = load_error(tmp_path, "name: x\nplatform: [quad_x\nduration_s: 1\n")
+    assert "malformed YAML" in msg and "line" in msg
+
+
+def test_duplicate_keys_are_rejected(tmp_path):
+    text = yaml.safe_dump(BASE) + "duration_s: 5.0\n"
+    msg = load_error(tmp_path, text)
+    assert "duplicate key" in msg and "duration_s" in msg
+
+
+def test_bad_enum_values_list_the_choices(tmp_path):
+    msg = load_error(tmp_path, variant(controller__input_bounds="sometimes"))
+    assert "'controller.input_bounds'" in msg and "constant" in msg and "motor_torque" in msg
+    msg = load_error(tmp_path, variant(predictor__model="kalman"))
+    assert "'predictor.model'" in msg and "constant_velocity" in msg
+
+
+def test_bad_platform_file_raises_platform_error_naming_it(tmp_path):
+    (tmp_path / "bad.yaml").write_text("name: bad\nmass: -1\n")
+    with pytest.raises(PlatformError, match="bad.yaml"):
+        Scenario.load(write(tmp_path, variant(platform="bad.yaml")))
+
+
+def test_unknown_scenario_name_lists_the_builtins():
+    with pytest.raises(ScenarioError, match="increasing-speed"):
+        Scenario.load("no-such-scenario")
+
+
+# --------------------------------------------------------------------- paths, options, defaults
+def test_relative_platform_path_resolves_against_the_scenario_folder(tmp_path, monkeypatch):
+    folder = tmp_path / "cfg"
+    folder.mkdir()
+    shutil.copy(resources.files("pnmpc") / "presets" / "hex_tilted.yaml", folder / "my_hex.yaml")
+    path = write(folder, variant(platform="my_hex.yaml"))
+    monkeypatch.chdir(tmp_path)  # not the scenario's folder
+    sc = Scenario.load(path)
+    assert sc.platform.n_rotors == 6
+    assert sc.platform == Platform.preset("hex_tilted")
+
+
+def test_controller_options_map_to_nmpc_arguments(tmp_path):
+    data = variant()
+    data["controller"].update({
+        "input_bounds": "motor_torque",
+        "qp_solver": "FULL_CONDENSING_QPOASES",
+        "slack_l1": 1000.0,
+        "weights": {"position": [10, 20, 30], "terminal_scale": 0.5},
+        "c_beta_weight": {"high": 100, "low": 1},
+        "perception": False,
+    })
+    sc = Scenario.load(write(tmp_path, data))
+    kw = sc.controller.nmpc_kwargs(0.005)
+    assert kw["horizon_steps"] == 20 and kw["horizon_s"] == 1.0 and kw["control_period_s"] == 0.005
+    assert kw["input_bounds"] is InputBounds.MOTOR_TORQUE
+    assert kw["qp_solver"] is QPSolver.FULL_CONDENSING_QPOASES
+    assert kw["slack_l1"] == 1000.0 and "slack_l2" not in kw
+    assert kw["weights"] == CostWeights(position=(10.0, 20.0, 30.0), terminal_scale=0.5)
+    assert kw["c_beta_weight"] == CBetaWeightLaw(high=100.0, low=1.0)
+    assert kw["perception"] is False
+
+
+def test_defaults_initial_state_and_predictor(tmp_path):
+    sc = Scenario.load(write(tmp_path, variant(camera=None)))
+    assert sc.camera.rate_hz == 60.0 and sc.seed == 0
+    assert sc.predictor.model is MotionModel.CONSTANT_VELOCITY
+    body = sc.initial_body_state()
+    assert_allclose(body[0:3], [0, 0, 1.5])  # hover at the reference's first point
+    assert_allclose(body[3:], 0.0)
+    assert sc.plant.disturbances.nominal
+    assert sc.n_steps == 400 and sc.control_period_s == pytest.approx(0.005)
+
+
+def test_plant_block_builds_disturbances(tmp_path):
+    data = variant(plant={
+        "mass_scale": 1.1, "inertia_scale": 1.2, "linear_drag": [0.1, 0.1, 0.2], "rotor_inertia_effects": True,
+        "gust": {"start_s": 1.0, "duration_s": 0.5, "force": [2, 0, 0]},
+        "estimate_noise": {"position": 0.01, "attitude": [0.01, 0.01, 0.02]},
+    })
+    d = Scenario.load(write(tmp_path, data)).plant.disturbances
+    assert d.mass_scale == 1.1 and d.inertia_scale == (1.2, 1.2, 1.2) and d.linear_drag == (0.1, 0.1, 0.2)
+    assert d.rotor_inertia_effects and d.gust.force_n == (2.0, 0.0, 0.0)
+    assert d.estimate_noise.position == (0.01, 0.01, 0.01) and d.estimate_noise.attitude == (0.01, 0.01, 0.02)
+    assert not d.nominal
+
+
+def test_overrides_return_a_new_validated_scenario():
+    sc = Scenario.load("circle-hover")
+    hexa = sc.with_overrides(platform="hex_tilted", duration=3.5, seed=4, perception=False)
+    assert hexa.platform.name == "hex_tilted" and hexa.duration_s == 3.5 and hexa.seed == 4
+    assert hexa.controller.perception is False and hexa.n_steps == 700
+    assert sc.platform.name == "quad_x" and sc.duration_s == 20.0 and sc.controller.perception  # unchanged
+    with pytest.raises(ScenarioError, match="duration"):
+        sc.with_overrides(duration=-1.0)
+    with pytest.raises(ScenarioError, match="seed"):
+        sc.with_overrides(seed=-3)
+    with pytest.raises(PlatformError, match="nope.yaml"):
+        sc.with_overrides(platform="nope.yaml")
+
+
+# --------------------------------------------------------------------- reference generators
+def test_follow_feature_reference_is_prediction_plus_offset():
+    gen = FollowFeatureReference(offset=(0.0, 0.5, 1.5), yaw=0.2)
+    feats = np.zeros((21, 2, 6))
+    feats[:, 0, 0] = np.linspace(0, 1, 21)
+    feats[:, 0, 3] = 1.0
+    feats[:, 1, 0:3] = 9.0  # another feature, ignored
+    ref = gen(np.linspace(0, 1, 21), feats)
+    assert ref.shape == (21, 18)
+    assert_allclose(ref[:, 0], np.linspace(0, 1, 21))
+    assert_allclose(ref[:, 1:3], [[0.5, 1.5]] * 21)
+    assert_allclose(ref[:, 3:6], [[1.0, 0.0, 0.0]] * 21)
+    assert_allclose(ref[:, 8], 0.2)
+    assert_allclose(np.delete(ref, [0, 1, 2, 3, 4, 5, 8], axis=1), 0.0)
+
+
+def test_hover_reference_holds_the_point():
+    gen = HoverReference(position=(1.0, 2.0, 3.0))
+    ref = gen(np.linspace(0, 1, 11), np.zeros((11, 1, 6)))
+    assert ref.shape == (11, 18)
+    assert_allclose(ref[:, 0:3], [[1.0, 2.0, 3.0]] * 11)
+    assert_allclose(ref[:, 3:], 0.0)
+    assert gen.reference_type is ReferenceType.HOVER
