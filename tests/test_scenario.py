@@ -245,7 +245,8 @@ def test_controller_options_map_to_nmpc_arguments(tmp_path):
 def test_defaults_initial_state_and_predictor(tmp_path):
     sc = Scenario.load(write(tmp_path, variant(camera=None)))
     assert sc.camera.rate_hz == 60.0 and sc.seed == 0
-    assert sc.predictor.model is MotionModel.CONSTANT_VELOCITY
+    assert sc.predictor.model is MotionModel.CONSTANT_ACCELERATION
+    assert sc.predictor.preview_s == 0.5
     body = sc.initial_body_state()
     assert_allclose(body[0:3], [0, 0, 1.5])  # hover at the reference's first point
     assert_allclose(body[3:], 0.0)

@@ -178,11 +178,11 @@ class _NaiveLoop:
         at = _acados.acados_template()
         with _acados.quiet_stdout():
             self.s = at.AcadosOcpSolver(None, json_file=str(ctrl.cache_entry.json_file), build=False, generate=False)
+        ctrl.apply_runtime_options(self.s)
         self.ctrl = ctrl
         self.cb_fun = cb_fun
         self.N = ctrl.N
         self.first = True
-        self.prev_cb = None
         self.shift = ctrl._shift_nodes
 
     def step(self, x, ref, feats):
@@ -190,15 +190,8 @@ class _NaiveLoop:
         P = ctrl.params
         x0 = x.copy()
         x0[ctrl.layout.c_beta] = np.asarray(self.cb_fun(x0, np.zeros(ctrl.layout.nu), feats[0].ravel())).ravel()
-        cb = self.prev_cb if self.prev_cb is not None else np.full((N + 1, 1), x0[ctrl.layout.c_beta][0])
-        q = ctrl.options.c_beta_weight(cb, ctrl.platform.sensor.cos_fov)
-        for k in range(N + 1):
-            p = np.zeros(P.n_params)
-            p[P.reference] = ref[k]
-            p[P.features] = feats[k].ravel()
-            p[P.sqrt_weight] = np.sqrt(q[k])
-            s.set(k, "p", p)
         if self.first:
+            guess = [x0] * (N + 1)
             for k in range(N + 1):
                 s.set(k, "x", x0)
             for k in range(N):
@@ -207,21 +200,31 @@ class _NaiveLoop:
         else:  # shift by a fraction of a node, as the batched step does
             xs = [s.get(k, "x") for k in range(N + 1)]
             us = [s.get(k, "u") for k in range(N)]
+            guess = []
             for k in range(N + 1):
                 i = min(int(np.floor(k + self.shift)), N)
                 fr = (k + self.shift - i) if i < N else 0.0
-                s.set(k, "x", (1 - fr) * xs[i] + fr * xs[min(i + 1, N)])
+                guess.append((1 - fr) * xs[i] + fr * xs[min(i + 1, N)])
+                s.set(k, "x", guess[-1])
             for k in range(N):
                 i = min(int(np.floor(k + self.shift)), N - 1)
                 fr = (k + self.shift - i) if i < N - 1 else 0.0
                 s.set(k, "u", (1 - fr) * us[i] + fr * us[min(i + 1, N - 1)])
+        # eq. 12 at the shifted previous prediction
+        cb = np.array([g[ctrl.layout.c_beta] for g in guess])
+        q = ctrl.options.c_beta_weight(cb, ctrl.platform.sensor.cos_fov)
+        for k in range(N + 1):
+            p = np.zeros(P.n_params)
+            p[P.reference] = ref[k]
+            p[P.features] = feats[k].ravel()
+            p[P.sqrt_weight] = np.sqrt(q[k])
+            s.set(k, "p", p)
         s.constraints_set(0, "lbx", x0)
         s.constraints_set(0, "ubx", x0)
         s.options_set("rti_phase", 0)
         s.solve()
-        u = s.get(0, "u")
-        xs = np.array([s.get(k, "x") for k in range(N + 1)])
-        self.prev_cb = xs[:, ctrl.layout.c_beta]
+        u = np.clip(s.get(0, "u"), *ctrl.u_bounds)
+        self.plan = np.array([s.get(k, "x") for k in range(N + 1)])  # read the plan, as step() does
         return u
 
 

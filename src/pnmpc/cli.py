@@ -18,6 +18,8 @@ leave their partial ``log.csv`` and ``summary.json``.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
 import json
 import math
 import sys
@@ -155,7 +157,8 @@ def _cmd_simulate(args) -> int:
     if not args.quiet:
         print(f"pnmpc: {scenario.summary_line()} -> {out}", file=sys.stderr)
     try:
-        result = simulate(scenario, out_dir=out, progress=not args.quiet)
+        with _c_stdout_to(out / "acados.log"):
+            result = simulate(scenario, out_dir=out, progress=not args.quiet)
     except KeyboardInterrupt:
         print(f"pnmpc: interrupted; the partial log is in {out / 'log.csv'}", file=sys.stderr)
         return EXIT_INTERRUPTED
@@ -167,6 +170,26 @@ def _cmd_simulate(args) -> int:
     for p in result.plots:
         print(f"plot  {p}")
     return EXIT_OK
+
+
+@contextlib.contextmanager
+def _c_stdout_to(path: Path):
+    """Send what C code prints on stdout (acados's QP warnings) to ``path``.
+
+    acados reports e.g. "QP solver returned error status 3" with printf; the
+    controller already turns that into a status, so the terminal stays clean.
+    """
+    path.parent.mkdir(parents=True, exist_ok=True)
+    sys.stdout.flush()
+    saved = os.dup(1)
+    with open(path, "ab") as sink:
+        os.dup2(sink.fileno(), 1)
+        try:
+            yield
+        finally:
+            sys.stdout.flush()
+            os.dup2(saved, 1)
+            os.close(saved)
 
 
 def _cmd_scenarios(args) -> int:

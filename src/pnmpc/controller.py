@@ -271,18 +271,15 @@ class NMPC:
         self._custom = getattr(lib, f"{self.model_name}_acados_custom_update")
         self._custom.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_double), ctypes.c_int]
         self._custom.restype = ctypes.c_int
-        if self.options.qp_solver is not QPSolver.FULL_CONDENSING_QPOASES:
-            self._set_solver_option(b"qp_mu0", ctypes.c_double(self.options.qp_mu0))
+        self.apply_runtime_options(self._solver)
         self._reset_fn = getattr(lib, f"{self.model_name}_acados_reset")
         self._reset_fn.argtypes = [ctypes.c_void_p, ctypes.c_int]
         self._reset_fn.restype = ctypes.c_int
 
-    def _set_solver_option(self, field: bytes, value) -> None:
-        """A run-time solver option that acados_template does not expose."""
-        fn = self._solver.shared_lib.ocp_nlp_solver_opts_set
-        fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_char_p, ctypes.c_void_p]
-        fn.restype = None
-        fn(self._solver.nlp_config, self._solver.nlp_opts, field, ctypes.byref(value))
+    def apply_runtime_options(self, solver) -> None:
+        """Set on ``solver`` the run-time options that acados_template does not expose."""
+        if self.options.qp_solver is not QPSolver.FULL_CONDENSING_QPOASES:
+            set_solver_option(solver, b"qp_mu0", ctypes.c_double(self.options.qp_mu0))
 
     @property
     def acados_solver(self):
@@ -522,6 +519,14 @@ class NMPC:
             max_slack=max_slack,
             consecutive_failures=self._consecutive_failures,
         )
+
+
+def set_solver_option(solver, field: bytes, value) -> None:
+    """``ocp_nlp_solver_opts_set`` on an ``AcadosOcpSolver`` (value: a ctypes scalar)."""
+    fn = solver.shared_lib.ocp_nlp_solver_opts_set
+    fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_char_p, ctypes.c_void_p]
+    fn.restype = None
+    fn(solver.nlp_config, solver.nlp_opts, field, ctypes.byref(value))
 
 
 def _patched_json(json_file: Path) -> Path:

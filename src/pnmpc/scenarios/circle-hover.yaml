@@ -41,4 +41,4 @@ controller:
     input_rate: 1.0e-4
     terminal_scale: 2.0
   c_beta_weight: {low: 0.0, high: 50.0, high_until_fraction: 0.0, low_from_fraction: 0.15}
-predictor: {model: constant_acceleration, process_noise: 100.0, lost_after_s: 0.25}
+predictor: {model: constant_acceleration, process_noise: 100.0, lost_after_s: 0.25, preview_s: 1.0}

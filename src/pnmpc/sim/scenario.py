@@ -129,12 +129,16 @@ class PredictorConfig:
         Without this, a lost feature's extrapolation (quadratic for the CA
         model) would drag the reference away.  The loop uses at least two
         frame periods plus the camera latency.
+    preview_s : float
+        How far ahead the prediction is trusted (s, > 0): nodes beyond
+        ``t + preview_s`` hold the feature where it was predicted then, at rest.
     """
 
-    model: MotionModel = MotionModel.CONSTANT_VELOCITY
-    process_noise: float = 20.0
+    model: MotionModel = MotionModel.CONSTANT_ACCELERATION  # sees a marker's turn-arounds coming
+    process_noise: float = 100.0
     initial_position_std_m: float = 1.0
     lost_after_s: float = 0.25
+    preview_s: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -462,7 +466,7 @@ _WEIGHT_VECTORS = ("position", "velocity", "attitude", "angular_rate", "accelera
 _WEIGHT_KEYS = set(_WEIGHT_VECTORS) | {"input_rate", "terminal_scale"}
 _CB_WEIGHT_KEYS = {f.name for f in fields(CBetaWeightLaw)}
 _INITIAL_KEYS = {"position", "velocity", "attitude", "attitude_deg"}
-_PREDICTOR_KEYS = {"model", "process_noise", "initial_position_std_m", "lost_after_s"}
+_PREDICTOR_KEYS = {"model", "process_noise", "initial_position_std_m", "lost_after_s", "preview_s"}
 _PLANT_KEYS = {
     "substep_s", "mass_scale", "inertia_scale", "linear_drag", "rotor_inertia_effects", "gust", "estimate_noise",
 }
@@ -720,6 +724,7 @@ class _ScenarioParser:
                                                "predictor.initial_position_std_m", "m", positive=True),
             lost_after_s=self.number(raw.get("lost_after_s", d.lost_after_s), "predictor.lost_after_s", "s",
                                      positive=True),
+            preview_s=self.number(raw.get("preview_s", d.preview_s), "predictor.preview_s", "s", positive=True),
         )
 
     def plant(self, value: Any) -> PlantConfig:

@@ -189,20 +189,23 @@ def _safe_summary(arrays, **kwargs) -> dict[str, Any]:
         }
 
 
-def _preview(predictor: FeaturePredictor, t: float, dt: float, N: int, lost_after_s: float) -> np.ndarray:
-    """``[M, M_dot]`` at the nodes ``t + i dt`` (N+1, 6), with the lost-feature policy.
+def _preview(
+    predictor: FeaturePredictor, t: float, dt: float, N: int, lost_after_s: float, preview_s: float
+) -> np.ndarray:
+    """``[M, M_dot]`` at the nodes ``t + i dt`` (N+1, 6), trusted only so far.
 
-    While the last measurement is at most ``lost_after_s`` old this is the
-    predictor's own horizon prediction.  Beyond, the feature is taken to stay
-    where the predictor put it ``lost_after_s`` after its last measurement.
+    A feature not measured for ``lost_after_s`` is *lost*: every node holds it
+    where the predictor put it ``lost_after_s`` after its last measurement, at
+    rest.  Otherwise the prediction is used up to ``t + preview_s`` and later
+    nodes hold the feature where it was predicted then, at rest, so that a
+    long horizon does not chase an extrapolation that is wrong beyond a few
+    tenths of a second (a marker reversing at 3 m/s).
     """
-    t_cap = predictor.time + lost_after_s
-    if t <= t_cap:
-        return predictor.predict_horizon(t, dt, N)
-    frozen = predictor.predict(t_cap)[0]
-    out = np.empty((N + 1, 6))
-    out[:, 0:3] = frozen[0:3]
-    out[:, 3:6] = 0.0
+    nodes = t + dt * np.arange(N + 1)
+    t_lost = predictor.time + lost_after_s
+    t_hold = t_lost if t > t_lost else t + preview_s
+    out = predictor.predict(np.minimum(nodes, t_hold))
+    out[nodes > t_hold, 3:6] = 0.0
     return out
 
 
@@ -336,7 +339,7 @@ def simulate(
                 M_W, cov_W = camera.measurement_to_world(m)
                 predictors[m.feature_index].update(m.capture_time, M_W, cov_W)
             measurements += len(delivered)
-            pred = np.stack([_preview(p, t, ctrl.dt, ctrl.N, lost_after) for p in predictors], axis=1)
+            pred = np.stack([_preview(p, t, ctrl.dt, ctrl.N, lost_after, pc.preview_s) for p in predictors], axis=1)
             ref = generator(t + node_offsets, pred)
             x_ctrl = plant.measured_state()
             x_true = plant.true_state()
