@@ -23,7 +23,7 @@ import numpy as np
 
 from . import _acados, _solver_cache
 from .errors import ControllerArgumentError, SolverBuildError
-from .model import FEATURE_DIM, REFERENCE_DIM, StateLayout, _numeric_functions
+from .model import FEATURE_DIM, REFERENCE_DIM, StateLayout
 from .ocp import U_BOX_WITH_TORQUE_BOUNDS, ParameterLayout, batched_step_sources, formulate_ocp
 from .options import (
     CBetaWeightLaw,
@@ -211,9 +211,7 @@ class NMPC:
         else:
             box = np.full(platform.n_rotors, U_BOX_WITH_TORQUE_BOUNDS)
             self.u_bounds = (-box, box)
-        self._cos_alpha = platform.sensor.cos_fov
         self._hover_gamma = platform.hover_thrusts()
-        self._c_beta_fun = _numeric_functions(platform, self.n_features)[2]
         self._full_sqp = self.options.nlp_solver is NLPSolver.SQP
         self._n_user_params = self.params.features.stop
         self._weights_flag = _CMD_WEIGHTS if (self.options.perception and self.n_features) else 0
@@ -237,6 +235,7 @@ class NMPC:
         self._consecutive_failures = 0
         self._needs_init = True
         self._prepared = False
+        self._pending = None
         self._prepare_time_ms = 0.0
         self.failure_counts = {f: 0 for f in Failure if f is not Failure.NONE}
 
@@ -287,12 +286,6 @@ class NMPC:
         return self._solver
 
     # ------------------------------------------------------------------ helpers
-    def c_beta_from_pose(self, x: np.ndarray, features_now: np.ndarray) -> np.ndarray:
-        """``c_beta`` of each feature from the pose in ``x``, shape (P,)."""
-        if self.n_features == 0:
-            return np.zeros(0)
-        return np.asarray(self._c_beta_fun(x, self._hover_gamma, features_now.ravel())).ravel()
-
     def hover_reference(self, position=(0.0, 0.0, 1.0), yaw: float = 0.0) -> np.ndarray:
         """An (N+1, 18) reference that holds ``position`` and ``yaw``."""
         ref = np.zeros((self.N + 1, REFERENCE_DIM))
@@ -467,7 +460,8 @@ class NMPC:
         gamma = x0[L.gamma] if np.isfinite(x0[L.gamma]).all() else self._hover_gamma
         gamma = np.clip(gamma, *self.gamma_bounds)
         self._steps_since_plan += 1
-        shift = int(round(self._steps_since_plan * self._shift_nodes))
+        # the plan's interval that contains the current time
+        shift = int(self._steps_since_plan * self._shift_nodes + 1e-9)
         plan = self._last_plan_u
         if plan is not None and self._consecutive_failures <= self.options.max_consecutive_failures and shift < self.N:
             status = SolverStatus.FALLBACK_SHIFTED_PLAN
