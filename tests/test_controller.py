@@ -405,3 +405,33 @@ def test_cache_hits_and_concurrent_builds_do_not_collide(tmp_path, monkeypatch):
     # A different problem gets a different entry.
     other = pnmpc.NMPC(Platform.preset("quad_x"), n_features=0, horizon_steps=12)
     assert other.cache_entry.directory != again.cache_entry.directory
+
+
+def test_missing_compiler_is_a_clear_error(tmp_path, monkeypatch):
+    import pnmpc._acados as acados_env
+    from pnmpc import SolverBuildError
+
+    monkeypatch.setenv("PNMPC_CACHE_DIR", str(tmp_path / "empty-cache"))
+    real_which = acados_env.shutil.which
+    monkeypatch.setattr(acados_env.shutil, "which", lambda tool: None if tool == "gcc" else real_which(tool))
+    with pytest.raises(SolverBuildError, match=r"needs gcc on PATH"):
+        pnmpc.NMPC(Platform.preset("quad_x"), n_features=0, horizon_steps=7)
+
+
+def test_erk_integrator_gives_the_same_plan_as_discrete_rk4(quad):
+    """Both are 4-stage RK4 over one interval; for a static feature only the
+    perception state's integration differs (RK4 of c_beta_dot against the exact
+    difference), which is O(dt^5) per interval."""
+    from pnmpc.options import Integrator
+
+    common = dict(warm_start=WarmStart.PREVIOUS, c_beta_weight=CBetaWeightLaw(low=50.0, high=50.0))
+    disc = pnmpc.NMPC(quad, n_features=1, **common)
+    erk = pnmpc.NMPC(quad, n_features=1, integrator=Integrator.ERK, **common)
+    x, ref, feats = fixed_problem(quad, disc)
+    for _ in range(20):
+        a = disc.step(x, ref, feats)
+        b = erk.step(x, ref, feats)
+    scale = np.abs(a.predicted_u).max()
+    assert np.abs(b.predicted_u - a.predicted_u).max() < 2e-3 * scale
+    # the two c_beta integrations differ by ~3e-4 relative, which the plans inherit
+    assert_allclose(b.predicted_x[:, :12], a.predicted_x[:, :12], rtol=1e-3, atol=1e-4)
