@@ -193,3 +193,44 @@ def test_runs_are_deterministic_for_a_seed():
     assert not np.array_equal(a["est1_z"], c["est1_z"])  # the camera noise follows the seed
     assert math.isclose(a["t"][-1], 0.495)
     assert Platform.preset("quad_x") == sc.platform
+
+
+CONVENTIONS_STYLE_SCENARIO = """\
+name: my_run
+platform: quad_x
+duration_s: 8.0
+control_rate_hz: 200
+camera: {rate_hz: 60, latency_s: 0.0, pixel_noise: 0.5}
+features:
+  - {motion: back_and_forth, start: [0, 0, 0], end: [2, 0, 0], speed_start_mps: 0.3, speed_end_mps: 3.0,
+     ramp_time_s: 8.0}
+reference: {type: follow_feature, offset: [0, 0, 1.5]}
+controller: {horizon_steps: 20, horizon_s: 1.0}
+"""
+
+
+def test_a_user_file_with_only_the_conventions_keys_keeps_the_marker_in_view(tmp_path):
+    """The scenario defaults (not a built-in's pinned values) hold the FoV at 1 s horizon."""
+    path = tmp_path / "my_run.yaml"
+    path.write_text(CONVENTIONS_STYLE_SCENARIO)
+    scenario = Scenario.load(path)
+    result = simulate(scenario, out_dir=tmp_path / "out", progress=False, plots=False)
+    log = result.log
+    platform = scenario.platform
+    t = log["t"]
+    cb = np.array(
+        [
+            c_beta_from_pose(
+                platform,
+                np.concatenate([logged_state(log, platform.n_rotors, k), [0.0]]),
+                np.array([[log["feat1_x"][k], log["feat1_y"][k], log["feat1_z"][k], 0, 0, 0]]),
+            )[0]
+            for k in range(len(t))
+        ]
+    )
+    cos_alpha = platform.sensor.cos_fov
+    settled = t >= 0.5
+    assert cb[settled].min() >= cos_alpha - 0.02  # the issue's tolerance
+    assert result.summary["marker_peak_speed_mps"] >= 2.5
+    x_rms = math.sqrt(np.mean((log["px"][settled] - log["ref_px"][settled]) ** 2))
+    assert x_rms <= 0.35

@@ -15,6 +15,7 @@ from numpy.testing import assert_allclose
 from pnmpc import Platform, PlatformError, ScenarioError
 from pnmpc.options import CBetaWeightLaw, CostWeights, InputBounds, QPSolver
 from pnmpc.perception import MotionModel
+from pnmpc.sim.scenario import SCENARIO_SLACK_L2
 from pnmpc.sim import (
     BackAndForthMotion,
     FollowFeatureReference,
@@ -236,7 +237,8 @@ def test_controller_options_map_to_nmpc_arguments(tmp_path):
     assert kw["horizon_steps"] == 20 and kw["horizon_s"] == 1.0 and kw["control_period_s"] == 0.005
     assert kw["input_bounds"] is InputBounds.MOTOR_TORQUE
     assert kw["qp_solver"] is QPSolver.FULL_CONDENSING_QPOASES
-    assert kw["slack_l1"] == 1000.0 and "slack_l2" not in kw
+    # an unset slack_l2 takes the scenario default, not the NMPC one
+    assert kw["slack_l1"] == 1000.0 and kw["slack_l2"] == SCENARIO_SLACK_L2
     assert kw["weights"] == CostWeights(position=(10.0, 20.0, 30.0), terminal_scale=0.5)
     assert kw["c_beta_weight"] == CBetaWeightLaw(high=100.0, low=1.0)
     assert kw["perception"] is False
@@ -246,7 +248,7 @@ def test_defaults_initial_state_and_predictor(tmp_path):
     sc = Scenario.load(write(tmp_path, variant(camera=None)))
     assert sc.camera.rate_hz == 60.0 and sc.seed == 0
     assert sc.predictor.model is MotionModel.CONSTANT_ACCELERATION
-    assert sc.predictor.preview_s == 0.5
+    assert sc.predictor.preview_s == 0.4
     body = sc.initial_body_state()
     assert_allclose(body[0:3], [0, 0, 1.5])  # hover at the reference's first point
     assert_allclose(body[3:], 0.0)

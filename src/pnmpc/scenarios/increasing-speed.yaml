@@ -42,4 +42,4 @@ controller:
     input_rate: 1.0e-4
     terminal_scale: 0.5
   c_beta_weight: {low: 2.0, high: 400.0, high_until_fraction: 0.3, low_from_fraction: 0.8}
-predictor: {model: constant_acceleration, process_noise: 100.0, lost_after_s: 0.25}
+predictor: {model: constant_acceleration, process_noise: 100.0, lost_after_s: 0.25, preview_s: 0.5}

@@ -26,16 +26,17 @@ Keys (optional ones with their defaults)::
       input_bounds: constant          # or motor_torque
       qp_solver: PARTIAL_CONDENSING_HPIPM      # optional, pnmpc.QPSolver names
       nlp_solver: SQP_RTI                      # optional, pnmpc.NLPSolver names
-      slack_l1: 2000.0                # optional, exact penalty of the soft FoV constraint
-      slack_l2: 50.0                  # optional
+      slack_l1: 5000.0                # optional, exact penalty of the soft FoV constraint
+      slack_l2: 100.0                 # optional
       weights: {position: [60, 60, 80], velocity: [...], attitude: [...], angular_rate: [...],
-                acceleration: [...], angular_acceleration: [...], input_rate: 1e-4, terminal_scale: 2.0}
+                acceleration: [...], angular_acceleration: [...], input_rate: 1e-4, terminal_scale: 0.5}
       c_beta_weight: {low: 2, high: 400, high_until_fraction: 0.3, low_from_fraction: 0.8}
     initial:                          # default: level hover at the reference's first point
       position: [0, 0, 1.5]           # m
       velocity: [0, 0, 0]             # m/s
       attitude_deg: [0, 0, 0]         # or attitude (rad); roll, pitch, yaw
-    predictor: {model: constant_velocity, process_noise: 20.0, initial_position_std_m: 1.0, lost_after_s: 0.25}
+    predictor: {model: constant_acceleration, process_noise: 100.0, initial_position_std_m: 1.0,
+                lost_after_s: 0.25, preview_s: 0.4}
     plant:                            # all optional; the defaults are the nominal plant
       substep_s: 0.001
       mass_scale: 1.0
@@ -138,14 +139,26 @@ class PredictorConfig:
     process_noise: float = 100.0
     initial_position_std_m: float = 1.0
     lost_after_s: float = 0.25
-    preview_s: float = 0.5
+    preview_s: float = 0.4  # a 3 m/s back-and-forth is mispredicted beyond ~0.3-0.4 s
+
+
+# Scenario defaults differ from the NMPC's in two places, tuned on the
+# CONVENTIONS.md example (a 3 m/s back-and-forth marker under a 1 s horizon):
+# a stiff FoV slack, so that the soft constraint is effectively hard when a
+# marker runs away, and a light terminal cost, because the terminal node sits
+# on the least reliable part of the marker's prediction.  The NMPC keeps the
+# softer slack (fewer IPM iterations) for callers that build it directly.
+SCENARIO_SLACK_L1 = 5000.0
+SCENARIO_SLACK_L2 = 100.0
+SCENARIO_TERMINAL_SCALE = 0.5
 
 
 @dataclass(frozen=True)
 class ControllerConfig:
     """NMPC settings; :meth:`nmpc_kwargs` maps them to :class:`pnmpc.NMPC` arguments.
 
-    ``None`` means "the NMPC's default".
+    ``None`` means "the NMPC's default".  The slack penalties and the terminal
+    weight default to the scenario values above.
     """
 
     horizon_steps: int = 20
@@ -154,9 +167,9 @@ class ControllerConfig:
     input_bounds: InputBounds = InputBounds.CONSTANT
     qp_solver: QPSolver | None = None
     nlp_solver: NLPSolver | None = None
-    slack_l1: float | None = None
-    slack_l2: float | None = None
-    weights: CostWeights | None = None
+    slack_l1: float | None = SCENARIO_SLACK_L1
+    slack_l2: float | None = SCENARIO_SLACK_L2
+    weights: CostWeights | None = CostWeights(terminal_scale=SCENARIO_TERMINAL_SCALE)
     c_beta_weight: CBetaWeightLaw | None = None
 
     def nmpc_kwargs(self, control_period_s: float) -> dict[str, Any]:
@@ -676,6 +689,7 @@ class _ScenarioParser:
                 kw[name] = self.vector(raw[name], f"controller.weights.{name}", nonneg=True)
         if "input_rate" in raw:
             kw["input_rate"] = self.number(raw["input_rate"], "controller.weights.input_rate", positive=True)
+        kw["terminal_scale"] = SCENARIO_TERMINAL_SCALE
         if "terminal_scale" in raw:
             kw["terminal_scale"] = self.number(raw["terminal_scale"], "controller.weights.terminal_scale", nonneg=True)
         return CostWeights(**kw)
