@@ -16,7 +16,10 @@
 #   once past the marker, cannot brake without turning the camera away from it;
 # * horizon 0.5 s and a small terminal weight: the preview of a 3 m/s
 #   back-and-forth is poor beyond ~0.3 s (0.15 m error at 0.25 s, 0.6 m at 0.5 s);
-# * a stiff slack penalty, so that the field-of-view constraint is effectively hard.
+# * a stiff slack penalty, so that the field-of-view constraint is effectively hard;
+# * input_rate 1e-3 rather than 1e-4: less thrust chatter from the 0.5 px camera
+#   noise (thrust std over the first 5 s 0.48 N against 0.58 N) and x RMS 0.21 m
+#   against 0.25 m, with the same minimum c_beta.
 name: increasing-speed
 description: "Fig. 5: quad_x 1.5 m above a marker going back and forth over 2 m, speed ramping 0.3 -> 3 m/s"
 platform: quad_x
@@ -39,7 +42,7 @@ controller:
     angular_rate: [1, 1, 1]
     acceleration: [0.05, 0.05, 0.05]
     angular_acceleration: [0.01, 0.01, 0.01]
-    input_rate: 1.0e-4
+    input_rate: 1.0e-3
     terminal_scale: 0.5
   c_beta_weight: {low: 2.0, high: 400.0, high_until_fraction: 0.3, low_from_fraction: 0.8}
 predictor: {model: constant_acceleration, process_noise: 100.0, lost_after_s: 0.25, preview_s: 0.5}
