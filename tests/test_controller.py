@@ -109,6 +109,21 @@ def fixed_problem(quad, ctrl):
     return x, ref, feats
 
 
+# A constant perception weight makes differently configured solvers solve the same NLP.
+SAME_NLP = dict(warm_start=WarmStart.PREVIOUS, c_beta_weight=CBetaWeightLaw(low=50.0, high=50.0))
+
+
+def converge_pair(quad, steps, options_a, options_b):
+    """Two controllers stepped on the same fixed problem; their last results."""
+    a_ctrl = pnmpc.NMPC(quad, n_features=1, **SAME_NLP, **options_a)
+    b_ctrl = pnmpc.NMPC(quad, n_features=1, **SAME_NLP, **options_b)
+    x, ref, feats = fixed_problem(quad, a_ctrl)
+    for _ in range(steps):
+        a = a_ctrl.step(x, ref, feats)
+        b = b_ctrl.step(x, ref, feats)
+    return a, b
+
+
 def test_repeated_rti_converges_to_full_sqp_solution(quad):
     # A constant perception weight makes both solvers solve the same NLP.
     common = dict(
@@ -197,13 +212,7 @@ def test_sqp_solution_is_first_order_optimal(quad):
 
 
 def test_full_condensing_qpoases_matches_hpipm(quad):
-    common = dict(warm_start=WarmStart.PREVIOUS, c_beta_weight=CBetaWeightLaw(low=50.0, high=50.0), qp_tol=1e-9)
-    hp = pnmpc.NMPC(quad, n_features=1, **common)
-    qo = pnmpc.NMPC(quad, n_features=1, qp_solver=QPSolver.FULL_CONDENSING_QPOASES, **common)
-    x, ref, feats = fixed_problem(quad, hp)
-    for _ in range(15):
-        a = hp.step(x, ref, feats)
-        b = qo.step(x, ref, feats)
+    a, b = converge_pair(quad, 15, dict(qp_tol=1e-9), dict(qp_tol=1e-9, qp_solver=QPSolver.FULL_CONDENSING_QPOASES))
     assert a.status is SolverStatus.SUCCESS and b.status is SolverStatus.SUCCESS
     # Both converge to the same KKT point; qpOASES is an active-set solver, HPIPM an IPM.
     assert_allclose(b.predicted_u, a.predicted_u, atol=1e-5 * max(1.0, np.abs(a.predicted_u).max()))
@@ -424,13 +433,7 @@ def test_erk_integrator_gives_the_same_plan_as_discrete_rk4(quad):
     difference), which is O(dt^5) per interval."""
     from pnmpc.options import Integrator
 
-    common = dict(warm_start=WarmStart.PREVIOUS, c_beta_weight=CBetaWeightLaw(low=50.0, high=50.0))
-    disc = pnmpc.NMPC(quad, n_features=1, **common)
-    erk = pnmpc.NMPC(quad, n_features=1, integrator=Integrator.ERK, **common)
-    x, ref, feats = fixed_problem(quad, disc)
-    for _ in range(20):
-        a = disc.step(x, ref, feats)
-        b = erk.step(x, ref, feats)
+    a, b = converge_pair(quad, 20, {}, dict(integrator=Integrator.ERK))
     scale = np.abs(a.predicted_u).max()
     assert np.abs(b.predicted_u - a.predicted_u).max() < 2e-3 * scale
     # the two c_beta integrations differ by ~3e-4 relative, which the plans inherit

@@ -24,7 +24,7 @@ import numpy as np
 from . import _acados, _solver_cache
 from .errors import ControllerArgumentError, SolverBuildError
 from .model import FEATURE_DIM, REFERENCE_DIM, StateLayout
-from .ocp import U_BOX_WITH_TORQUE_BOUNDS, ParameterLayout, batched_step_sources, formulate_ocp
+from .ocp import ParameterLayout, batched_step_sources, formulate_ocp, input_box
 from .options import (
     CBetaWeightLaw,
     CostWeights,
@@ -206,11 +206,7 @@ class NMPC:
         self.control_period = self.options.control_period_s or self.dt
         self._shift_nodes = self.control_period / self.dt if self.options.warm_start is WarmStart.SHIFT else 0.0
         self.gamma_bounds = platform.thrust_bounds
-        if self.options.input_bounds is InputBounds.CONSTANT:
-            self.u_bounds = platform.gamma_dot_bounds_constant()
-        else:
-            box = np.full(platform.n_rotors, U_BOX_WITH_TORQUE_BOUNDS)
-            self.u_bounds = (-box, box)
+        self.u_bounds = input_box(platform, self.options)
         self._hover_gamma = platform.hover_thrusts()
         self._full_sqp = self.options.nlp_solver is NLPSolver.SQP
         self._n_user_params = self.params.features.stop

@@ -205,7 +205,7 @@ def _dynamics(platform: Platform, layout: StateLayout, x: ca.SX, u: ca.SX, featu
     G = platform.allocation_matrix()
     J = platform.inertia
     p, v, eta, omega = x[layout.p], x[layout.v], x[layout.eta], x[layout.omega]
-    gamma, c_beta = x[layout.gamma], x[layout.c_beta]
+    gamma = x[layout.gamma]  # c_beta's own dynamics do not depend on c_beta
 
     R = rotation_wb(eta)
     force_b = ca.mtimes(ca.DM(G[0:3]), gamma)
@@ -234,7 +234,6 @@ def _dynamics(platform: Platform, layout: StateLayout, x: ca.SX, u: ca.SX, featu
     x_dot = ca.vertcat(v, acc, eta_dot, omega_dot, u, *c_beta_dot) if c_beta_dot else ca.vertcat(
         v, acc, eta_dot, omega_dot, u
     )
-    del c_beta  # the perception state's dynamics do not depend on itself
     return x_dot, acc, omega_dot
 
 

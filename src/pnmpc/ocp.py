@@ -25,7 +25,7 @@ from .model import FEATURE_DIM, REFERENCE_DIM, SymbolicModel, build_model, discr
 from .options import InputBounds, Integrator, NLPSolver, NMPCOptions
 from .platform import Platform
 
-__all__ = ["ParameterLayout", "OcpDescription", "batched_step_sources", "formulate_ocp", "hover_state"]
+__all__ = ["ParameterLayout", "OcpDescription", "batched_step_sources", "formulate_ocp", "hover_state", "input_box"]
 
 # c_beta is a cosine; its upper box is never active but acados wants one.
 C_BETA_UPPER = 2.0
@@ -71,6 +71,19 @@ class OcpDescription:
     @property
     def dt(self) -> float:
         return self.horizon_s / self.horizon_steps
+
+
+def input_box(platform: Platform, options: NMPCOptions) -> tuple[np.ndarray, np.ndarray]:
+    """The box on ``u = gamma_dot`` the OCP uses, N/s, each shape (n,).
+
+    The torque-derived bounds at hover (eq. 14f) by default; with
+    ``InputBounds.MOTOR_TORQUE`` the nonlinear torque constraint bounds ``u``
+    and only a wide safety box remains.
+    """
+    if options.input_bounds is InputBounds.CONSTANT:
+        return platform.gamma_dot_bounds_constant()
+    box = np.full(platform.n_rotors, U_BOX_WITH_TORQUE_BOUNDS)
+    return -box, box
 
 
 def _motor_torque_expr(platform: Platform, gamma: ca.SX, u: ca.SX) -> ca.SX:
@@ -170,11 +183,8 @@ def formulate_ocp(
             setattr(ocp.cost, "Zl" + suffix, np.full(ns, options.slack_l2))
             setattr(ocp.cost, "Zu" + suffix, np.full(ns, options.slack_l2))
 
-    if options.input_bounds is InputBounds.CONSTANT:
-        u_lo, u_hi = platform.gamma_dot_bounds_constant()
-    else:
-        u_lo = np.full(layout.nu, -U_BOX_WITH_TORQUE_BOUNDS)
-        u_hi = np.full(layout.nu, U_BOX_WITH_TORQUE_BOUNDS)
+    u_lo, u_hi = input_box(platform, options)
+    if options.input_bounds is InputBounds.MOTOR_TORQUE:
         am.con_h_expr = _motor_torque_expr(platform, model.x[layout.gamma], model.u)
         t_lo, t_hi = platform.torque_bounds
         c.lh, c.uh = t_lo, t_hi

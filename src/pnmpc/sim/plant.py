@@ -47,6 +47,8 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
+from ..errors import ScenarioError
+
 from ..model import StateLayout, build_model, c_beta_from_pose, rotation_wb
 from ..platform import Platform
 
@@ -67,7 +69,7 @@ Vec3 = tuple[float, float, float]
 def _vec3(value: float | Sequence[float], name: str) -> Vec3:
     arr = np.broadcast_to(np.asarray(value, dtype=float), (3,))
     if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite, got {value!r}")
+        raise ScenarioError(f"{name} must be finite, got {value!r}")
     return (float(arr[0]), float(arr[1]), float(arr[2]))
 
 
@@ -92,9 +94,9 @@ class Gust:
     def __post_init__(self) -> None:
         object.__setattr__(self, "force_n", _vec3(self.force_n, "gust force_n"))
         if not (math.isfinite(self.start_s) and self.start_s >= 0.0):
-            raise ValueError(f"gust start_s must be >= 0 s, got {self.start_s!r}")
+            raise ScenarioError(f"gust start_s must be >= 0 s, got {self.start_s!r}")
         if not (math.isfinite(self.duration_s) and self.duration_s > 0.0):
-            raise ValueError(f"gust duration_s must be > 0 s, got {self.duration_s!r}")
+            raise ScenarioError(f"gust duration_s must be > 0 s, got {self.duration_s!r}")
 
     def force_at(self, t: np.ndarray) -> np.ndarray:
         """Force at times ``t`` (K,), shape (K, 3), N."""
@@ -132,10 +134,10 @@ class EstimateNoise:
         for name in ("position", "velocity", "attitude", "angular_rate"):
             v = _vec3(getattr(self, name), name)
             if min(v) < 0.0:
-                raise ValueError(f"estimate noise {name} must be >= 0, got {v}")
+                raise ScenarioError(f"estimate noise {name} must be >= 0, got {v}")
             object.__setattr__(self, name, v)
         if not (math.isfinite(self.thrust) and self.thrust >= 0.0):
-            raise ValueError(f"estimate noise thrust must be >= 0 N, got {self.thrust!r}")
+            raise ScenarioError(f"estimate noise thrust must be >= 0 N, got {self.thrust!r}")
 
     @property
     def body_std(self) -> np.ndarray:
@@ -176,14 +178,14 @@ class PlantDisturbances:
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.mass_scale) and self.mass_scale > 0.0):
-            raise ValueError(f"mass_scale must be > 0, got {self.mass_scale!r}")
+            raise ScenarioError(f"mass_scale must be > 0, got {self.mass_scale!r}")
         scale = _vec3(self.inertia_scale, "inertia_scale")
         if min(scale) <= 0.0:
-            raise ValueError(f"inertia_scale must be > 0, got {scale}")
+            raise ScenarioError(f"inertia_scale must be > 0, got {scale}")
         object.__setattr__(self, "inertia_scale", scale)
         drag = _vec3(self.linear_drag, "linear_drag")
         if min(drag) < 0.0:
-            raise ValueError(f"linear_drag must be >= 0 N s/m, got {drag}")
+            raise ScenarioError(f"linear_drag must be >= 0 N s/m, got {drag}")
         object.__setattr__(self, "linear_drag", drag)
 
     @property
@@ -336,9 +338,9 @@ class Plant:
         rng: np.random.Generator | int | None = None,
     ) -> None:
         if not (isinstance(control_period_s, (int, float)) and math.isfinite(control_period_s) and control_period_s > 0):
-            raise ValueError(f"control_period_s must be > 0 s, got {control_period_s!r}")
+            raise ScenarioError(f"control_period_s must be > 0 s, got {control_period_s!r}")
         if not (isinstance(substep_s, (int, float)) and math.isfinite(substep_s) and substep_s > 0):
-            raise ValueError(f"substep_s must be > 0 s, got {substep_s!r}")
+            raise ScenarioError(f"substep_s must be > 0 s, got {substep_s!r}")
         self.platform = platform
         self.disturbances = disturbances if disturbances is not None else PlantDisturbances()
         self.control_period_s = float(control_period_s)
@@ -379,13 +381,13 @@ class Plant:
         """
         body = np.concatenate([position, velocity, attitude, angular_rate]).astype(float)
         if body.shape != (12,):
-            raise ValueError("position, velocity, attitude and angular_rate must have 3 values each")
+            raise ScenarioError("position, velocity, attitude and angular_rate must have 3 values each")
         if rotor_speeds is None:
             w = self.platform.speed_from_thrust(self.platform.hover_thrusts())
         else:
             w = np.asarray(rotor_speeds, dtype=float)
             if w.shape != (self.platform.n_rotors,):
-                raise ValueError(f"rotor_speeds must have shape ({self.platform.n_rotors},), got {w.shape}")
+                raise ScenarioError(f"rotor_speeds must have shape ({self.platform.n_rotors},), got {w.shape}")
         self._s = np.concatenate([body, np.clip(w, self._w_lo, self._w_hi)])
         self._t0 = float(t)
         self._steps = 0
@@ -504,7 +506,7 @@ class Plant:
         """
         torque = np.asarray(torque, dtype=float)
         if torque.shape != (self.platform.n_rotors,) or not np.all(np.isfinite(torque)):
-            raise ValueError(f"torque must be {self.platform.n_rotors} finite values (N m), got {torque!r}")
+            raise ScenarioError(f"torque must be {self.platform.n_rotors} finite values (N m), got {torque!r}")
         tau = self.saturate(torque)
         saturated = (torque < self._tau_lo) | (torque > self._tau_hi)
         s1, acc0 = self._fun(self._s, tau, self._external_force(self.t))

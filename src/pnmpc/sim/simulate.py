@@ -317,7 +317,7 @@ def simulate(
     i_speed, i_cmd = sl(columns.group("speed", n)), sl(columns.group("tau_cmd", n))
     node_offsets = ctrl.dt * np.arange(ctrl.N + 1)
     w_hold_tau = platform.drag_coefficients
-    cb_pair = _numeric_functions(platform, P)[2].map(2) if P else None
+    cb_true = _numeric_functions(platform, P)[2] if P else None
 
     status = "completed"
     measurements = 0
@@ -345,16 +345,12 @@ def simulate(
             x_true = plant.true_state()
             gamma = x_true[12 : 12 + n]
             if P:
-                # One mapped call: c_beta of the estimate (for the controller, which
-                # recomputes it anyway) and of the true pose and feature (for the log).
-                cb_both = np.asarray(
-                    cb_pair(
-                        np.column_stack([np.concatenate([x_ctrl, np.zeros(P)]), np.concatenate([x_true, np.zeros(P)])]),
-                        np.zeros((n, 2)),
-                        np.column_stack([pred[0].ravel(), feats_true.ravel()]),
-                    )
-                )
-                x_ctrl = np.concatenate([x_ctrl, cb_both[:, 0]])
+                # The controller recomputes x0's c_beta from the pose and pred[0]
+                # itself; only the true value (for the log) is computed here.
+                cb_log = np.asarray(
+                    cb_true(np.concatenate([x_true, np.zeros(P)]), np.zeros(n), feats_true.ravel())
+                ).ravel()
+                x_ctrl = np.concatenate([x_ctrl, np.zeros(P)])
             res = ctrl.step(x_ctrl, ref, pred)
             tau_cmd = np.asarray(res.motor_torque, dtype=float)
             if not np.all(np.isfinite(tau_cmd)):  # never expected: hold the rotor speeds
@@ -368,7 +364,7 @@ def simulate(
             row[i_u] = res.u
             row[i_tau] = step.applied_torque
             if P:
-                row[i_cb] = cb_both[:, 1]
+                row[i_cb] = cb_log
                 row[i_feat] = feats_true[:, 0:3].ravel()
                 row[i_featv] = feats_true[:, 3:6].ravel()
                 row[i_est] = pred[0, :, 0:3].ravel()
