@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
@@ -43,6 +43,7 @@ coords = st.lists(st.floats(min_value=-5.0, max_value=5.0), min_size=3, max_size
 # --------------------------------------------------------------------- derivatives
 @settings(max_examples=60, deadline=None)
 @given(t=times, v0=speeds, v1=speeds, ramp=st.floats(min_value=0.0, max_value=30.0))
+@example(t=1.0, v0=1.0, v1=0.5, ramp=5e-324)  # a denormal ramp once underflowed to v = v0
 def test_back_and_forth_velocity_is_exact_derivative(t, v0, v1, ramp):
     # At the end of the ramp the acceleration jumps (linear speed ramp), so a
     # central difference straddling it is only O(H) accurate.

@@ -207,7 +207,8 @@ class BackAndForthMotion(Motion):
         v0, v1 = self.speed_start_mps, self.speed_end_mps
         if T == 0.0:
             return np.full_like(t, v1)
-        return v0 + (v1 - v0) * np.clip(t, 0.0, T) / T
+        # The fraction first: (v1 - v0) * t would underflow for a denormal T.
+        return v0 + (v1 - v0) * (np.clip(t, 0.0, T) / T)
 
     def _distance_integral(self, t: NDArray[np.float64]) -> NDArray[np.float64]:
         # Integral of v from 0 to t, piecewise: constant v0 before 0, linear
@@ -217,7 +218,7 @@ class BackAndForthMotion(Motion):
         if T == 0.0:
             return v1 * t
         tc = np.clip(t, 0.0, T)
-        ramp_part = v0 * tc + 0.5 * (v1 - v0) * tc**2 / T
+        ramp_part = v0 * tc + 0.5 * (v1 - v0) * tc * (tc / T)
         return np.where(t < 0.0, v0 * t, ramp_part + v1 * np.maximum(t - T, 0.0))
 
     def state(self, t: ArrayLike) -> NDArray[np.float64]:
