@@ -94,14 +94,18 @@ def _render_helper(target: Path, model_name: str) -> tuple[str, str]:
 
 
 def _c_literal(value) -> str:
-    """An int, a float (exact, 17 digits) or a 1-D array as a C initialiser."""
+    """An int, a float (exact, 17 digits; inf as INFINITY) or a 1-D array as a C initialiser."""
     import numpy as np
 
     if isinstance(value, (bool, int, np.integer)):
         return str(int(value))
+    def number(v) -> str:
+        v = float(v)
+        return f"{v:.17g}" if np.isfinite(v) else ("INFINITY" if v > 0 else "-INFINITY")
+
     if isinstance(value, (float, np.floating)):
-        return f"({float(value):.17g})"
-    return "{" + ", ".join(f"{float(v):.17g}" for v in np.ravel(value)) + "}"
+        return f"({number(value)})"
+    return "{" + ", ".join(number(v) for v in np.ravel(value)) + "}"
 
 
 def _render_c_functions(target: Path, functions: dict, config: dict) -> None:

@@ -27,26 +27,34 @@ from .model import FEATURE_DIM, REFERENCE_DIM, StateLayout
 from .ocp import ParameterLayout, batched_step_sources, formulate_ocp, input_box
 from .options import (
     CBetaWeightLaw,
+    CostModule,
     CostWeights,
+    HPIPMMode,
     InputBounds,
     Integrator,
     NLPSolver,
     NMPCOptions,
     QPSolver,
+    QPWarmStart,
+    RiccatiAlgorithm,
     WarmStart,
 )
 from .platform import Platform
 
 __all__ = [
     "CBetaWeightLaw",
+    "CostModule",
     "CostWeights",
     "Failure",
+    "HPIPMMode",
     "InputBounds",
     "Integrator",
     "NLPSolver",
     "NMPC",
     "NMPCOptions",
     "QPSolver",
+    "QPWarmStart",
+    "RiccatiAlgorithm",
     "SolverStatus",
     "StepResult",
     "WarmStart",
@@ -79,13 +87,18 @@ class Failure(enum.Enum):
 
 
 
+# Return codes of the C step (PNMPC_RC_* in pnmpc_rti.c)
+_RC_X0_NOT_FINITE, _RC_X0_OUT_OF_RANGE, _RC_PARAMS_NOT_FINITE = 1, 2, 3
 # acados return codes
 _ACADOS_SUCCESS, _ACADOS_NAN, _ACADOS_MAXITER, _ACADOS_MINSTEP, _ACADOS_QP_FAILURE = 0, 1, 2, 3, 4
 
 
-@dataclass(frozen=True)
+@dataclass(eq=False, slots=True)
 class StepResult:
     """What one control step returns.
+
+    A plain record (not frozen: a frozen dataclass costs about 2 us more to
+    build, a measurable share of a step).  Its arrays are the caller's own.
 
     Attributes
     ----------
@@ -211,16 +224,6 @@ class NMPC:
         self._full_sqp = self.options.nlp_solver is NLPSolver.SQP
         self._n_user_params = self.params.features.stop
         self._weights_flag = _CMD_WEIGHTS if (self.options.perception and self.n_features) else 0
-        o = self.options
-        L = self.layout
-        limits = np.full(L.nx, np.inf)
-        limits[L.eta.start : L.eta.start + 2] = o.max_abs_attitude_rad  # roll, pitch (Euler singularity)
-        limits[L.v] = o.max_speed_mps
-        limits[L.omega] = o.max_rate_radps
-        limits[L.gamma] = 10.0 * platform.thrust_bounds[1] + 1.0  # N, a wildly wrong force estimate
-        limits[L.p] = 1e6  # m: only non-finite positions are out of range
-        limits[L.c_beta] = 1e6  # recomputed from the pose anyway
-        self._range_limits = limits
         self._inv_c_f = 1.0 / platform.thrust_coefficients
         self._half_Jr_over_cf = 0.5 * platform.rotor_inertias / platform.thrust_coefficients
         self._c_tau = platform.drag_coefficients
@@ -315,21 +318,23 @@ class NMPC:
             )
         return x
 
-    def _state_in_range(self, x: np.ndarray) -> bool:
-        # One vectorised comparison: NaN and inf compare False, so they fail too.
-        return bool((np.abs(x) < self._range_limits).all())
-
     def _fill_params(self, ref: np.ndarray, feats: np.ndarray) -> None:
         # The adaptive c_beta weights are written by the C step (_CMD_WEIGHTS);
-        # without perception they stay zero.
+        # without perception they stay zero.  The C step checks finiteness.
         buf = self._buf.params
         buf[:, :REFERENCE_DIM] = ref
         if self.n_features:
             buf[:, self.params.features] = feats.reshape(self.N + 1, -1)
-        # One finiteness test of everything just written (NaN * 0 is NaN).
-        if not np.isfinite(buf[:, : self._n_user_params].sum()):
-            bad = "reference" if not np.isfinite(ref).all() else "features"
+
+    def _call(self, cmd: int) -> int:
+        b = self._buf
+        b.header[0] = cmd
+        b.header[1] = self._shift_nodes
+        rc = self._custom(self._capsule, b.pointer, b.length)
+        if rc == _RC_PARAMS_NOT_FINITE:
+            bad = "reference" if not np.isfinite(b.params[:, : REFERENCE_DIM]).all() else "features"
             raise ControllerArgumentError(f"{bad} must be finite (found NaN or inf)")
+        return rc
 
     # ------------------------------------------------------------------ public loop
     def reset(self) -> None:
@@ -356,11 +361,8 @@ class NMPC:
             self._prepare_time_ms = 0.0
             return
         self._fill_params(ref, feats)
-        b = self._buf
-        b.header[0] = _CMD_PREPARE | self._weights_flag
-        b.header[1] = self._shift_nodes
-        self._custom(self._capsule, b.pointer, b.length)
-        self._prepare_time_ms = 1e3 * b.stats[2]
+        self._call(_CMD_PREPARE | self._weights_flag)
+        self._prepare_time_ms = 1e3 * self._buf.stats[2]
         self._pending = None
         self._prepared = True
 
@@ -401,9 +403,6 @@ class NMPC:
     # ------------------------------------------------------------------ internals
     def _run(self, x, ref, feats, t0, feedback_only: bool = False) -> StepResult:
         b = self._buf
-        if not self._state_in_range(x):
-            failure = Failure.NAN if not np.isfinite(x).all() else Failure.STATE_OUT_OF_RANGE
-            return self._fallback(x, failure, t0)
         b.x0[:] = x  # the C step replaces its c_beta by the value from the pose
         if feedback_only:
             cmd = _CMD_FEEDBACK
@@ -413,18 +412,20 @@ class NMPC:
             cmd = (_CMD_SOLVE if self._full_sqp else _CMD_PREPARE | _CMD_FEEDBACK) | self._weights_flag
             if self._needs_init:
                 cmd |= _CMD_LOAD
-                self._needs_init = False
             elif self._full_sqp:
                 cmd |= _CMD_SHIFT
             prepare_ms = 0.0
-        b.header[0] = cmd
-        b.header[1] = self._shift_nodes
-        rc = self._custom(self._capsule, b.pointer, b.length)
-        stats = b.stats
-        status = int(stats[0])  # the C step reports non-finite outputs as acados's NaN status
+        rc = self._call(cmd)
+        if rc == _RC_X0_NOT_FINITE or rc == _RC_X0_OUT_OF_RANGE:
+            return self._fallback(x, Failure.NAN if rc == _RC_X0_NOT_FINITE else Failure.STATE_OUT_OF_RANGE, t0)
+        self._needs_init = False
+        # Right after the solve every numpy call runs on cold caches (measured:
+        # one tolist() of the stats saves ~4 us against reading them one by one).
+        status, qp_iterations, time_tot, _, _, max_slack, _, time_feedback = b.stats.tolist()
+        # the C step reports non-finite outputs as acados's NaN status
         if rc != 0 or (status != _ACADOS_SUCCESS and status != _ACADOS_MAXITER):
             failure = Failure.SOLVER_ERROR if rc != 0 else Failure.NAN if status == _ACADOS_NAN else Failure.QP_FAILURE
-            return self._fallback(b.x0.copy(), failure, t0, solve_ms=1e3 * stats[2])
+            return self._fallback(b.x0.copy(), failure, t0, solve_ms=1e3 * time_tot)
         predicted_u = b.us.copy()
         self._consecutive_failures = 0
         self._last_plan_u = predicted_u
@@ -438,11 +439,11 @@ class NMPC:
             predicted_u=predicted_u,
             status=SolverStatus.MAX_ITERATIONS if status == _ACADOS_MAXITER and self._full_sqp else SolverStatus.SUCCESS,
             failure=Failure.NONE,
-            qp_iterations=int(stats[1]),
-            solve_time_ms=prepare_ms + 1e3 * stats[2],
-            feedback_time_ms=1e3 * stats[7],
+            qp_iterations=int(qp_iterations),
+            solve_time_ms=prepare_ms + 1e3 * time_tot,
+            feedback_time_ms=1e3 * time_feedback,
             step_time_ms=1e3 * (time.perf_counter() - t0),
-            max_slack=float(stats[5]),
+            max_slack=max_slack,
             consecutive_failures=0,
         )
 

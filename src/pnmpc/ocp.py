@@ -22,10 +22,11 @@ import casadi as ca
 import numpy as np
 
 from .model import FEATURE_DIM, REFERENCE_DIM, SymbolicModel, build_model, discrete_step
-from .options import InputBounds, Integrator, NLPSolver, NMPCOptions
+from .options import CostModule, InputBounds, Integrator, NLPSolver, NMPCOptions
 from .platform import Platform
 
-__all__ = ["ParameterLayout", "OcpDescription", "batched_step_sources", "formulate_ocp", "hover_state", "input_box"]
+__all__ = ["ParameterLayout", "OcpDescription", "batched_step_sources", "formulate_ocp", "hover_state", "input_box",
+           "state_range_limits"]
 
 # c_beta is a cosine; its upper box is never active but acados wants one.
 C_BETA_UPPER = 2.0
@@ -86,6 +87,24 @@ def input_box(platform: Platform, options: NMPCOptions) -> tuple[np.ndarray, np.
     return -box, box
 
 
+def state_range_limits(platform: Platform, n_features: int, options: NMPCOptions) -> np.ndarray:
+    """Bounds on ``|x|`` beyond which a measured state is out of range, shape (nx,).
+
+    The step falls back instead of solving from such a state; NaN fails too.
+    """
+    from .model import StateLayout
+
+    layout = StateLayout(platform.n_rotors, n_features)
+    limits = np.full(layout.nx, np.inf)
+    limits[layout.eta.start : layout.eta.start + 2] = options.max_abs_attitude_rad  # roll, pitch (Euler singularity)
+    limits[layout.v] = options.max_speed_mps
+    limits[layout.omega] = options.max_rate_radps
+    limits[layout.gamma] = 10.0 * platform.thrust_bounds[1] + 1.0  # N, a wildly wrong force estimate
+    limits[layout.p] = 1e6  # m: only non-finite positions are out of range
+    limits[layout.c_beta] = 1e6  # recomputed from the pose anyway
+    return limits
+
+
 def _motor_torque_expr(platform: Platform, gamma: ca.SX, u: ca.SX) -> ca.SX:
     """``tau_m = J_r u / (2 c_f w) + c_tau w^2`` with ``w = sqrt(gamma / c_f)``."""
     c_f = ca.DM(platform.thrust_coefficients)
@@ -140,8 +159,8 @@ def formulate_ocp(
     out = model.outputs
     tracking = y[out.reference] - yref
     cb_residual = p[plyt.sqrt_weight] * (y[out.c_beta] - 1.0)
-    am.cost_y_expr = ca.vertcat(tracking, cb_residual, model.u)
-    am.cost_y_expr_e = ca.vertcat(tracking, cb_residual)
+    residual = ca.vertcat(tracking, cb_residual, model.u)
+    residual_e = ca.vertcat(tracking, cb_residual)
 
     ocp = at.AcadosOcp()
     ocp.model = am
@@ -151,14 +170,19 @@ def formulate_ocp(
 
     weights = options.weights
     w_ref = weights.reference_diagonal()
-    W = np.diag(np.concatenate([w_ref, np.ones(n_features), np.full(layout.nu, weights.input_rate)]))
-    W_e = weights.terminal_scale * np.diag(np.concatenate([w_ref, np.ones(n_features)]))
-    ocp.cost.cost_type = "NONLINEAR_LS"
-    ocp.cost.cost_type_e = "NONLINEAR_LS"
-    ocp.cost.W = W
-    ocp.cost.W_e = W_e
-    ocp.cost.yref = np.zeros(W.shape[0])
-    ocp.cost.yref_e = np.zeros(W_e.shape[0])
+    w = np.concatenate([w_ref, np.ones(n_features), np.full(layout.nu, weights.input_rate)])
+    w_e = weights.terminal_scale * np.concatenate([w_ref, np.ones(n_features)])
+    if options.cost_module is CostModule.NONLINEAR_LS:
+        am.cost_y_expr, am.cost_y_expr_e = residual, residual_e
+        ocp.cost.cost_type = ocp.cost.cost_type_e = "NONLINEAR_LS"
+        ocp.cost.W, ocp.cost.W_e = np.diag(w), np.diag(w_e)
+        ocp.cost.yref, ocp.cost.yref_e = np.zeros(w.size), np.zeros(w_e.size)
+    else:
+        ocp.cost.cost_type = ocp.cost.cost_type_e = "EXTERNAL"
+        am.cost_expr_ext_cost, am.cost_expr_ext_cost_custom_hess = _gauss_newton_cost(
+            residual, w, ca.vertcat(model.u, model.x)
+        )
+        am.cost_expr_ext_cost_e, am.cost_expr_ext_cost_custom_hess_e = _gauss_newton_cost(residual_e, w_e, model.x)
 
     # --- constraints --------------------------------------------------------
     c = ocp.constraints
@@ -207,11 +231,11 @@ def formulate_ocp(
         cond_n = options.qp_solver_cond_n or horizon_steps
         so.qp_solver_cond_N = int(min(max(cond_n, 1), horizon_steps))
     so.qp_solver_iter_max = options.qp_solver_iter_max
-    so.hpipm_mode = options.hpipm_mode
-    so.qp_solver_warm_start = options.qp_warm_start
+    so.hpipm_mode = options.hpipm_mode.value
+    so.qp_solver_warm_start = options.qp_warm_start.value
     so.qp_tol = options.qp_tol
-    so.qp_solver_ric_alg = options.qp_ric_alg
-    so.qp_solver_cond_ric_alg = options.qp_ric_alg
+    so.qp_solver_ric_alg = options.qp_ric_alg.value
+    so.qp_solver_cond_ric_alg = options.qp_ric_alg.value
     so.levenberg_marquardt = options.levenberg_marquardt
     so.print_level = 0
     if options.nlp_solver is NLPSolver.SQP:
@@ -254,6 +278,8 @@ def batched_step_sources(
         "PNMPC_CB_START": m.layout.c_beta.start,
         "PNMPC_GAMMA_START": m.layout.gamma.start,
         "PNMPC_FEATURE_OFFSET": desc.params.features.start,
+        "PNMPC_N_USER_PARAMS": desc.params.features.stop,  # reference and features: checked finite
+        "PNMPC_X_LIMITS": state_range_limits(platform, m.n_features, options),
         "PNMPC_SQRT_WEIGHT_OFFSET": desc.params.sqrt_weight.start,
         "PNMPC_CB_SZ_W": max((f.sz_w() for f in functions.values()), default=0),
         "PNMPC_CB_SZ_IW": max((f.sz_iw() for f in functions.values()), default=0),
@@ -271,6 +297,13 @@ def batched_step_sources(
         "PNMPC_U_MAX": u_hi,
     }
     return functions, config
+
+
+def _gauss_newton_cost(residual: ca.SX, w: np.ndarray, wrt: ca.SX) -> tuple[ca.SX, ca.SX]:
+    """``0.5 r^T diag(w) r`` and its Gauss-Newton Hessian ``J^T diag(w) J``, J = dr/d(wrt)."""
+    J = ca.jacobian(residual, wrt)
+    W = ca.diag(ca.DM(w))
+    return 0.5 * ca.dot(residual, ca.DM(w) * residual), ca.mtimes([J.T, W, J])
 
 
 def hover_state(platform: Platform, n_features: int) -> np.ndarray:

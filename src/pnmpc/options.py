@@ -18,12 +18,16 @@ from .errors import ControllerArgumentError
 
 __all__ = [
     "CBetaWeightLaw",
+    "CostModule",
     "CostWeights",
     "InputBounds",
+    "HPIPMMode",
     "Integrator",
     "NLPSolver",
     "NMPCOptions",
     "QPSolver",
+    "QPWarmStart",
+    "RiccatiAlgorithm",
     "WarmStart",
 ]
 
@@ -41,6 +45,30 @@ class QPSolver(enum.Enum):
     PARTIAL_CONDENSING_HPIPM = "PARTIAL_CONDENSING_HPIPM"
     FULL_CONDENSING_HPIPM = "FULL_CONDENSING_HPIPM"
     FULL_CONDENSING_QPOASES = "FULL_CONDENSING_QPOASES"  # the paper's MATMPC + qpOASES set-up
+
+
+class HPIPMMode(enum.Enum):
+    """HPIPM's preset of its interior-point settings (speed against robustness)."""
+
+    SPEED_ABS = "SPEED_ABS"  # absolute formulation; exits on the duality measure alone
+    SPEED = "SPEED"
+    BALANCE = "BALANCE"
+    ROBUST = "ROBUST"
+
+
+class QPWarmStart(enum.Enum):
+    """What HPIPM starts its iterations from."""
+
+    COLD = 0
+    PRIMAL = 1  # the previous QP's primal solution
+    PRIMAL_DUAL = 2  # primal and dual
+
+
+class RiccatiAlgorithm(enum.Enum):
+    """HPIPM's Riccati recursion (also used by the partial condensing)."""
+
+    CLASSICAL = 0
+    SQUARE_ROOT = 1  # needs a positive-definite Hessian, which Gauss-Newton gives
 
 
 class Integrator(enum.Enum):
@@ -61,6 +89,16 @@ class WarmStart(enum.Enum):
 
     SHIFT = "shift"  # the previous solution moved forward by one control period
     PREVIOUS = "previous"  # the previous solution as it is (repeated steps on a fixed problem)
+
+
+class CostModule(enum.Enum):
+    """How the least-squares cost (14a) reaches acados."""
+
+    # acados NONLINEAR_LS: acados forms J^T W J with dense BLASFEO products.
+    NONLINEAR_LS = "NONLINEAR_LS"
+    # The same cost 0.5 r^T W r as acados EXTERNAL with the Gauss-Newton
+    # Hessian J^T W J written out by CasADi, which exploits J's sparsity.
+    EXTERNAL_GAUSS_NEWTON = "EXTERNAL_GAUSS_NEWTON"
 
 
 class InputBounds(enum.Enum):
@@ -147,16 +185,17 @@ class NMPCOptions:
     nlp_solver: NLPSolver = NLPSolver.SQP_RTI
     qp_solver: QPSolver = QPSolver.PARTIAL_CONDENSING_HPIPM
     integrator: Integrator = Integrator.DISCRETE_RK4
+    cost_module: CostModule = CostModule.EXTERNAL_GAUSS_NEWTON
     qp_solver_cond_n: int | None = 5  # partial condensing horizon; None = N
     qp_solver_iter_max: int = 50
-    hpipm_mode: str = "SPEED_ABS"
-    qp_tol: float = 1e-6  # HPIPM stationarity/feasibility/complementarity tolerance
-    qp_warm_start: int = 1  # 0 cold, 1 primal, 2 primal and dual
+    hpipm_mode: HPIPMMode = HPIPMMode.SPEED_ABS
+    qp_tol: float = 1e-4  # HPIPM stationarity/feasibility/complementarity tolerance
+    qp_warm_start: QPWarmStart = QPWarmStart.PRIMAL
     # HPIPM's initial barrier parameter: 1e2 takes 4 IPM iterations a step
     # where acados's default takes 6 on the quadrotor benchmark.
     qp_mu0: float = 1e2
     compile_flags: str = "-O2"  # for the generated CasADi functions
-    qp_ric_alg: int = 1  # HPIPM Riccati recursion: 0 classical, 1 square-root
+    qp_ric_alg: RiccatiAlgorithm = RiccatiAlgorithm.SQUARE_ROOT
     sqp_max_iter: int = 100  # only for NLPSolver.SQP
     sqp_tol: float = 1e-8  # only for NLPSolver.SQP
     levenberg_marquardt: float = 0.0  # Hessian regularisation mu*I; the GN Hessian is already PD
@@ -186,6 +225,10 @@ class NMPCOptions:
             "nlp_solver": NLPSolver,
             "qp_solver": QPSolver,
             "integrator": Integrator,
+            "cost_module": CostModule,
+            "hpipm_mode": HPIPMMode,
+            "qp_warm_start": QPWarmStart,
+            "qp_ric_alg": RiccatiAlgorithm,
             "warm_start": WarmStart,
         }
         for name, kind in enums.items():
@@ -202,10 +245,6 @@ class NMPCOptions:
                 raise ControllerArgumentError(f"option {name!r} must be an integer >= 1, got {value!r}")
         if self.control_period_s is not None and not self.control_period_s > 0:
             raise ControllerArgumentError(f"option 'control_period_s' must be > 0 s, got {self.control_period_s!r}")
-        if self.hpipm_mode not in {"BALANCE", "SPEED", "SPEED_ABS", "ROBUST"}:
-            raise ControllerArgumentError(
-                f"option 'hpipm_mode' must be BALANCE, SPEED, SPEED_ABS or ROBUST, got {self.hpipm_mode!r}"
-            )
         law = self.c_beta_weight
         if not (0.0 <= law.high_until_fraction < law.low_from_fraction <= 1.0):
             raise ControllerArgumentError(
