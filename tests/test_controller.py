@@ -19,7 +19,7 @@ from pnmpc import ControllerArgumentError, Platform
 from pnmpc.controller import Failure, SolverStatus
 from pnmpc.model import StateLayout, c_beta_from_pose, state_derivative
 from pnmpc.ocp import hover_state
-from pnmpc.options import CBetaWeightLaw, InputBounds, NLPSolver, QPSolver, WarmStart
+from pnmpc.options import CBetaWeightLaw, CostModule, InputBounds, NLPSolver, QPSolver, WarmStart
 
 CONTROL_PERIOD = 0.01  # s
 
@@ -338,6 +338,37 @@ def test_split_rti_equals_step(quad):
         x = ra.predicted_x[1].copy()
 
 
+def test_external_gauss_newton_cost_gives_the_nonlinear_ls_steps(quad):
+    # The default cost module hands acados the Gauss-Newton Hessian written out
+    # by CasADi; it must be the same QP as acados's own NONLINEAR_LS module.
+    a = pnmpc.NMPC(quad, n_features=1, control_period_s=CONTROL_PERIOD)
+    b = pnmpc.NMPC(quad, n_features=1, control_period_s=CONTROL_PERIOD, cost_module=CostModule.NONLINEAR_LS)
+    assert a.options.cost_module is CostModule.EXTERNAL_GAUSS_NEWTON
+    x, ref, feats = fixed_problem(quad, a)
+    for _ in range(6):
+        ra, rb = a.step(x, ref, feats), b.step(x, ref, feats)
+        assert ra.qp_iterations == rb.qp_iterations
+        assert_allclose(ra.predicted_u, rb.predicted_u, rtol=0, atol=1e-8 * max(1.0, np.abs(rb.predicted_u).max()))
+        assert_allclose(ra.predicted_x, rb.predicted_x, rtol=0, atol=1e-9)
+        x = ra.predicted_x[1].copy()
+
+
+def test_rejected_arguments_leave_the_controller_usable(quad):
+    c = pnmpc.NMPC(quad, n_features=1, control_period_s=CONTROL_PERIOD)
+    x, ref, feats = fixed_problem(quad, c)
+    first = c.step(x, ref, feats)
+    bad = feats.copy()
+    bad[7, 0, 2] = np.nan
+    with pytest.raises(ControllerArgumentError, match="features must be finite"):
+        c.step(x, ref, bad)
+    # The C step checks before it touches the solver: the warm start survives.
+    twin = pnmpc.NMPC(quad, n_features=1, control_period_s=CONTROL_PERIOD)
+    twin.step(x, ref, feats)
+    res, expected = c.step(x, ref, feats), twin.step(x, ref, feats)
+    assert res.ok and first.ok
+    assert_allclose(res.u, expected.u, rtol=1e-12, atol=1e-12)
+
+
 def test_x0_c_beta_is_recomputed_from_the_pose(quad, ctrl):
     ctrl.reset()
     x, ref, feats = fixed_problem(quad, ctrl)
@@ -354,6 +385,7 @@ def test_x0_c_beta_is_recomputed_from_the_pose(quad, ctrl):
         (dict(reference=np.zeros((20, 18))), r"reference must have shape \(N\+1, 18\) = \(21, 18\)"),
         (dict(features=np.zeros((21, 2, 6))), r"built for P = 1 features, got 2"),
         (dict(reference=np.full((21, 18), np.nan)), r"reference must be finite"),
+        (dict(features=np.full((21, 1, 6), np.inf)), r"features must be finite"),
     ],
 )
 def test_bad_step_arguments_raise_typed_errors(quad, ctrl, kwargs, match):

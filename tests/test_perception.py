@@ -76,12 +76,18 @@ def test_camera_rejects_non_rotation_and_bad_fov():
         CameraIntrinsics.from_fov(math.pi / 2)
 
 
-def test_camera_accepts_duck_typed_intrinsics():
-    class Record:  # e.g. the platform's own intrinsics record
+def test_platform_and_camera_share_one_intrinsics_record():
+    import pnmpc
+
+    assert pnmpc.CameraIntrinsics is CameraIntrinsics
+    k = CameraIntrinsics(320, 240, 200.0, 200.0, 160.0, 120.0)
+    assert VirtualCamera(k, R_DOWN, np.zeros(3)).intrinsics is k
+
+    class Record:  # same fields, but not the record: refused with a clear message
         width, height, fx, fy, cx, cy = 320, 240, 200.0, 200.0, 160.0, 120.0
 
-    cam = VirtualCamera(Record(), R_DOWN, np.zeros(3))
-    assert cam.intrinsics == CameraIntrinsics(320, 240, 200.0, 200.0, 160.0, 120.0)
+    with pytest.raises(CameraConfigError, match="intrinsics must be a pnmpc.CameraIntrinsics, got Record"):
+        VirtualCamera(Record(), R_DOWN, np.zeros(3))
 
 
 # --------------------------------------------------------------------- projection

@@ -19,6 +19,10 @@ class ScenarioError(PnmpcError, ValueError):
     """A scenario file or scenario option is malformed."""
 
 
+class CameraConfigError(PnmpcError, ValueError):
+    """A camera parameter is missing or outside its allowed range."""
+
+
 class ControllerArgumentError(PnmpcError, ValueError):
     """An argument given to the NMPC at construction or at ``step()`` is invalid."""
 

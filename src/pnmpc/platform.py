@@ -25,7 +25,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import yaml
 
-from .errors import PlatformError
+from .errors import CameraConfigError, PlatformError
 
 __all__ = [
     "CameraIntrinsics",
@@ -124,7 +124,17 @@ class Rotor:
 
 @dataclass(frozen=True)
 class CameraIntrinsics:
-    """Pinhole intrinsics of the sensor's camera (pixels)."""
+    """Pinhole intrinsics of an undistorted camera (the sensor's, and the virtual camera's).
+
+    Parameters
+    ----------
+    width, height : int
+        Image size in pixels, > 0.
+    fx, fy : float
+        Focal lengths in pixels, > 0.
+    cx, cy : float
+        Principal point in pixels.
+    """
 
     width: int  # px
     height: int  # px
@@ -132,6 +142,63 @@ class CameraIntrinsics:
     fy: float  # px
     cx: float  # px
     cy: float  # px
+
+    def __post_init__(self) -> None:
+        for name in ("width", "height"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value <= 0:
+                raise CameraConfigError(f"{name} must be an integer > 0 pixels, got {value!r}")
+            object.__setattr__(self, name, int(value))
+        for name in ("fx", "fy"):
+            value = float(getattr(self, name))
+            if not (math.isfinite(value) and value > 0.0):
+                raise CameraConfigError(f"{name} must be a finite number > 0 pixels, got {value!r}")
+            object.__setattr__(self, name, value)
+        for name in ("cx", "cy"):
+            value = float(getattr(self, name))
+            if not math.isfinite(value):
+                raise CameraConfigError(f"{name} must be finite, got {value!r}")
+            object.__setattr__(self, name, value)
+
+    @classmethod
+    def from_fov(
+        cls, fov_half_angle_rad: float, width: int = 640, height: int = 480
+    ) -> CameraIntrinsics:
+        """Square-pixel intrinsics whose conic field of view fits the image.
+
+        The cone of half angle ``alpha`` (the controller's field-of-view
+        constraint) is inscribed in the shorter half-dimension of the image,
+        so every point the controller keeps inside the cone is also inside
+        the image: ``f = (min(width, height) / 2) / tan(alpha)``.
+
+        Parameters
+        ----------
+        fov_half_angle_rad : float
+            Half angle ``alpha`` of the cone, rad, in (0, pi/2).
+        width, height : int
+            Image size in pixels.
+
+        Returns
+        -------
+        CameraIntrinsics
+            With ``fx = fy = f`` and the principal point at the image centre.
+        """
+        alpha = float(fov_half_angle_rad)
+        if not (0.0 < alpha < math.pi / 2):
+            raise CameraConfigError(
+                f"fov_half_angle_rad must be in (0, pi/2) rad, got {fov_half_angle_rad!r}"
+            )
+        if isinstance(width, bool) or not isinstance(width, (int, np.integer)) or width <= 0:
+            raise CameraConfigError(f"width must be an integer > 0 pixels, got {width!r}")
+        if isinstance(height, bool) or not isinstance(height, (int, np.integer)) or height <= 0:
+            raise CameraConfigError(f"height must be an integer > 0 pixels, got {height!r}")
+        f = (min(width, height) / 2.0) / math.tan(alpha)
+        return cls(int(width), int(height), f, f, width / 2.0, height / 2.0)
+
+    @property
+    def matrix(self) -> np.ndarray:
+        """Camera matrix ``K`` (3, 3), pixels."""
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
 
 
 @dataclass(frozen=True, eq=False)

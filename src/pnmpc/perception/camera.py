@@ -21,7 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from pnmpc.errors import PnmpcError
+from pnmpc.errors import CameraConfigError, PnmpcError
+from pnmpc.platform import CameraIntrinsics
 
 __all__ = [
     "CameraConfigError",
@@ -36,10 +37,6 @@ __all__ = [
 # by a whole control step.
 _TIME_EPS = 1e-9
 _ROTATION_TOL = 1e-6
-
-
-class CameraConfigError(PnmpcError, ValueError):
-    """A camera parameter is missing or outside its allowed range."""
 
 
 class CameraTimeError(PnmpcError, ValueError):
@@ -70,82 +67,6 @@ def _rotation(name: str, value: ArrayLike) -> NDArray[np.float64]:
     ):
         raise CameraConfigError(f"{name} must be a rotation matrix (orthonormal, det = +1)")
     return arr
-
-
-@dataclass(frozen=True)
-class CameraIntrinsics:
-    """Pinhole intrinsics of an undistorted camera.
-
-    Parameters
-    ----------
-    width, height : int
-        Image size in pixels, > 0.
-    fx, fy : float
-        Focal lengths in pixels, > 0.
-    cx, cy : float
-        Principal point in pixels.
-    """
-
-    width: int
-    height: int
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-
-    def __post_init__(self) -> None:
-        for name in ("width", "height"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value <= 0:
-                raise CameraConfigError(f"{name} must be an integer > 0 pixels, got {value!r}")
-            object.__setattr__(self, name, int(value))
-        for name in ("fx", "fy"):
-            object.__setattr__(self, name, _positive_finite(name, getattr(self, name)))
-        for name in ("cx", "cy"):
-            value = float(getattr(self, name))
-            if not math.isfinite(value):
-                raise CameraConfigError(f"{name} must be finite, got {value!r}")
-            object.__setattr__(self, name, value)
-
-    @classmethod
-    def from_fov(
-        cls, fov_half_angle_rad: float, width: int = 640, height: int = 480
-    ) -> CameraIntrinsics:
-        """Square-pixel intrinsics whose conic field of view fits the image.
-
-        The cone of half angle ``alpha`` (the controller's field-of-view
-        constraint) is inscribed in the shorter half-dimension of the image,
-        so every point the controller keeps inside the cone is also inside
-        the image: ``f = (min(width, height) / 2) / tan(alpha)``.
-
-        Parameters
-        ----------
-        fov_half_angle_rad : float
-            Half angle ``alpha`` of the cone, rad, in (0, pi/2).
-        width, height : int
-            Image size in pixels.
-
-        Returns
-        -------
-        CameraIntrinsics
-            With ``fx = fy = f`` and the principal point at the image centre.
-        """
-        alpha = float(fov_half_angle_rad)
-        if not (0.0 < alpha < math.pi / 2):
-            raise CameraConfigError(
-                f"fov_half_angle_rad must be in (0, pi/2) rad, got {fov_half_angle_rad!r}"
-            )
-        if isinstance(width, bool) or not isinstance(width, (int, np.integer)) or width <= 0:
-            raise CameraConfigError(f"width must be an integer > 0 pixels, got {width!r}")
-        if isinstance(height, bool) or not isinstance(height, (int, np.integer)) or height <= 0:
-            raise CameraConfigError(f"height must be an integer > 0 pixels, got {height!r}")
-        f = (min(width, height) / 2.0) / math.tan(alpha)
-        return cls(int(width), int(height), f, f, width / 2.0, height / 2.0)
-
-    @property
-    def matrix(self) -> NDArray[np.float64]:
-        """Camera matrix ``K`` (3, 3), pixels."""
-        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
 
 
 @dataclass(frozen=True, eq=False)
@@ -254,17 +175,9 @@ class VirtualCamera:
 
     @staticmethod
     def _as_intrinsics(value: object) -> CameraIntrinsics:
-        if isinstance(value, CameraIntrinsics):
-            return value
-        # Accept any record with the same six fields (e.g. the platform's own
-        # intrinsics record) so callers need not convert; validation happens here.
-        names = ("width", "height", "fx", "fy", "cx", "cy")
-        if not all(hasattr(value, n) for n in names):
-            raise CameraConfigError(
-                "intrinsics must be a CameraIntrinsics (or have width, height, fx, fy, cx, cy), "
-                f"got {type(value).__name__}"
-            )
-        return CameraIntrinsics(*(getattr(value, n) for n in names))
+        if not isinstance(value, CameraIntrinsics):
+            raise CameraConfigError(f"intrinsics must be a pnmpc.CameraIntrinsics, got {type(value).__name__}")
+        return value
 
     # ------------------------------------------------------------------ properties
     @property
