@@ -222,7 +222,6 @@ class NMPC:
         self.u_bounds = input_box(platform, self.options)
         self._hover_gamma = platform.hover_thrusts()
         self._full_sqp = self.options.nlp_solver is NLPSolver.SQP
-        self._n_user_params = self.params.features.stop
         self._weights_flag = _CMD_WEIGHTS if (self.options.perception and self.n_features) else 0
         self._inv_c_f = 1.0 / platform.thrust_coefficients
         self._half_Jr_over_cf = 0.5 * platform.rotor_inertias / platform.thrust_coefficients

@@ -2,11 +2,12 @@
  * pnmpc's batched step for an acados OCP solver, compiled into the generated
  * solver library through acados's custom_update hook.
  *
- * One call does everything that happens between two control steps: it moves
- * the per-node data of the whole horizon into the solver, shifts the warm
- * start, evaluates the adaptive perception weights, runs the RTI phases and
- * turns the first input into motor commands.  A control step therefore costs
- * one ctypes call instead of 3 x (N+1) Python set() calls.
+ * One call does everything that happens between two control steps: it checks
+ * the inputs, moves the per-node data of the whole horizon into the solver,
+ * shifts the warm start, evaluates the adaptive perception weights, runs the
+ * RTI phases and turns the first input into motor commands.  A control step
+ * therefore costs one ctypes call instead of 3 x (N+1) Python set() calls.
+ * It returns PNMPC_RC_OK, or a PNMPC_RC_* code before touching the solver.
  *
  * The buffer layout (doubles) is mirrored by pnmpc.controller._StepBuffer:
  *
