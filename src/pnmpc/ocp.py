@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .model import FEATURE_DIM, REFERENCE_DIM, SymbolicModel, build_model, discrete_step
+from .model import FEATURE_DIM, REFERENCE_DIM, StateLayout, SymbolicModel, build_model, discrete_step
 from .options import CostModule, InputBounds, Integrator, NLPSolver, NMPCOptions
 from .platform import Platform
 
@@ -92,8 +92,6 @@ def state_range_limits(platform: Platform, n_features: int, options: NMPCOptions
 
     The step falls back instead of solving from such a state; NaN fails too.
     """
-    from .model import StateLayout
-
     layout = StateLayout(platform.n_rotors, n_features)
     limits = np.full(layout.nx, np.inf)
     limits[layout.eta.start : layout.eta.start + 2] = options.max_abs_attitude_rad  # roll, pitch (Euler singularity)
@@ -302,14 +300,12 @@ def batched_step_sources(
 def _gauss_newton_cost(residual: ca.SX, w: np.ndarray, wrt: ca.SX) -> tuple[ca.SX, ca.SX]:
     """``0.5 r^T diag(w) r`` and its Gauss-Newton Hessian ``J^T diag(w) J``, J = dr/d(wrt)."""
     J = ca.jacobian(residual, wrt)
-    W = ca.diag(ca.DM(w))
-    return 0.5 * ca.dot(residual, ca.DM(w) * residual), ca.mtimes([J.T, W, J])
+    w = ca.DM(w)
+    return 0.5 * ca.dot(residual, w * residual), ca.mtimes([J.T, ca.diag(w), J])
 
 
 def hover_state(platform: Platform, n_features: int) -> np.ndarray:
     """Level hover at the origin with the hover forces and ``c_beta = 1``."""
-    from .model import StateLayout
-
     layout = StateLayout(platform.n_rotors, n_features)
     x = np.zeros(layout.nx)
     x[layout.gamma] = platform.hover_thrusts()

@@ -189,7 +189,9 @@ class NMPCOptions:
     qp_solver_cond_n: int | None = 5  # partial condensing horizon; None = N
     qp_solver_iter_max: int = 50
     hpipm_mode: HPIPMMode = HPIPMMode.SPEED_ABS
-    qp_tol: float = 1e-4  # HPIPM stationarity/feasibility/complementarity tolerance
+    # HPIPM tolerance (SPEED_ABS exits on the duality measure alone): 1e-4 takes
+    # 3 IPM iterations a step where 1e-6 takes 4, with the same closed loop.
+    qp_tol: float = 1e-4
     qp_warm_start: QPWarmStart = QPWarmStart.PRIMAL
     # HPIPM's initial barrier parameter: 1e2 takes 4 IPM iterations a step
     # where acados's default takes 6 on the quadrotor benchmark.
