@@ -52,6 +52,7 @@ class BenchResult:
     feedback: dict
     solve: dict
     naive_step: dict
+    outside_solver: dict  # step() minus acados's own time: the C helper and the Python side
     ratio_median: float
     qp_iterations_median: float
     max_command_difference: float
@@ -61,7 +62,7 @@ class BenchResult:
         return dict(self.__dict__)
 
     def report(self) -> str:
-        s, f, v, n = self.step, self.feedback, self.solve, self.naive_step
+        s, f, v, n, o = self.step, self.feedback, self.solve, self.naive_step, self.outside_solver
         return "\n".join(
             [
                 f"pnmpc bench: {self.platform}, N = {self.horizon_steps}, P = {self.n_features}, "
@@ -69,6 +70,8 @@ class BenchResult:
                 f"  NMPC.step()         median {s['median_ms']:.3f} ms  p99 {s['p99_ms']:.3f} ms  max {s['max_ms']:.3f} ms",
                 f"  acados solve        median {v['median_ms']:.3f} ms  p99 {v['p99_ms']:.3f} ms  max {v['max_ms']:.3f} ms",
                 f"  feedback phase      median {f['median_ms']:.3f} ms  p99 {f['p99_ms']:.3f} ms  max {f['max_ms']:.3f} ms",
+                f"  outside acados      median {o['median_ms']:.3f} ms  p99 {o['p99_ms']:.3f} ms"
+                "  (C helper and Python side of step())",
                 f"  naive template loop median {n['median_ms']:.3f} ms  p99 {n['p99_ms']:.3f} ms  max {n['max_ms']:.3f} ms",
                 f"  step / naive (medians) = {self.ratio_median:.2f};  QP iterations median {self.qp_iterations_median:.0f};"
                 f"  max |u - u_naive| = {self.max_command_difference:.2e} N/s",
@@ -138,6 +141,7 @@ def run_benchmark(
 
     warm = slice(min(50, steps // 10), None)  # leave out the start-up transient
     step_arr = np.asarray(step_ms)[warm]
+    solve_arr = np.asarray(solve_ms)[warm]
     naive_arr = np.asarray(naive_ms)[warm]
     return BenchResult(
         platform=platform.name,
@@ -146,8 +150,9 @@ def run_benchmark(
         steps=int(step_arr.size),
         step=_percentiles(step_arr),
         feedback=_percentiles(np.asarray(fb_ms)[warm]),
-        solve=_percentiles(np.asarray(solve_ms)[warm]),
+        solve=_percentiles(solve_arr),
         naive_step=_percentiles(naive_arr),
+        outside_solver=_percentiles(step_arr - solve_arr),
         ratio_median=float(np.median(step_arr) / np.median(naive_arr)),
         qp_iterations_median=float(np.median(qp_it)),
         max_command_difference=float(np.max(diffs)),
