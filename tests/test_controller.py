@@ -19,7 +19,16 @@ from pnmpc import ControllerArgumentError, Platform
 from pnmpc.controller import Failure, SolverStatus
 from pnmpc.model import StateLayout, c_beta_from_pose, state_derivative
 from pnmpc.ocp import hover_state
-from pnmpc.options import CBetaWeightLaw, CostModule, InputBounds, NLPSolver, QPSolver, WarmStart
+from pnmpc.options import (
+    CBetaWeightLaw,
+    CostModule,
+    HPIPMMode,
+    InputBounds,
+    NLPSolver,
+    QPSolver,
+    QPWarmStart,
+    WarmStart,
+)
 
 CONTROL_PERIOD = 0.01  # s
 
@@ -353,6 +362,32 @@ def test_external_gauss_newton_cost_gives_the_nonlinear_ls_steps(quad):
         x = ra.predicted_x[1].copy()
 
 
+def test_dual_warm_start_saves_ipm_iterations_and_keeps_the_solution(quad):
+    # acados cold-starts the first QP of each call unless told otherwise; the
+    # option must really reuse the duals, and must not change the answer.
+    common = dict(control_period_s=CONTROL_PERIOD, hpipm_mode=HPIPMMode.SPEED, qp_tol=1e-6)
+    cold = pnmpc.NMPC(quad, n_features=1, **common)
+    warm = pnmpc.NMPC(quad, n_features=1, qp_warm_start=QPWarmStart.PRIMAL_DUAL, **common)
+    x = hover_state(quad, 1)
+    x[0:3] = [0.3, 0.2, 1.3]
+    iters_cold, iters_warm, du = [], [], []
+    for k in range(60):
+        t = CONTROL_PERIOD * k + warm.dt * np.arange(warm.N + 1)
+        feats = np.zeros((warm.N + 1, 1, 6))
+        feats[:, 0, 0], feats[:, 0, 3] = 0.5 * np.sin(2 * t), np.cos(2 * t)  # a marker swinging along x
+        ref = warm.hover_reference((0.0, 0.0, 1.5))
+        ref[:, 0] = feats[:, 0, 0]
+        rc, rw = cold.step(x, ref, feats), warm.step(x, ref, feats)
+        assert rc.ok and rw.ok
+        iters_cold.append(rc.qp_iterations)
+        iters_warm.append(rw.qp_iterations)
+        du.append(np.abs(rc.u - rw.u).max())
+        x = rc.predicted_x[1].copy()
+    assert np.mean(iters_warm) <= np.mean(iters_cold) - 1.0  # measured 2.6 against 4.2
+    # Both solve each QP to 1e-6; 1e-2 N/s is 1e-4 of the u box (measured 7e-4 N/s).
+    assert max(du) < 1e-2
+
+
 def test_rejected_arguments_leave_the_controller_usable(quad):
     c = pnmpc.NMPC(quad, n_features=1, control_period_s=CONTROL_PERIOD)
     x, ref, feats = fixed_problem(quad, c)
@@ -404,6 +439,7 @@ def test_bad_step_arguments_raise_typed_errors(quad, ctrl, kwargs, match):
         (dict(horizon_s=0.0), r"horizon_s must be in \(0, 60\]"),
         (dict(qp_solver="HPIPM"), "option 'qp_solver' must be one of QPSolver"),
         (dict(no_such_option=1), "unknown NMPC option 'no_such_option'"),
+        (dict(qp_warm_start=QPWarmStart.PRIMAL_DUAL), "PRIMAL_DUAL needs hpipm_mode=HPIPMMode.SPEED"),
     ],
 )
 def test_bad_construction_arguments_raise_typed_errors(quad, kwargs, match):

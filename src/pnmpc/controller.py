@@ -277,6 +277,10 @@ class NMPC:
         """Set on ``solver`` the run-time options that acados_template does not expose."""
         if self.options.qp_solver is not QPSolver.FULL_CONDENSING_QPOASES:
             set_solver_option(solver, b"qp_mu0", ctypes.c_double(self.options.qp_mu0))
+        if self.options.qp_warm_start is QPWarmStart.PRIMAL_DUAL:
+            # acados cold-starts the first QP of every solve call, and with RTI
+            # every QP is the first one: without this the duals are never reused.
+            set_solver_option(solver, b"warm_start_first_qp", ctypes.c_int(1))
 
     @property
     def acados_solver(self):

@@ -61,7 +61,9 @@ class QPWarmStart(enum.Enum):
 
     COLD = 0
     PRIMAL = 1  # the previous QP's primal solution
-    PRIMAL_DUAL = 2  # primal and dual
+    # Primal and dual: about one IPM iteration fewer a step, but only with
+    # HPIPMMode.SPEED or safer (docs/design.md); refused with SPEED_ABS.
+    PRIMAL_DUAL = 2
 
 
 class RiccatiAlgorithm(enum.Enum):
@@ -247,6 +249,12 @@ class NMPCOptions:
                 raise ControllerArgumentError(f"option {name!r} must be an integer >= 1, got {value!r}")
         if self.control_period_s is not None and not self.control_period_s > 0:
             raise ControllerArgumentError(f"option 'control_period_s' must be > 0 s, got {self.control_period_s!r}")
+        if self.qp_warm_start is QPWarmStart.PRIMAL_DUAL and self.hpipm_mode is HPIPMMode.SPEED_ABS:
+            raise ControllerArgumentError(
+                "option 'qp_warm_start': QPWarmStart.PRIMAL_DUAL needs hpipm_mode=HPIPMMode.SPEED, BALANCE or "
+                "ROBUST; SPEED_ABS exits on the duality measure alone and can stop at a wrong point from "
+                "warm-started duals"
+            )
         law = self.c_beta_weight
         if not (0.0 <= law.high_until_fraction < law.low_from_fraction <= 1.0):
             raise ControllerArgumentError(
