@@ -25,6 +25,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import yaml
 
+from ._keyed_parser import KeyedParser
 from .errors import CameraConfigError, PlatformError
 
 __all__ = [
@@ -577,40 +578,10 @@ _SENSOR_KEYS = {"position", "rotation_rpy_deg", "fov_half_angle_deg", "intrinsic
 _INTRINSICS_KEYS = {f.name for f in fields(CameraIntrinsics)}
 
 
-class _PlatformParser:
+class _PlatformParser(KeyedParser):
     """Validates the raw YAML mapping; every error names the file and the key."""
 
-    def __init__(self, source: str):
-        self.source = source
-
-    def fail(self, key: str, message: str) -> PlatformError:
-        return PlatformError(f"{self.source}: key '{key}': {message}")
-
-    def mapping(self, value: Any, key: str, allowed: set[str], required: set[str]) -> Mapping:
-        if not isinstance(value, Mapping):
-            raise self.fail(key, f"must be a mapping, got {type(value).__name__}")
-        unknown = sorted(set(map(str, value)) - allowed)
-        if unknown:
-            raise self.fail(
-                f"{key}.{unknown[0]}" if key else unknown[0],
-                f"unknown key; allowed keys: {', '.join(sorted(allowed))}",
-            )
-        missing = sorted(required - set(value))
-        if missing:
-            raise self.fail(f"{key}.{missing[0]}" if key else missing[0], "missing required key")
-        return value
-
-    def number(self, value: Any, key: str, *, positive: bool = False, nonneg: bool = False) -> float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise self.fail(key, f"must be a number, got {value!r}")
-        x = float(value)
-        if not math.isfinite(x):
-            raise self.fail(key, f"must be finite, got {value!r}")
-        if positive and x <= 0:
-            raise self.fail(key, f"must be > 0, got {value!r}")
-        if nonneg and x < 0:
-            raise self.fail(key, f"must be >= 0, got {value!r}")
-        return x
+    error = PlatformError
 
     def vector(self, value: Any, key: str, length: int = 3) -> np.ndarray:
         if not isinstance(value, Sequence) or isinstance(value, str) or len(value) != length:

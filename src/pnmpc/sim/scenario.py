@@ -60,6 +60,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import yaml
 
+from .._keyed_parser import KeyedParser
 from ..errors import ScenarioError
 from ..model import c_beta_from_pose
 from ..options import CBetaWeightLaw, CostWeights, InputBounds, NLPSolver, QPSolver
@@ -487,48 +488,16 @@ _GUST_KEYS = {"start_s", "duration_s", "force"}
 _NOISE_KEYS = {"position", "velocity", "attitude", "angular_rate", "thrust"}
 
 
-class _ScenarioParser:
+class _ScenarioParser(KeyedParser):
     """Validates the raw mapping; every error names the file and the key."""
 
+    error = ScenarioError
+
     def __init__(self, source: str, base_dir: Path | None):
-        self.source = source
+        super().__init__(source)
         self.base_dir = base_dir
 
     # ------------------------------------------------------------ primitives
-    def fail(self, key: str, message: str) -> ScenarioError:
-        return ScenarioError(f"{self.source}: key '{key}': {message}")
-
-    def mapping(self, value: Any, key: str, allowed: set[str], required: set[str] = frozenset()) -> Mapping:
-        if not isinstance(value, Mapping):
-            raise self.fail(key, f"must be a mapping, got {type(value).__name__}")
-        unknown = sorted(set(map(str, value)) - allowed)
-        if unknown:
-            where = f"{key}.{unknown[0]}" if key else unknown[0]
-            raise self.fail(where, f"unknown key; allowed keys: {', '.join(sorted(allowed))}")
-        missing = sorted(set(required) - set(value))
-        if missing:
-            where = f"{key}.{missing[0]}" if key else missing[0]
-            raise self.fail(where, "missing required key")
-        return value
-
-    def number(
-        self, value: Any, key: str, unit: str = "", *, positive: bool = False, nonneg: bool = False,
-        below: float | None = None,
-    ) -> float:
-        u = f" {unit}" if unit else ""
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise self.fail(key, f"must be a number{u}, got {value!r}")
-        x = float(value)
-        if not math.isfinite(x):
-            raise self.fail(key, f"must be finite, got {value!r}")
-        if positive and x <= 0:
-            raise self.fail(key, f"must be > 0{u}, got {value!r}")
-        if nonneg and x < 0:
-            raise self.fail(key, f"must be >= 0{u}, got {value!r}")
-        if below is not None and x >= below:
-            raise self.fail(key, f"must be < {below:g}{u}, got {value!r}")
-        return x
-
     def integer(self, value: Any, key: str, minimum: int) -> int:
         if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
             raise self.fail(key, f"must be an integer >= {minimum}, got {value!r}")
