@@ -472,6 +472,9 @@ def test_cache_hits_and_concurrent_builds_do_not_collide(tmp_path, monkeypatch):
     assert built == [False, True]
     entries = sorted(p.name for p in (cache / "solvers").iterdir() if not p.name.endswith(".lock"))
     assert len(entries) == 1 and ".tmp-" not in entries[0]
+    # Both also loaded the one build of the CPython step binding.
+    stepper = [p for p in (cache / "stepper").iterdir() if not p.name.endswith(".lock")]
+    assert len(stepper) == 1 and (stepper[0] / "pnmpc-build.json").exists()
 
     monkeypatch.setenv("PNMPC_CACHE_DIR", str(cache))
     lib = next((cache / "solvers" / entries[0]).glob("libacados_ocp_solver_*.so"))
@@ -506,3 +509,82 @@ def test_erk_integrator_gives_the_same_plan_as_discrete_rk4(quad):
     assert np.abs(b.predicted_u - a.predicted_u).max() < 2e-3 * scale
     # the two c_beta integrations differ by ~3e-4 relative, which the plans inherit
     assert_allclose(b.predicted_x[:, :12], a.predicted_x[:, :12], rtol=1e-3, atol=1e-4)
+
+
+def _bindings_trajectory(c, quad, split):
+    """Eight steps along a moving reference, fed the argument kinds a user may pass."""
+    x, ref, feats = fixed_problem(quad, c)
+    x, feats = x[: c.layout.nx], feats[:, : c.n_features]  # c_beta is the last state
+    out = []
+    for k in range(8):
+        r = ref.copy()
+        r[:, 0] += 0.05 * k
+        args = [x, r, feats]
+        if k == 3:
+            # converted by the checked path (a P = 0 list would lose its last axis)
+            args = [x.tolist(), r.tolist(), feats.tolist() if c.n_features else feats]
+        if k == 4:
+            args = [x, np.asfortranarray(r), feats]  # not C-contiguous
+        if split and k % 2:
+            c.prepare(args[1], args[2])
+            res = c.feedback(args[0])
+        else:
+            res = c.step(*args)
+        out.append(res)
+        x = res.predicted_x[1].copy()
+    bad = x.copy()
+    bad[0] = np.nan
+    out.append(c.step(bad, ref, feats))  # a fallback goes through the same path
+    return out
+
+
+@pytest.mark.parametrize("n_features", [1, 0])
+def test_extension_and_ctypes_bindings_give_identical_steps(quad, n_features):
+    from pnmpc.options import StepBinding
+
+    ext = pnmpc.NMPC(quad, n_features=n_features, control_period_s=CONTROL_PERIOD, step_binding=StepBinding.EXTENSION)
+    ref = pnmpc.NMPC(quad, n_features=n_features, control_period_s=CONTROL_PERIOD, step_binding=StepBinding.CTYPES)
+    assert (ext.step_binding, ref.step_binding) == (StepBinding.EXTENSION, StepBinding.CTYPES)
+    # The binding does not enter the solver's cache key: both load one build.
+    assert ext.cache_entry.directory == ref.cache_entry.directory
+    for split in (False, True):
+        ext.reset()
+        ref.reset()
+        for a, b in zip(_bindings_trajectory(ext, quad, split), _bindings_trajectory(ref, quad, split)):
+            assert (a.status, a.failure, a.qp_iterations) == (b.status, b.failure, b.qp_iterations)
+            for name in ("u", "gamma_command", "motor_torque", "rotor_speed", "predicted_x", "predicted_u"):
+                np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+            assert a.max_slack == b.max_slack
+    assert a.status is SolverStatus.FALLBACK_SHIFTED_PLAN and a.failure is Failure.NAN
+    # The arrays of a result are its own, not views of the shared buffer.
+    no_features = np.zeros((ext.N + 1, n_features, 6))
+    first = ext.step(hover_state(quad, n_features), ext.hover_reference(), no_features)
+    kept = first.predicted_x.copy()
+    second = ext.step(first.predicted_x[1].copy(), ext.hover_reference((0.5, 0, 1)), no_features)
+    np.testing.assert_array_equal(first.predicted_x, kept)
+    assert not np.shares_memory(first.u, second.u)
+
+
+def test_auto_binding_falls_back_to_ctypes_with_a_warning(quad, monkeypatch):
+    import pnmpc._stepper as stepper
+    from pnmpc.options import StepBinding
+
+    def unavailable():
+        raise stepper.StepperUnavailable("the CPython headers are missing (/nowhere/Python.h)")
+
+    monkeypatch.setattr(stepper, "load_stepper_module", unavailable)
+    with pytest.warns(RuntimeWarning, match=r"ctypes step binding: the CPython headers are missing"):
+        c = pnmpc.NMPC(quad, n_features=1, control_period_s=CONTROL_PERIOD)
+    assert c.step_binding is StepBinding.CTYPES
+    x, ref, feats = fixed_problem(quad, c)
+    assert c.step(x, ref, feats).ok
+    with pytest.raises(stepper.StepperUnavailable, match="Python.h"):
+        pnmpc.NMPC(quad, n_features=1, control_period_s=CONTROL_PERIOD, step_binding=StepBinding.EXTENSION)
+
+
+def test_missing_python_headers_are_named(tmp_path, monkeypatch):
+    import pnmpc._stepper as stepper
+
+    monkeypatch.setattr(stepper.sysconfig, "get_paths", lambda: {"include": str(tmp_path)})
+    with pytest.raises(stepper.StepperUnavailable, match=r"Python.h; Debian: apt-get install python3-dev"):
+        stepper._include_dirs()

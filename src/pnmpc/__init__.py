@@ -33,6 +33,7 @@ _LAZY = {
     "HPIPMMode": "controller",
     "QPWarmStart": "controller",
     "RiccatiAlgorithm": "controller",
+    "StepBinding": "controller",
     "InputBounds": "controller",
     "WarmStart": "controller",
     "Failure": "controller",

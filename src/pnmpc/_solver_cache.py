@@ -139,11 +139,28 @@ def get_or_build(key: str, model_name: str, make_ocp: Callable[[], tuple]) -> Ca
         generate, CasADi functions compiled beside it (name -> Function) and
         ``#define`` values for ``pnmpc_config.h``.
     """
+    directory, built_now, seconds = atomic_build(
+        cache_root() / "solvers", key, lambda tmp, final: _build_into(tmp, final, model_name, make_ocp)
+    )
+    return CachedSolver(directory, directory / "ocp.json", model_name, built_now, seconds)
+
+
+def atomic_build(root: Path, key: str, build: Callable[[Path, Path], None]) -> tuple[Path, bool, float]:
+    """``root/key``, built by ``build(tmp, final)`` first if it is not complete.
+
+    The build runs in a private temporary directory under an exclusive lock
+    and is renamed into place only when ``build`` has returned, with a
+    completion mark, so concurrent builders of one key wait for each other
+    and an interrupted build leaves nothing that looks complete.
+
+    Returns
+    -------
+    (directory, built_now, seconds)
+    """
     t0 = time.perf_counter()
-    root = cache_root() / "solvers"
     final = root / key
     if (final / _COMPLETE_MARK).exists():
-        return CachedSolver(final, final / "ocp.json", model_name, False, time.perf_counter() - t0)
+        return final, False, time.perf_counter() - t0
     _acados.require_toolchain()
     try:
         root.mkdir(parents=True, exist_ok=True)
@@ -152,17 +169,18 @@ def get_or_build(key: str, model_name: str, make_ocp: Callable[[], tuple]) -> Ca
     with open(root / f"{key}.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)  # a concurrent builder of the same key waits here
         if (final / _COMPLETE_MARK).exists():
-            return CachedSolver(final, final / "ocp.json", model_name, False, time.perf_counter() - t0)
+            return final, False, time.perf_counter() - t0
         tmp = Path(tempfile.mkdtemp(prefix=f"{key}.tmp-", dir=root))
         try:
-            _build_into(tmp, final, model_name, make_ocp)
+            build(tmp, final)
+            (tmp / _COMPLETE_MARK).write_text(json.dumps({"key": key, "built": time.time()}))
             if final.exists():  # a stale incomplete directory from a crashed older version
                 shutil.rmtree(final)
             os.rename(tmp, final)
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
-    return CachedSolver(final, final / "ocp.json", model_name, True, time.perf_counter() - t0)
+    return final, True, time.perf_counter() - t0
 
 
 def _build_into(tmp: Path, final: Path, model_name: str, make_ocp: Callable[[], tuple]) -> None:
@@ -197,4 +215,3 @@ def _build_into(tmp: Path, final: Path, model_name: str, make_ocp: Callable[[], 
     # The generated makefile's object files are not needed to load the solver.
     for obj in tmp.rglob("*.o"):
         obj.unlink()
-    (tmp / _COMPLETE_MARK).write_text(json.dumps({"model_name": model_name, "built": time.time()}))

@@ -57,6 +57,7 @@ class BenchResult:
     qp_iterations_median: float
     max_command_difference: float
     machine: str
+    step_binding: str  # how step() called the C step (StepBinding)
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)
@@ -66,7 +67,7 @@ class BenchResult:
         return "\n".join(
             [
                 f"pnmpc bench: {self.platform}, N = {self.horizon_steps}, P = {self.n_features}, "
-                f"{self.steps} closed-loop steps ({self.machine})",
+                f"{self.steps} closed-loop steps, {self.step_binding} binding ({self.machine})",
                 f"  NMPC.step()         median {s['median_ms']:.3f} ms  p99 {s['p99_ms']:.3f} ms  max {s['max_ms']:.3f} ms",
                 f"  acados solve        median {v['median_ms']:.3f} ms  p99 {v['p99_ms']:.3f} ms  max {v['max_ms']:.3f} ms",
                 f"  feedback phase      median {f['median_ms']:.3f} ms  p99 {f['p99_ms']:.3f} ms  max {f['max_ms']:.3f} ms",
@@ -157,6 +158,7 @@ def run_benchmark(
         qp_iterations_median=float(np.median(qp_it)),
         max_command_difference=float(np.max(diffs)),
         machine=f"{host.machine()}, {host.processor() or 'cpu'}, {_cpu_model()}",
+        step_binding=ctrl.step_binding.name,
     )
 
 

@@ -16,12 +16,13 @@ import json
 import math
 import tempfile
 import time
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from . import _acados, _solver_cache
+from . import _acados, _solver_cache, _stepper
 from .errors import ControllerArgumentError, SolverBuildError
 from .model import FEATURE_DIM, REFERENCE_DIM, StateLayout
 from .ocp import ParameterLayout, batched_step_sources, formulate_ocp, input_box
@@ -37,6 +38,7 @@ from .options import (
     QPSolver,
     QPWarmStart,
     RiccatiAlgorithm,
+    StepBinding,
     WarmStart,
 )
 from .platform import Platform
@@ -56,6 +58,7 @@ __all__ = [
     "QPWarmStart",
     "RiccatiAlgorithm",
     "SolverStatus",
+    "StepBinding",
     "StepResult",
     "WarmStart",
 ]
@@ -228,6 +231,8 @@ class NMPC:
         self._c_tau = platform.drag_coefficients
         self._load_solver()
         self._buf = _StepBuffer(self.layout.nx, self.layout.nu, self.params.n_params, self.N)
+        self._stepper = self._bind_step()
+        self.step_binding = StepBinding.CTYPES if self._stepper is None else StepBinding.EXTENSION
         self._last_plan_u: np.ndarray | None = None
         self._steps_since_plan = 0
         self._consecutive_failures = 0
@@ -244,7 +249,7 @@ class NMPC:
             "n_features": self.n_features,
             "N": self.N,
             "T": self.T,
-            "options": repr(self.options),
+            "options": self.options.code_key(),
         }
 
     def _load_solver(self) -> None:
@@ -272,6 +277,33 @@ class NMPC:
         self._reset_fn = getattr(lib, f"{self.model_name}_acados_reset")
         self._reset_fn.argtypes = [ctypes.c_void_p, ctypes.c_int]
         self._reset_fn.restype = ctypes.c_int
+
+    def _bind_step(self):
+        """The CPython binding of the batched step, or None for ctypes."""
+        choice = self.options.step_binding
+        if choice is StepBinding.CTYPES:
+            return None
+        try:
+            module = _stepper.load_stepper_module()
+        except SolverBuildError as exc:  # StepperUnavailable, or no gcc for a solver that was cached
+            if choice is StepBinding.EXTENSION:
+                raise
+            warnings.warn(f"pnmpc: using the slower ctypes step binding: {exc}", RuntimeWarning, stacklevel=3)
+            return None
+        return module.Stepper(
+            ctypes.cast(self._custom, ctypes.c_void_p).value,
+            self._capsule.value,
+            self._buf.data,
+            self.layout.nx,
+            self.layout.nu,
+            self.N,
+            self.params.n_params,
+            REFERENCE_DIM,
+            self.params.features.start,
+            FEATURE_DIM * self.n_features,
+            _ACADOS_SUCCESS,
+            _ACADOS_MAXITER,
+        )
 
     def apply_runtime_options(self, solver) -> None:
         """Set on ``solver`` the run-time options that acados_template does not expose."""
@@ -329,15 +361,42 @@ class NMPC:
         if self.n_features:
             buf[:, self.params.features] = feats.reshape(self.N + 1, -1)
 
-    def _call(self, cmd: int) -> int:
+    def _invoke(self, x: np.ndarray, ref, feats, cmd: int):
+        """One batched C step on checked arguments (``ref``/``feats`` None: keep the uploaded ones).
+
+        Returns the success tuple of ``Stepper.run`` (see csrc/pnmpc_stepper.c)
+        or the step's return code, whichever binding is in use.
+        """
         b = self._buf
-        b.header[0] = cmd
-        b.header[1] = self._shift_nodes
-        rc = self._custom(self._capsule, b.pointer, b.length)
-        if rc == _RC_PARAMS_NOT_FINITE:
-            bad = "reference" if not np.isfinite(b.params[:, : REFERENCE_DIM]).all() else "features"
-            raise ControllerArgumentError(f"{bad} must be finite (found NaN or inf)")
-        return rc
+        if self._stepper is not None:
+            out = self._stepper.run(
+                np.ascontiguousarray(x),
+                None if ref is None else np.ascontiguousarray(ref),
+                None if feats is None else np.ascontiguousarray(feats),
+                cmd,
+                self._shift_nodes,
+            )
+            if out is None:  # pragma: no cover - the arguments were checked and converted
+                raise RuntimeError("pnmpc: the step binding refused checked arguments")
+        else:
+            b.x0[:] = x
+            if ref is not None:
+                self._fill_params(ref, feats)
+            b.header[0] = cmd
+            b.header[1] = self._shift_nodes
+            out = self._custom(self._capsule, b.pointer, b.length)
+            status = b.stats[0]
+            if out == 0 and cmd & (_CMD_FEEDBACK | _CMD_SOLVE) and status in (_ACADOS_SUCCESS, _ACADOS_MAXITER):
+                s = b.stats
+                out = (int(status), s[1], s[2], s[5], s[7], b.u0.copy(), b.gamma_next.copy(),
+                       b.rotor_speed.copy(), b.motor_torque.copy(), b.xs.copy(), b.us.copy())
+        if type(out) is int and out == _RC_PARAMS_NOT_FINITE:
+            self._raise_not_finite()
+        return out
+
+    def _raise_not_finite(self):
+        bad = "reference" if not np.isfinite(self._buf.params[:, :REFERENCE_DIM]).all() else "features"
+        raise ControllerArgumentError(f"{bad} must be finite (found NaN or inf)")
 
     # ------------------------------------------------------------------ public loop
     def reset(self) -> None:
@@ -363,8 +422,7 @@ class NMPC:
             self._prepared = True
             self._prepare_time_ms = 0.0
             return
-        self._fill_params(ref, feats)
-        self._call(_CMD_PREPARE | self._weights_flag)
+        self._invoke(self._buf.x0, ref, feats, _CMD_PREPARE | self._weights_flag)
         self._prepare_time_ms = 1e3 * self._buf.stats[2]
         self._pending = None
         self._prepared = True
@@ -379,8 +437,8 @@ class NMPC:
         if self._pending is not None:  # first step: solve both phases at once
             ref, feats = self._pending
             self._pending = None
-            return self._run(x, ref, feats, t0)
-        return self._run(x, None, None, t0, feedback_only=True)
+            return self._outcome(self._invoke(x, ref, feats, self._solve_command()), x, t0, 0.0)
+        return self._outcome(self._invoke(x, None, None, _CMD_FEEDBACK), x, t0, self._prepare_time_ms)
 
     def step(self, x, reference, features) -> StepResult:
         """One control step (RTI: preparation and feedback in one call).
@@ -399,56 +457,62 @@ class NMPC:
         StepResult
         """
         t0 = time.perf_counter()
+        cmd = self._solve_command()
+        if self._stepper is not None:
+            # Exact float64 arrays go straight through; anything else comes back
+            # as None and takes the checked path below.
+            out = self._stepper.run(x, reference, features, cmd, self._shift_nodes)
+            if out is not None:
+                if type(out) is int and out == _RC_PARAMS_NOT_FINITE:
+                    self._raise_not_finite()
+                return self._outcome(out, x, t0, 0.0)
         x = self._check_state_shape(x)
         ref, feats = self._check_step_args(reference, features)
-        return self._run(x, ref, feats, t0)
+        return self._outcome(self._invoke(x, ref, feats, cmd), x, t0, 0.0)
 
     # ------------------------------------------------------------------ internals
-    def _run(self, x, ref, feats, t0, feedback_only: bool = False) -> StepResult:
-        b = self._buf
-        b.x0[:] = x  # the C step replaces its c_beta by the value from the pose
-        if feedback_only:
-            cmd = _CMD_FEEDBACK
-            prepare_ms = self._prepare_time_ms
-        else:
-            self._fill_params(ref, feats)
-            cmd = (_CMD_SOLVE if self._full_sqp else _CMD_PREPARE | _CMD_FEEDBACK) | self._weights_flag
-            if self._needs_init:
-                cmd |= _CMD_LOAD
-            elif self._full_sqp:
-                cmd |= _CMD_SHIFT
-            prepare_ms = 0.0
-        rc = self._call(cmd)
+    def _solve_command(self) -> int:
+        """The C step's command bits for a whole step (both RTI phases, or a full SQP solve)."""
+        cmd = (_CMD_SOLVE if self._full_sqp else _CMD_PREPARE | _CMD_FEEDBACK) | self._weights_flag
+        if self._needs_init:
+            cmd |= _CMD_LOAD
+        elif self._full_sqp:
+            cmd |= _CMD_SHIFT
+        return cmd
+
+    def _outcome(self, out, x, t0: float, prepare_ms: float) -> StepResult:
+        """The StepResult of one C step's output (see :meth:`_invoke`)."""
+        if type(out) is tuple:
+            status, qp_iterations, time_tot, max_slack, time_feedback, u, gamma_next, speed, torque, xs, us = out
+            self._needs_init = False
+            self._consecutive_failures = 0
+            self._last_plan_u = us
+            self._steps_since_plan = 0
+            return StepResult(
+                u=u,
+                gamma_command=gamma_next,
+                motor_torque=torque,
+                rotor_speed=speed,
+                predicted_x=xs,
+                predicted_u=us,
+                status=SolverStatus.MAX_ITERATIONS if status == _ACADOS_MAXITER and self._full_sqp else SolverStatus.SUCCESS,
+                failure=Failure.NONE,
+                qp_iterations=int(qp_iterations),
+                solve_time_ms=prepare_ms + 1e3 * time_tot,
+                feedback_time_ms=1e3 * time_feedback,
+                step_time_ms=1e3 * (time.perf_counter() - t0),
+                max_slack=max_slack,
+                consecutive_failures=0,
+            )
+        rc = out
         if rc == _RC_X0_NOT_FINITE or rc == _RC_X0_OUT_OF_RANGE:
-            return self._fallback(x, Failure.NAN if rc == _RC_X0_NOT_FINITE else Failure.STATE_OUT_OF_RANGE, t0)
+            failure = Failure.NAN if rc == _RC_X0_NOT_FINITE else Failure.STATE_OUT_OF_RANGE
+            return self._fallback(np.asarray(x, dtype=float), failure, t0)
+        # The solver ran and failed (the C step reports non-finite outputs as acados's NaN status).
         self._needs_init = False
-        # Right after the solve every numpy call runs on cold caches (measured:
-        # one tolist() of the stats saves ~4 us against reading them one by one).
-        status, qp_iterations, time_tot, _, _, max_slack, _, time_feedback = b.stats.tolist()
-        # the C step reports non-finite outputs as acados's NaN status
-        if rc != 0 or (status != _ACADOS_SUCCESS and status != _ACADOS_MAXITER):
-            failure = Failure.SOLVER_ERROR if rc != 0 else Failure.NAN if status == _ACADOS_NAN else Failure.QP_FAILURE
-            return self._fallback(b.x0.copy(), failure, t0, solve_ms=1e3 * time_tot)
-        predicted_u = b.us.copy()
-        self._consecutive_failures = 0
-        self._last_plan_u = predicted_u
-        self._steps_since_plan = 0
-        return StepResult(
-            u=b.u0.copy(),
-            gamma_command=b.gamma_next.copy(),
-            motor_torque=b.motor_torque.copy(),
-            rotor_speed=b.rotor_speed.copy(),
-            predicted_x=b.xs.copy(),
-            predicted_u=predicted_u,
-            status=SolverStatus.MAX_ITERATIONS if status == _ACADOS_MAXITER and self._full_sqp else SolverStatus.SUCCESS,
-            failure=Failure.NONE,
-            qp_iterations=int(qp_iterations),
-            solve_time_ms=prepare_ms + 1e3 * time_tot,
-            feedback_time_ms=1e3 * time_feedback,
-            step_time_ms=1e3 * (time.perf_counter() - t0),
-            max_slack=max_slack,
-            consecutive_failures=0,
-        )
+        status, _, time_tot = self._buf.stats[:3].tolist()
+        failure = Failure.SOLVER_ERROR if rc != 0 else Failure.NAN if status == _ACADOS_NAN else Failure.QP_FAILURE
+        return self._fallback(self._buf.x0.copy(), failure, t0, solve_ms=1e3 * time_tot)
 
     def _fallback(self, x0: np.ndarray, failure: Failure, t0: float, solve_ms: float = 0.0) -> StepResult:
         self._consecutive_failures += 1

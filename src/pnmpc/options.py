@@ -28,6 +28,7 @@ __all__ = [
     "QPSolver",
     "QPWarmStart",
     "RiccatiAlgorithm",
+    "StepBinding",
     "WarmStart",
 ]
 
@@ -54,6 +55,14 @@ class HPIPMMode(enum.Enum):
     SPEED = "SPEED"
     BALANCE = "BALANCE"
     ROBUST = "ROBUST"
+
+
+class StepBinding(enum.Enum):
+    """How :meth:`pnmpc.NMPC.step` calls the batched C step (no effect on the numbers)."""
+
+    AUTO = "AUTO"  # EXTENSION, or CTYPES with a warning where it cannot be built
+    EXTENSION = "EXTENSION"  # the CPython extension csrc/pnmpc_stepper.c; an error where it cannot be built
+    CTYPES = "CTYPES"  # ctypes (libffi) and numpy copies: the portable binding, slower by tens of us
 
 
 class QPWarmStart(enum.Enum):
@@ -209,6 +218,11 @@ class NMPCOptions:
     max_abs_attitude_rad: float = 1.45  # a state beyond this is out of range (Euler singularity)
     max_speed_mps: float = 50.0
     max_rate_radps: float = 60.0
+    step_binding: StepBinding = StepBinding.AUTO  # run time only: not part of the solver's cache key
+
+    def code_key(self) -> str:
+        """A stable text of the fields that change the generated solver (the cache key's part)."""
+        return repr(replace(self, step_binding=StepBinding.AUTO))
 
     @classmethod
     def from_kwargs(cls, kwargs: Mapping[str, Any]) -> "NMPCOptions":
@@ -234,6 +248,7 @@ class NMPCOptions:
             "qp_warm_start": QPWarmStart,
             "qp_ric_alg": RiccatiAlgorithm,
             "warm_start": WarmStart,
+            "step_binding": StepBinding,
         }
         for name, kind in enums.items():
             if not isinstance(getattr(self, name), kind):
