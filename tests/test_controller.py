@@ -440,6 +440,11 @@ def test_bad_step_arguments_raise_typed_errors(quad, ctrl, kwargs, match):
         (dict(qp_solver="HPIPM"), "option 'qp_solver' must be one of QPSolver"),
         (dict(no_such_option=1), "unknown NMPC option 'no_such_option'"),
         (dict(qp_warm_start=QPWarmStart.PRIMAL_DUAL), "PRIMAL_DUAL needs hpipm_mode=HPIPMMode.SPEED"),
+        (
+            dict(qp_warm_start=QPWarmStart.PRIMAL_DUAL, qp_solver=QPSolver.FULL_CONDENSING_QPOASES, hpipm_mode=HPIPMMode.SPEED),
+            "PRIMAL_DUAL is refused with QPSolver.FULL_CONDENSING_QPOASES",
+        ),
+        (dict(step_binding="ctypes"), "option 'step_binding' must be one of StepBinding.AUTO"),
     ],
 )
 def test_bad_construction_arguments_raise_typed_errors(quad, kwargs, match):
@@ -588,3 +593,14 @@ def test_missing_python_headers_are_named(tmp_path, monkeypatch):
     monkeypatch.setattr(stepper.sysconfig, "get_paths", lambda: {"include": str(tmp_path)})
     with pytest.raises(stepper.StepperUnavailable, match=r"Python.h; Debian: apt-get install python3-dev"):
         stepper._include_dirs()
+
+
+def test_benchmark_baseline_solves_the_same_problems():
+    # `pnmpc bench` compares step() with a naive acados_template loop; the
+    # comparison means something only if both give the same commands.
+    from pnmpc.bench import run_benchmark
+
+    result = run_benchmark(steps=150)
+    assert result.max_command_difference < 1e-8  # N/s
+    assert result.step_binding == "EXTENSION"
+    assert result.qp_iterations_median >= 1

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .controller import NMPC
+from .controller import NMPC, StepBinding
 from .model import FEATURE_DIM, _numeric_functions
 from .ocp import hover_state
 from .platform import Platform
@@ -241,8 +241,15 @@ def main(argv=None) -> int:
     parser.add_argument("--json", type=Path, help="also write the figures to this JSON file")
     parser.add_argument("--platform", default="quad_x", help="preset name or platform file (default quad_x)")
     parser.add_argument("--steps", type=int, default=2000, help="closed-loop steps (default 2000)")
+    parser.add_argument(
+        "--step-binding",
+        choices=[b.name.lower() for b in StepBinding],
+        default=StepBinding.AUTO.name.lower(),
+        help="how step() calls the C step (default auto: the CPython extension where it builds)",
+    )
     args = parser.parse_args(argv)
-    result = run_benchmark(args.platform, steps=args.steps)
+    binding = StepBinding[args.step_binding.upper()]
+    result = run_benchmark(args.platform, steps=args.steps, options={"step_binding": binding})
     print(result.report())
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)

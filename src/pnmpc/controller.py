@@ -385,10 +385,9 @@ class NMPC:
             b.header[0] = cmd
             b.header[1] = self._shift_nodes
             out = self._custom(self._capsule, b.pointer, b.length)
-            status = b.stats[0]
-            if out == 0 and cmd & (_CMD_FEEDBACK | _CMD_SOLVE) and status in (_ACADOS_SUCCESS, _ACADOS_MAXITER):
-                s = b.stats
-                out = (int(status), s[1], s[2], s[5], s[7], b.u0.copy(), b.gamma_next.copy(),
+            st = b.stats.tolist()
+            if out == 0 and cmd & (_CMD_FEEDBACK | _CMD_SOLVE) and st[0] in (_ACADOS_SUCCESS, _ACADOS_MAXITER):
+                out = (int(st[0]), st[1], st[2], st[5], st[7], b.u0.copy(), b.gamma_next.copy(),
                        b.rotor_speed.copy(), b.motor_torque.copy(), b.xs.copy(), b.us.copy())
         if type(out) is int and out == _RC_PARAMS_NOT_FINITE:
             self._raise_not_finite()

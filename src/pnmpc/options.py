@@ -264,6 +264,12 @@ class NMPCOptions:
                 raise ControllerArgumentError(f"option {name!r} must be an integer >= 1, got {value!r}")
         if self.control_period_s is not None and not self.control_period_s > 0:
             raise ControllerArgumentError(f"option 'control_period_s' must be > 0 s, got {self.control_period_s!r}")
+        if self.qp_warm_start is QPWarmStart.PRIMAL_DUAL and self.qp_solver is QPSolver.FULL_CONDENSING_QPOASES:
+            raise ControllerArgumentError(
+                "option 'qp_warm_start': QPWarmStart.PRIMAL_DUAL is refused with QPSolver.FULL_CONDENSING_QPOASES; "
+                "acados's qpOASES hot start from the previous real-time iteration's working set hit its iteration "
+                "limit again and again on the benchmark trajectory and lost the vehicle"
+            )
         if self.qp_warm_start is QPWarmStart.PRIMAL_DUAL and self.hpipm_mode is HPIPMMode.SPEED_ABS:
             raise ControllerArgumentError(
                 "option 'qp_warm_start': QPWarmStart.PRIMAL_DUAL needs hpipm_mode=HPIPMMode.SPEED, BALANCE or "
