@@ -189,6 +189,14 @@ class NMPC:
         ``nlp_solver=NLPSolver.SQP``, ``input_bounds=InputBounds.MOTOR_TORQUE``,
         ``perception=False``.
 
+    Attributes
+    ----------
+    step_binding : StepBinding
+        How :meth:`step` reaches the C step: ``EXTENSION`` (the CPython
+        binding) or ``CTYPES`` (where the extension cannot be built).
+    cache_entry : CachedSolver
+        Where the generated solver lives and whether it was built now.
+
     Notes
     -----
     The generated solver is cached (see :mod:`pnmpc._solver_cache`); a second

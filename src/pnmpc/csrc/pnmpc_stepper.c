@@ -88,19 +88,20 @@ static int Stepper_init(Stepper *self, PyObject *args, PyObject *kwds)
     return 0;
 }
 
-/* The data pointer of `obj` when it is a float64 C-contiguous ndarray of shape
- * (d0[, d1[, d2]]) (ndim dimensions), else NULL. */
-static const double *exact_array(PyObject *obj, int ndim, npy_intp d0, npy_intp d1, npy_intp d2)
+/* Whether `obj` is a float64 C-contiguous ndarray of shape (d0[, d1[, d2]])
+ * (ndim dimensions); its data pointer goes to *data (it may be NULL when empty). */
+static int exact_array(PyObject *obj, int ndim, npy_intp d0, npy_intp d1, npy_intp d2, const double **data)
 {
-    if (!PyArray_CheckExact(obj)) return NULL;
+    if (!PyArray_CheckExact(obj)) return 0;
     PyArrayObject *a = (PyArrayObject *)obj;
-    if (PyArray_NDIM(a) != ndim || PyArray_TYPE(a) != NPY_DOUBLE || !PyArray_IS_C_CONTIGUOUS(a)) return NULL;
-    if (!PyArray_ISNOTSWAPPED(a)) return NULL;
+    if (PyArray_NDIM(a) != ndim || PyArray_TYPE(a) != NPY_DOUBLE || !PyArray_IS_C_CONTIGUOUS(a)) return 0;
+    if (!PyArray_ISNOTSWAPPED(a)) return 0;
     const npy_intp *s = PyArray_DIMS(a);
     npy_intp want[3] = {d0, d1, d2};
     for (int i = 0; i < ndim; i++)
-        if (s[i] != want[i]) return NULL;
-    return (const double *)PyArray_DATA(a);
+        if (s[i] != want[i]) return 0;
+    *data = (const double *)PyArray_DATA(a);
+    return 1;
 }
 
 static PyObject *new_copy(const double *src, int ndim, npy_intp d0, npy_intp d1)
@@ -127,20 +128,12 @@ static PyObject *Stepper_run(Stepper *self, PyObject *const *args, Py_ssize_t na
         return NULL;
     }
     const int N = self->horizon, nx = self->nx, nu = self->nu, np_ = self->n_params;
-    const double *x = exact_array(args[0], 1, nx, 0, 0);
-    if (!x) Py_RETURN_NONE;
-    const double *ref = NULL, *feats = NULL;
-    if (args[1] != Py_None) {
-        ref = exact_array(args[1], 2, N + 1, self->ref_dim, 0);
-        if (!ref) Py_RETURN_NONE;
-    }
-    if (args[2] != Py_None && self->feature_dim > 0) {
-        feats = exact_array(args[2], 3, N + 1, self->feature_dim / 6, 6);
-        if (!feats) Py_RETURN_NONE;
-    } else if (args[2] != Py_None) {
-        /* P = 0: features of shape (N+1, 0, 6) carry nothing, but check the shape */
-        if (!exact_array(args[2], 3, N + 1, 0, 6)) Py_RETURN_NONE;
-    }
+    const double *x = NULL, *ref = NULL, *feats = NULL;
+    const int n_features = self->feature_dim / 6;
+    if (!exact_array(args[0], 1, nx, 0, 0, &x)) Py_RETURN_NONE;
+    if (args[1] != Py_None && !exact_array(args[1], 2, N + 1, self->ref_dim, 0, &ref)) Py_RETURN_NONE;
+    if (args[2] != Py_None && !exact_array(args[2], 3, N + 1, n_features, 6, &feats)) Py_RETURN_NONE;
+    if (n_features == 0) feats = NULL; /* shape (N+1, 0, 6): nothing to copy */
     long command = PyLong_AsLong(args[3]);
     double shift = PyFloat_AsDouble(args[4]);
     if (PyErr_Occurred()) return NULL;
