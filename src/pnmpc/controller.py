@@ -17,6 +17,7 @@ import math
 import tempfile
 import time
 import warnings
+from time import perf_counter
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -94,6 +95,10 @@ class Failure(enum.Enum):
 _RC_X0_NOT_FINITE, _RC_X0_OUT_OF_RANGE, _RC_PARAMS_NOT_FINITE = 1, 2, 3
 # acados return codes
 _ACADOS_SUCCESS, _ACADOS_NAN, _ACADOS_MAXITER, _ACADOS_MINSTEP, _ACADOS_QP_FAILURE = 0, 1, 2, 3, 4
+
+
+# Module-level names for the per-step path: a global is cheaper to reach than an Enum member.
+_SUCCESS, _MAX_ITERATIONS, _NO_FAILURE = SolverStatus.SUCCESS, SolverStatus.MAX_ITERATIONS, Failure.NONE
 
 
 @dataclass(eq=False, slots=True)
@@ -234,6 +239,8 @@ class NMPC:
         self._hover_gamma = platform.hover_thrusts()
         self._full_sqp = self.options.nlp_solver is NLPSolver.SQP
         self._weights_flag = _CMD_WEIGHTS if (self.options.perception and self.n_features) else 0
+        # acados's MAXITER is a success of RTI (one iteration by design), a status of full SQP
+        self._max_iter_status = _MAX_ITERATIONS if self._full_sqp else _SUCCESS
         self._inv_c_f = 1.0 / platform.thrust_coefficients
         self._half_Jr_over_cf = 0.5 * platform.rotor_inertias / platform.thrust_coefficients
         self._c_tau = platform.drag_coefficients
@@ -395,7 +402,7 @@ class NMPC:
             out = self._custom(self._capsule, b.pointer, b.length)
             st = b.stats.tolist()
             if out == 0 and cmd & (_CMD_FEEDBACK | _CMD_SOLVE) and st[0] in (_ACADOS_SUCCESS, _ACADOS_MAXITER):
-                out = (int(st[0]), st[1], st[2], st[5], st[7], b.u0.copy(), b.gamma_next.copy(),
+                out = (int(st[0]), int(st[1]), st[2], st[5], st[7], b.u0.copy(), b.gamma_next.copy(),
                        b.rotor_speed.copy(), b.motor_torque.copy(), b.xs.copy(), b.us.copy())
         if type(out) is int and out == _RC_PARAMS_NOT_FINITE:
             self._raise_not_finite()
@@ -463,14 +470,16 @@ class NMPC:
         -------
         StepResult
         """
-        t0 = time.perf_counter()
+        t0 = perf_counter()
         cmd = self._solve_command()
         if self._stepper is not None:
             # Exact float64 arrays go straight through; anything else comes back
             # as None and takes the checked path below.
             out = self._stepper.run(x, reference, features, cmd, self._shift_nodes)
+            if type(out) is tuple:
+                return self._success(out, t0, 0.0)
             if out is not None:
-                if type(out) is int and out == _RC_PARAMS_NOT_FINITE:
+                if out == _RC_PARAMS_NOT_FINITE:
                     self._raise_not_finite()
                 return self._outcome(out, x, t0, 0.0)
         x = self._check_state_shape(x)
@@ -487,30 +496,24 @@ class NMPC:
             cmd |= _CMD_SHIFT
         return cmd
 
+    def _success(self, out: tuple, t0: float, prepare_ms: float) -> StepResult:
+        """The StepResult of a solved step (the tuple of ``Stepper.run``; positional: it is the hot path)."""
+        status, qp_iterations, time_tot, max_slack, time_feedback, u, gamma_next, speed, torque, xs, us = out
+        self._needs_init = False
+        self._consecutive_failures = 0
+        self._last_plan_u = us
+        self._steps_since_plan = 0
+        return StepResult(
+            u, gamma_next, torque, speed, xs, us,
+            _SUCCESS if status == _ACADOS_SUCCESS else self._max_iter_status, _NO_FAILURE,
+            qp_iterations, prepare_ms + 1e3 * time_tot, 1e3 * time_feedback, 1e3 * (perf_counter() - t0),
+            max_slack, 0,
+        )  # fmt: skip
+
     def _outcome(self, out, x, t0: float, prepare_ms: float) -> StepResult:
         """The StepResult of one C step's output (see :meth:`_invoke`)."""
         if type(out) is tuple:
-            status, qp_iterations, time_tot, max_slack, time_feedback, u, gamma_next, speed, torque, xs, us = out
-            self._needs_init = False
-            self._consecutive_failures = 0
-            self._last_plan_u = us
-            self._steps_since_plan = 0
-            return StepResult(
-                u=u,
-                gamma_command=gamma_next,
-                motor_torque=torque,
-                rotor_speed=speed,
-                predicted_x=xs,
-                predicted_u=us,
-                status=SolverStatus.MAX_ITERATIONS if status == _ACADOS_MAXITER and self._full_sqp else SolverStatus.SUCCESS,
-                failure=Failure.NONE,
-                qp_iterations=int(qp_iterations),
-                solve_time_ms=prepare_ms + 1e3 * time_tot,
-                feedback_time_ms=1e3 * time_feedback,
-                step_time_ms=1e3 * (time.perf_counter() - t0),
-                max_slack=max_slack,
-                consecutive_failures=0,
-            )
+            return self._success(out, t0, prepare_ms)
         rc = out
         if rc == _RC_X0_NOT_FINITE or rc == _RC_X0_OUT_OF_RANGE:
             failure = Failure.NAN if rc == _RC_X0_NOT_FINITE else Failure.STATE_OUT_OF_RANGE

@@ -6,7 +6,8 @@
  * the inputs, moves the per-node data of the whole horizon into the solver,
  * shifts the warm start, evaluates the adaptive perception weights, runs the
  * RTI phases and turns the first input into motor commands.  A control step
- * therefore costs one ctypes call instead of 3 x (N+1) Python set() calls.
+ * therefore costs one call (see pnmpc_stepper.c) instead of 3 x (N+1) Python
+ * set() calls.
  * It returns PNMPC_RC_OK, or a PNMPC_RC_* code before touching the solver.
  *
  * The buffer layout (doubles) is mirrored by pnmpc.controller._StepBuffer:

@@ -119,7 +119,7 @@ static PyObject *new_copy(const double *src, int ndim, npy_intp d0, npy_intp d1)
  *   int    the step's return code (nonzero: it did not touch the solver), or 0
  *          when the solver did not succeed or the command makes no plan
  *          (read the buffer's statistics);
- *   tuple  (status, qp_iterations, time_total_s, max_slack, time_feedback_s,
+ *   tuple  (status, qp_iterations (int), time_total_s, max_slack, time_feedback_s,
  *           u, gamma_next, rotor_speed, motor_torque, xs, us) on success. */
 static PyObject *Stepper_run(Stepper *self, PyObject *const *args, Py_ssize_t nargs)
 {
@@ -176,7 +176,7 @@ static PyObject *Stepper_run(Stepper *self, PyObject *const *args, Py_ssize_t na
         }
     }
     /* "N" steals the references to the arrays */
-    return Py_BuildValue("(iddddNNNNNN)", status, stats[1], stats[2], stats[5], stats[7], items[0], items[1],
+    return Py_BuildValue("(iidddNNNNNN)", status, (int)stats[1], stats[2], stats[5], stats[7], items[0], items[1],
                          items[2], items[3], items[4], items[5]);
 }
 
