@@ -83,22 +83,36 @@ static void interpolate(const double *traj, int rows, int w, double s, double *o
     }
 }
 
+/* The iterate of stage k lives in one vector [u_k, x_k, lower slacks, upper
+ * slacks] (ocp_nlp_out.ux in ocp_nlp_common.h; the terminal stage has no u).
+ * Reading and writing it directly, as ocp_nlp_out_get/set do once they have
+ * matched the field name, saves about 100 calls a step. */
+#define STAGE_NU(c, k) (((ocp_nlp_dims *)(c)->nlp_dims)->nu[k])
+
+static void get_x(@MODEL@_solver_capsule *c, int k, double *x)
+{
+    blasfeo_unpack_dvec(NX, ((ocp_nlp_out *)c->nlp_out)->ux + k, STAGE_NU(c, k), x, 1);
+}
+
+static void get_u(@MODEL@_solver_capsule *c, int k, double *u)
+{
+    blasfeo_unpack_dvec(NU, ((ocp_nlp_out *)c->nlp_out)->ux + k, 0, u, 1);
+}
+
 /* Move the iterate forward by `shift` nodes; the tail repeats the last node. */
 static void shift_iterate(@MODEL@_solver_capsule *c, double shift)
 {
-    ocp_nlp_config *cfg = c->nlp_config;
-    ocp_nlp_dims *dims = c->nlp_dims;
-    ocp_nlp_out *out = c->nlp_out;
+    struct blasfeo_dvec *ux = ((ocp_nlp_out *)c->nlp_out)->ux;
     if (shift <= 0.0) return;
-    for (int k = 0; k <= NN; k++) ocp_nlp_out_get(cfg, dims, out, k, "x", traj_x + k * NX);
-    for (int k = 0; k < NN; k++) ocp_nlp_out_get(cfg, dims, out, k, "u", traj_u + k * NU);
+    for (int k = 0; k <= NN; k++) get_x(c, k, traj_x + k * NX);
+    for (int k = 0; k < NN; k++) get_u(c, k, traj_u + k * NU);
     double xk[NX], uk[NU];
     for (int k = 0; k <= NN; k++) {
         interpolate(traj_x, NN + 1, NX, k + shift, xk);
-        ocp_nlp_out_set(cfg, dims, out, k, "x", xk);
+        blasfeo_pack_dvec(NX, xk, 1, ux + k, STAGE_NU(c, k));
         if (k < NN) {
             interpolate(traj_u, NN, NU, k + shift, uk);
-            ocp_nlp_out_set(cfg, dims, out, k, "u", uk);
+            blasfeo_pack_dvec(NU, uk, 1, ux + k, 0);
         }
     }
 }
@@ -133,7 +147,7 @@ static void adaptive_weights(@MODEL@_solver_capsule *c, double *params)
     const double lo = PNMPC_WEIGHT_LOW, hi = PNMPC_WEIGHT_HIGH;
     const double c_hi = PNMPC_WEIGHT_C_HIGH, c_lo = PNMPC_WEIGHT_C_LOW;
     for (int k = 0; k <= NN; k++) {
-        ocp_nlp_out_get(c->nlp_config, c->nlp_dims, c->nlp_out, k, "x", xk);
+        get_x(c, k, xk);
         for (int j = 0; j < PNMPC_NCB; j++) {
             double cb = xk[PNMPC_CB_START + j], q;
             if (cb <= c_hi) q = hi;
@@ -185,9 +199,9 @@ static void read_solution(@MODEL@_solver_capsule *c, double *xs, double *us, dou
 {
     ocp_nlp_config *cfg = c->nlp_config;
     ocp_nlp_dims *dims = c->nlp_dims;
-    ocp_nlp_out *out = c->nlp_out;
-    for (int k = 0; k <= NN; k++) ocp_nlp_out_get(cfg, dims, out, k, "x", xs + k * NX);
-    for (int k = 0; k < NN; k++) ocp_nlp_out_get(cfg, dims, out, k, "u", us + k * NU);
+    struct blasfeo_dvec *ux = ((ocp_nlp_out *)c->nlp_out)->ux;
+    for (int k = 0; k <= NN; k++) get_x(c, k, xs + k * NX);
+    for (int k = 0; k < NN; k++) get_u(c, k, us + k * NU);
     if (!all_finite(xs, (NN + 1) * NX) || !all_finite(us, NN * NU)) status = ACADOS_NAN_DETECTED;
 
     int sqp_iter = 0, stat_m = 0, stat_n = 0;
@@ -208,10 +222,10 @@ static void read_solution(@MODEL@_solver_capsule *c, double *xs, double *us, dou
     ocp_nlp_get(cfg, c->nlp_solver, "time_qp", &t_qp);
 
     double max_slack = 0.0, sl[64];
-    for (int k = 1; k <= NN; k++) {
-        int ns = ocp_nlp_dims_get_from_attr(cfg, dims, out, k, "sl");
+    for (int k = 1; k <= NN; k++) { /* x0 is fixed: its slack says nothing about the plan */
+        int ns = dims->ns[k];
         if (ns <= 0 || ns > 64) continue;
-        ocp_nlp_out_get(cfg, dims, out, k, "sl", sl);
+        blasfeo_unpack_dvec(ns, ux + k, dims->nu[k] + dims->nx[k], sl, 1); /* the lower slacks */
         for (int j = 0; j < ns; j++) if (sl[j] > max_slack) max_slack = sl[j];
     }
     stats[0] = status;
