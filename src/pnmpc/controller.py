@@ -206,6 +206,9 @@ class NMPC:
     -----
     The generated solver is cached (see :mod:`pnmpc._solver_cache`); a second
     construction of the same controller only loads the library.
+
+    A controller is not thread-safe: its steps share one buffer with the C
+    step, which runs with the GIL released.  Use one controller per thread.
     """
 
     def __init__(
