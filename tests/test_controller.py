@@ -604,3 +604,8 @@ def test_benchmark_baseline_solves_the_same_problems():
     assert result.max_command_difference < 1e-8  # N/s
     assert result.step_binding == "EXTENSION"
     assert result.qp_iterations_median >= 1
+    # The targets line judges the run's own figures (no timing is asserted here).
+    result.step = dict(result.step, median_ms=0.49, p99_ms=1.01)
+    result.ratio_median = 0.6
+    assert list(result.targets().values()) == [True, False, True]
+    assert "step p99 <= 1.0 ms MISSED" in result.report()

@@ -40,6 +40,10 @@ def _percentiles(ms: np.ndarray) -> dict:
     }
 
 
+# Targets for quad_x, N = 20, P = 1 on the project's 2-core machine (issue #3): >= 5x the paper's 400 Hz.
+TARGET_MEDIAN_MS, TARGET_P99_MS, TARGET_RATIO = 0.5, 1.0, 0.6
+
+
 @dataclass
 class BenchResult:
     """Timings in ms (median, p99, max) and the ratio to the naive loop."""
@@ -77,8 +81,19 @@ class BenchResult:
                 f"  step / naive (medians) = {self.ratio_median:.2f};  QP iterations median {self.qp_iterations_median:.0f};"
                 f"  max |u - u_naive| = {self.max_command_difference:.2e} N/s",
                 f"  rate: {1e3 / s['median_ms']:.0f} Hz at the median step",
+                "  targets (2-core VM): " + ", ".join(
+                    f"{name} {'met' if ok else 'MISSED'}" for name, ok in self.targets().items()
+                ),
             ]
         )
+
+    def targets(self) -> dict:
+        """The project's real-time targets for this benchmark and whether this run met them."""
+        return {
+            f"step median <= {TARGET_MEDIAN_MS} ms": self.step["median_ms"] <= TARGET_MEDIAN_MS,
+            f"step p99 <= {TARGET_P99_MS} ms": self.step["p99_ms"] <= TARGET_P99_MS,
+            f"step / naive <= {TARGET_RATIO}": self.ratio_median <= TARGET_RATIO,
+        }
 
 
 def _marker(t: np.ndarray) -> np.ndarray:
