@@ -396,6 +396,8 @@ def test_rejected_arguments_leave_the_controller_usable(quad):
     bad[7, 0, 2] = np.nan
     with pytest.raises(ControllerArgumentError, match="features must be finite"):
         c.step(x, ref, bad)
+    with pytest.raises(ControllerArgumentError, match="features must be finite"):
+        c.prepare(ref, bad)  # the split RTI's preparation checks the same way
     # The C step checks before it touches the solver: the warm start survives.
     twin = pnmpc.NMPC(quad, n_features=1, control_period_s=CONTROL_PERIOD)
     twin.step(x, ref, feats)

@@ -407,8 +407,6 @@ class NMPC:
             if out == 0 and cmd & (_CMD_FEEDBACK | _CMD_SOLVE) and st[0] in (_ACADOS_SUCCESS, _ACADOS_MAXITER):
                 out = (int(st[0]), int(st[1]), st[2], st[5], st[7], b.u0.copy(), b.gamma_next.copy(),
                        b.rotor_speed.copy(), b.motor_torque.copy(), b.xs.copy(), b.us.copy())
-        if type(out) is int and out == _RC_PARAMS_NOT_FINITE:
-            self._raise_not_finite()
         return out
 
     def _raise_not_finite(self):
@@ -439,7 +437,8 @@ class NMPC:
             self._prepared = True
             self._prepare_time_ms = 0.0
             return
-        self._invoke(self._buf.x0, ref, feats, _CMD_PREPARE | self._weights_flag)
+        if self._invoke(self._buf.x0, ref, feats, _CMD_PREPARE | self._weights_flag) == _RC_PARAMS_NOT_FINITE:
+            self._raise_not_finite()
         self._prepare_time_ms = 1e3 * self._buf.stats[2]
         self._pending = None
         self._prepared = True
@@ -482,8 +481,6 @@ class NMPC:
             if type(out) is tuple:
                 return self._success(out, t0, 0.0)
             if out is not None:
-                if out == _RC_PARAMS_NOT_FINITE:
-                    self._raise_not_finite()
                 return self._outcome(out, x, t0, 0.0)
         x = self._check_state_shape(x)
         ref, feats = self._check_step_args(reference, features)
@@ -518,6 +515,8 @@ class NMPC:
         if type(out) is tuple:
             return self._success(out, t0, prepare_ms)
         rc = out
+        if rc == _RC_PARAMS_NOT_FINITE:
+            self._raise_not_finite()
         if rc == _RC_X0_NOT_FINITE or rc == _RC_X0_OUT_OF_RANGE:
             failure = Failure.NAN if rc == _RC_X0_NOT_FINITE else Failure.STATE_OUT_OF_RANGE
             return self._fallback(np.asarray(x, dtype=float), failure, t0)
