@@ -17,7 +17,7 @@ from numpy.testing import assert_allclose
 import pnmpc
 from pnmpc import ControllerArgumentError, Platform
 from pnmpc.controller import Failure, SolverStatus
-from pnmpc.model import StateLayout, c_beta_from_pose, state_derivative
+from pnmpc.model import StateLayout, _numeric_functions, c_beta_from_pose, state_derivative
 from pnmpc.ocp import hover_state
 from pnmpc.options import (
     CBetaWeightLaw,
@@ -27,6 +27,7 @@ from pnmpc.options import (
     NLPSolver,
     QPSolver,
     QPWarmStart,
+    RTIDriver,
     WarmStart,
 )
 
@@ -447,6 +448,8 @@ def test_bad_step_arguments_raise_typed_errors(quad, ctrl, kwargs, match):
             "PRIMAL_DUAL is refused with QPSolver.FULL_CONDENSING_QPOASES",
         ),
         (dict(step_binding="ctypes"), "option 'step_binding' must be one of StepBinding.AUTO"),
+        (dict(rti_driver="lean"), "option 'rti_driver' must be one of RTIDriver.AUTO"),
+        (dict(rti_driver=RTIDriver.LEAN, nlp_solver=NLPSolver.SQP), "RTIDriver.LEAN drives real-time iterations only"),
     ],
 )
 def test_bad_construction_arguments_raise_typed_errors(quad, kwargs, match):
@@ -570,6 +573,77 @@ def test_extension_and_ctypes_bindings_give_identical_steps(quad, n_features):
     second = ext.step(first.predicted_x[1].copy(), ext.hover_reference((0.5, 0, 1)), no_features)
     np.testing.assert_array_equal(first.predicted_x, kept)
     assert not np.shares_memory(first.u, second.u)
+
+
+def _driver_trajectory(c, quad):
+    """60 steps after a marker that moves back and forth (FoV active), with a NaN
+    state at step 30 (fallback, reset, recovery) and every third step split."""
+    from pnmpc.bench import _marker
+
+    f, _, _ = _numeric_functions(quad, 1)
+    x = hover_state(quad, 1)
+    x[2] = 1.5
+    out = []
+    for k in range(60):
+        feats = _marker(k * CONTROL_PERIOD + c.dt * np.arange(c.N + 1))[:, None, :]
+        feats[:, 0, 0] *= 2.5  # far enough to push the marker to the edge of the view
+        ref = c.hover_reference()
+        ref[:, 0:3] = feats[:, 0, 0:3] + [0.0, 0.0, 1.5]
+        x_in = x.copy()
+        if k == 30:
+            x_in[3] = np.nan
+        if k % 3 == 2:
+            c.prepare(ref, feats)
+            res = c.feedback(x_in)
+        else:
+            res = c.step(x_in, ref, feats)
+        out.append(res)
+        x = x + CONTROL_PERIOD * np.asarray(f(x, res.u, feats[0, 0])).ravel()
+    return out
+
+
+def test_lean_and_acados_rti_drivers_give_identical_steps(quad):
+    if not pnmpc._acados.lean_rti_feedback_call():
+        pytest.skip("the installed libacados is not a build the lean RTI driver was checked against")
+    lean = pnmpc.NMPC(quad, n_features=1, control_period_s=CONTROL_PERIOD, rti_driver=RTIDriver.LEAN)
+    acados = pnmpc.NMPC(quad, n_features=1, control_period_s=CONTROL_PERIOD, rti_driver=RTIDriver.ACADOS)
+    assert (lean.rti_driver, acados.rti_driver) == (RTIDriver.LEAN, RTIDriver.ACADOS)
+    assert pnmpc.NMPC(quad, n_features=1, control_period_s=CONTROL_PERIOD).rti_driver is RTIDriver.LEAN  # AUTO
+    # The driver does not enter the solver's cache key: both load one build.
+    assert lean.cache_entry.directory == acados.cache_entry.directory
+    a_run, b_run = _driver_trajectory(lean, quad), _driver_trajectory(acados, quad)
+    for k, (a, b) in enumerate(zip(a_run, b_run)):
+        assert (a.status, a.failure, a.qp_iterations) == (b.status, b.failure, b.qp_iterations), k
+        for name in ("u", "gamma_command", "motor_torque", "predicted_x", "predicted_u"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=f"{name} at step {k}")
+        assert a.max_slack == b.max_slack
+        if a.ok:  # the lean driver keeps acados's timers (a split step's solve time includes prepare())
+            assert 0 < a.feedback_time_ms <= a.solve_time_ms
+            assert k % 3 == 2 or a.solve_time_ms < a.step_time_ms
+    assert a_run[30].failure is Failure.NAN and all(r.ok for r in a_run[31:])
+    assert max(r.max_slack for r in a_run) > 1e-3  # the FoV constraint was active somewhere
+
+
+def test_lean_rti_driver_needs_sqp_rti_and_a_checked_libacados(tmp_path, monkeypatch):
+    from pnmpc.controller import _resolve_rti_driver
+
+    call = 0x159
+    assert _resolve_rti_driver(RTIDriver.AUTO, NLPSolver.SQP_RTI, call) is RTIDriver.LEAN
+    assert _resolve_rti_driver(RTIDriver.LEAN, NLPSolver.SQP_RTI, call) is RTIDriver.LEAN
+    assert _resolve_rti_driver(RTIDriver.ACADOS, NLPSolver.SQP_RTI, call) is RTIDriver.ACADOS
+    assert _resolve_rti_driver(RTIDriver.AUTO, NLPSolver.SQP, call) is RTIDriver.ACADOS
+    assert _resolve_rti_driver(RTIDriver.AUTO, NLPSolver.SQP_RTI, 0) is RTIDriver.ACADOS
+    with pytest.raises(pnmpc.SolverBuildError, match=r"libacados.so .* is not one: use RTIDriver.AUTO"):
+        _resolve_rti_driver(RTIDriver.LEAN, NLPSolver.SQP_RTI, 0)
+    # Another libacados (a user's own ACADOS_SOURCE_DIR, another version) is not a checked build.
+    (tmp_path / "lib").mkdir()
+    (tmp_path / "lib" / "libacados.so").write_bytes(b"\x7fELF another build")
+    monkeypatch.setattr(pnmpc._acados, "acados_root", lambda: tmp_path)
+    pnmpc._acados.lean_rti_feedback_call.cache_clear()
+    try:
+        assert pnmpc._acados.lean_rti_feedback_call() == 0
+    finally:
+        pnmpc._acados.lean_rti_feedback_call.cache_clear()
 
 
 def test_auto_binding_falls_back_to_ctypes_with_a_warning(quad, monkeypatch):

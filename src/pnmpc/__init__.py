@@ -34,6 +34,7 @@ _LAZY = {
     "QPWarmStart": "controller",
     "RiccatiAlgorithm": "controller",
     "StepBinding": "controller",
+    "RTIDriver": "controller",
     "InputBounds": "controller",
     "WarmStart": "controller",
     "Failure": "controller",

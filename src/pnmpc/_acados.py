@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import hashlib
 import io
 import os
 import shutil
@@ -24,6 +25,15 @@ from types import ModuleType
 from .errors import SolverBuildError
 
 _LIBRARIES = ("libblasfeo.so", "libhpipm.so", "libqpOASES_e.so", "libacados.so")
+
+# The libacados.so builds whose ocp_nlp_sqp_rti() machine code the lean RTI
+# driver (csrc/pnmpc_lean_rti.c) was read from: SHA-256 -> byte offset of the
+# call to the static RTI feedback step inside ocp_nlp_sqp_rti().
+#   comma-deps-acados 0.2.2.post92, linux x86_64: ``call ocp_nlp_sqp_rti_feedback_step``
+#   at ocp_nlp_sqp_rti+0x159 (objdump -d), after the workspace cast at +0x49.
+_LEAN_RTI_BINARIES = {
+    "b5496cea328d9a239b1c1cb69b1327753e54eeebe331ef29ca91b97a85544228": 0x159,
+}
 
 
 @lru_cache(maxsize=1)
@@ -60,6 +70,25 @@ def acados_template() -> ModuleType:
     with contextlib.redirect_stdout(io.StringIO()):
         from acados import acados_template as at
     return at
+
+
+@lru_cache(maxsize=1)
+def lean_rti_feedback_call() -> int:
+    """Where the lean RTI driver finds acados's feedback step in this libacados.so.
+
+    Returns
+    -------
+    int
+        The byte offset of the feedback-step call inside ``ocp_nlp_sqp_rti``,
+        or 0 where ``libacados.so`` is not a build the driver was checked
+        against (a user's own ``ACADOS_SOURCE_DIR``, another version): then
+        acados's own driver runs every step.
+    """
+    try:
+        digest = hashlib.sha256((acados_root() / "lib" / "libacados.so").read_bytes()).hexdigest()
+    except OSError:
+        return 0
+    return _LEAN_RTI_BINARIES.get(digest, 0)
 
 
 def require_toolchain() -> None:

@@ -34,7 +34,8 @@ from . import _acados
 from .errors import SolverBuildError
 
 CACHE_ENV = "PNMPC_CACHE_DIR"
-_FORMULATION_SOURCES = ("model.py", "ocp.py", "options.py", "_solver_cache.py", "csrc/pnmpc_rti.c", "csrc/pnmpc_rti.h")
+_FORMULATION_SOURCES = ("model.py", "ocp.py", "options.py", "_solver_cache.py", "csrc/pnmpc_rti.c", "csrc/pnmpc_rti.h",
+                        "csrc/pnmpc_lean_rti.c")
 _COMPLETE_MARK = "pnmpc-build.json"
 
 
@@ -86,7 +87,7 @@ class CachedSolver:
 def _render_helper(target: Path, model_name: str) -> tuple[str, str]:
     """Write the batched-step C helper for ``model_name`` into ``target``."""
     pkg = resources.files("pnmpc") / "csrc"
-    for name in ("pnmpc_rti.c", "pnmpc_rti.h"):
+    for name in ("pnmpc_rti.c", "pnmpc_rti.h", "pnmpc_lean_rti.c"):
         text = (pkg / name).read_text()
         text = text.replace("@MODEL_UPPER@", model_name.upper()).replace("@MODEL@", model_name)
         (target / name).write_text(text)

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .controller import NMPC, StepBinding
+from .controller import NMPC, RTIDriver, StepBinding
 from .model import FEATURE_DIM, _numeric_functions
 from .ocp import hover_state
 from .platform import Platform
@@ -62,6 +62,7 @@ class BenchResult:
     max_command_difference: float
     machine: str
     step_binding: str  # how step() called the C step (StepBinding)
+    rti_driver: str  # what ran the RTI phases (RTIDriver)
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)
@@ -71,7 +72,8 @@ class BenchResult:
         return "\n".join(
             [
                 f"pnmpc bench: {self.platform}, N = {self.horizon_steps}, P = {self.n_features}, "
-                f"{self.steps} closed-loop steps, {self.step_binding} binding ({self.machine})",
+                f"{self.steps} closed-loop steps, {self.step_binding} binding, {self.rti_driver} RTI driver "
+                f"({self.machine})",
                 f"  NMPC.step()         median {s['median_ms']:.3f} ms  p99 {s['p99_ms']:.3f} ms  max {s['max_ms']:.3f} ms",
                 f"  acados solve        median {v['median_ms']:.3f} ms  p99 {v['p99_ms']:.3f} ms  max {v['max_ms']:.3f} ms",
                 f"  feedback phase      median {f['median_ms']:.3f} ms  p99 {f['p99_ms']:.3f} ms  max {f['max_ms']:.3f} ms",
@@ -174,6 +176,7 @@ def run_benchmark(
         max_command_difference=float(np.max(diffs)),
         machine=f"{host.machine()}, {host.processor() or 'cpu'}, {_cpu_model()}",
         step_binding=ctrl.step_binding.name,
+        rti_driver=ctrl.rti_driver.name,
     )
 
 
@@ -262,9 +265,15 @@ def main(argv=None) -> int:
         default=StepBinding.AUTO.name.lower(),
         help="how step() calls the C step (default auto: the CPython extension where it builds)",
     )
+    parser.add_argument(
+        "--rti-driver",
+        choices=[d.name.lower() for d in RTIDriver],
+        default=RTIDriver.AUTO.name.lower(),
+        help="what runs the RTI phases (default auto: pnmpc's lean driver where libacados is a checked build)",
+    )
     args = parser.parse_args(argv)
-    binding = StepBinding[args.step_binding.upper()]
-    result = run_benchmark(args.platform, steps=args.steps, options={"step_binding": binding})
+    options = {"step_binding": StepBinding[args.step_binding.upper()], "rti_driver": RTIDriver[args.rti_driver.upper()]}
+    result = run_benchmark(args.platform, steps=args.steps, options=options)
     print(result.report())
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)

@@ -39,6 +39,7 @@ from .options import (
     QPSolver,
     QPWarmStart,
     RiccatiAlgorithm,
+    RTIDriver,
     StepBinding,
     WarmStart,
 )
@@ -58,6 +59,7 @@ __all__ = [
     "QPSolver",
     "QPWarmStart",
     "RiccatiAlgorithm",
+    "RTIDriver",
     "SolverStatus",
     "StepBinding",
     "StepResult",
@@ -65,7 +67,7 @@ __all__ = [
 ]
 
 # Command bits of the C helper (pnmpc_rti.c).
-_CMD_PREPARE, _CMD_FEEDBACK, _CMD_SOLVE, _CMD_LOAD, _CMD_SHIFT, _CMD_WEIGHTS = 1, 2, 4, 8, 16, 32
+_CMD_PREPARE, _CMD_FEEDBACK, _CMD_SOLVE, _CMD_LOAD, _CMD_SHIFT, _CMD_WEIGHTS, _CMD_LEAN_RTI = 1, 2, 4, 8, 16, 32, 64
 _N_STATS = 8
 # Time constant of the safe hover command that steers the forces to hover.
 _HOVER_RECOVERY_TIME_S = 0.05
@@ -177,6 +179,21 @@ class _StepBuffer:
         self.length = ctypes.c_int(self.data.size)
 
 
+def _resolve_rti_driver(choice: RTIDriver, nlp_solver: NLPSolver, feedback_call: int) -> RTIDriver:
+    """The driver that runs: LEAN needs SQP_RTI and a checked libacados (``feedback_call`` > 0)."""
+    if choice is RTIDriver.ACADOS or nlp_solver is not NLPSolver.SQP_RTI:  # NMPCOptions refuses LEAN with SQP
+        return RTIDriver.ACADOS
+    if feedback_call:
+        return RTIDriver.LEAN
+    if choice is RTIDriver.LEAN:
+        raise SolverBuildError(
+            "rti_driver=RTIDriver.LEAN needs a libacados.so that pnmpc's lean RTI driver was checked against "
+            f"(comma-deps-acados 0.2.2.post92, linux x86_64); {_acados.acados_root() / 'lib' / 'libacados.so'} "
+            "is not one: use RTIDriver.AUTO or RTIDriver.ACADOS"
+        )
+    return RTIDriver.ACADOS
+
+
 class NMPC:
     """Perception-constrained motor-level NMPC solved by acados (eq. 14).
 
@@ -199,6 +216,9 @@ class NMPC:
     step_binding : StepBinding
         How :meth:`step` reaches the C step: ``EXTENSION`` (the CPython
         binding) or ``CTYPES`` (where the extension cannot be built).
+    rti_driver : RTIDriver
+        What runs the RTI phases: ``LEAN`` (pnmpc's driver, which skips
+        acados's per-call workspace cast) or ``ACADOS``.
     cache_entry : CachedSolver
         Where the generated solver lives and whether it was built now.
 
@@ -244,6 +264,10 @@ class NMPC:
         self._weights_flag = _CMD_WEIGHTS if (self.options.perception and self.n_features) else 0
         # acados's MAXITER is a success of RTI (one iteration by design), a status of full SQP
         self._max_iter_status = _MAX_ITERATIONS if self._full_sqp else _SUCCESS
+        # Where the lean RTI driver finds acados's feedback step (0: it cannot run here).
+        self._rti_feedback_call = 0 if self._full_sqp else _acados.lean_rti_feedback_call()
+        self.rti_driver = _resolve_rti_driver(self.options.rti_driver, self.options.nlp_solver, self._rti_feedback_call)
+        self._lean_flag = _CMD_LEAN_RTI if self.rti_driver is RTIDriver.LEAN else 0
         self._inv_c_f = 1.0 / platform.thrust_coefficients
         self._half_Jr_over_cf = 0.5 * platform.rotor_inertias / platform.thrust_coefficients
         self._c_tau = platform.drag_coefficients
@@ -268,6 +292,7 @@ class NMPC:
             "N": self.N,
             "T": self.T,
             "options": self.options.code_key(),
+            "rti_feedback_call": self._rti_feedback_call,
         }
 
     def _load_solver(self) -> None:
@@ -276,7 +301,9 @@ class NMPC:
 
         def make_ocp():
             ocp, desc = formulate_ocp(self.platform, self.n_features, self.N, self.T, self.options, self.model_name)
-            return (ocp, *batched_step_sources(desc, self.model_name, self.options, self.control_period))
+            functions, config = batched_step_sources(desc, self.model_name, self.options, self.control_period)
+            config["PNMPC_RTI_FEEDBACK_CALL"] = self._rti_feedback_call
+            return ocp, functions, config
 
         self.cache_entry = _solver_cache.get_or_build(key, self.model_name, make_ocp)
         at = _acados.acados_template()
@@ -437,7 +464,7 @@ class NMPC:
             self._prepared = True
             self._prepare_time_ms = 0.0
             return
-        if self._invoke(self._buf.x0, ref, feats, _CMD_PREPARE | self._weights_flag) == _RC_PARAMS_NOT_FINITE:
+        if self._invoke(self._buf.x0, ref, feats, _CMD_PREPARE | self._weights_flag | self._lean_flag) == _RC_PARAMS_NOT_FINITE:
             self._raise_not_finite()
         self._prepare_time_ms = 1e3 * self._buf.stats[2]
         self._pending = None
@@ -454,7 +481,7 @@ class NMPC:
             ref, feats = self._pending
             self._pending = None
             return self._outcome(self._invoke(x, ref, feats, self._solve_command()), x, t0, 0.0)
-        return self._outcome(self._invoke(x, None, None, _CMD_FEEDBACK), x, t0, self._prepare_time_ms)
+        return self._outcome(self._invoke(x, None, None, _CMD_FEEDBACK | self._lean_flag), x, t0, self._prepare_time_ms)
 
     def step(self, x, reference, features) -> StepResult:
         """One control step (RTI: preparation and feedback in one call).
@@ -489,7 +516,7 @@ class NMPC:
     # ------------------------------------------------------------------ internals
     def _solve_command(self) -> int:
         """The C step's command bits for a whole step (both RTI phases, or a full SQP solve)."""
-        cmd = (_CMD_SOLVE if self._full_sqp else _CMD_PREPARE | _CMD_FEEDBACK) | self._weights_flag
+        cmd = (_CMD_SOLVE if self._full_sqp else _CMD_PREPARE | _CMD_FEEDBACK | self._lean_flag) | self._weights_flag
         if self._needs_init:
             cmd |= _CMD_LOAD
         elif self._full_sqp:

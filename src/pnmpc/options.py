@@ -28,6 +28,7 @@ __all__ = [
     "QPSolver",
     "QPWarmStart",
     "RiccatiAlgorithm",
+    "RTIDriver",
     "StepBinding",
     "WarmStart",
 ]
@@ -63,6 +64,17 @@ class StepBinding(enum.Enum):
     AUTO = "AUTO"  # EXTENSION, or CTYPES with a warning where it cannot be built
     EXTENSION = "EXTENSION"  # the CPython extension csrc/pnmpc_stepper.c; an error where it cannot be built
     CTYPES = "CTYPES"  # ctypes (libffi) and numpy copies: the portable binding, slower by tens of us
+
+
+class RTIDriver(enum.Enum):
+    """What runs the RTI phases inside the C step (no effect on the numbers)."""
+
+    AUTO = "AUTO"  # LEAN where the installed libacados is a checked build, else ACADOS
+    # pnmpc's driver (csrc/pnmpc_lean_rti.c): acados's own phases without re-casting the
+    # solver workspace at every call, about 10 % faster; bit-identical results; an error
+    # where libacados is not a build it was checked against, or with NLPSolver.SQP.
+    LEAN = "LEAN"
+    ACADOS = "ACADOS"  # acados's ocp_nlp_sqp_rti() for every call
 
 
 class QPWarmStart(enum.Enum):
@@ -219,10 +231,11 @@ class NMPCOptions:
     max_speed_mps: float = 50.0
     max_rate_radps: float = 60.0
     step_binding: StepBinding = StepBinding.AUTO  # run time only: not part of the solver's cache key
+    rti_driver: RTIDriver = RTIDriver.AUTO  # run time only: not part of the solver's cache key
 
     def code_key(self) -> str:
         """A stable text of the fields that change the generated solver (the cache key's part)."""
-        return repr(replace(self, step_binding=StepBinding.AUTO))
+        return repr(replace(self, step_binding=StepBinding.AUTO, rti_driver=RTIDriver.AUTO))
 
     @classmethod
     def from_kwargs(cls, kwargs: Mapping[str, Any]) -> "NMPCOptions":
@@ -249,6 +262,7 @@ class NMPCOptions:
             "qp_ric_alg": RiccatiAlgorithm,
             "warm_start": WarmStart,
             "step_binding": StepBinding,
+            "rti_driver": RTIDriver,
         }
         for name, kind in enums.items():
             if not isinstance(getattr(self, name), kind):
@@ -275,6 +289,11 @@ class NMPCOptions:
                 "option 'qp_warm_start': QPWarmStart.PRIMAL_DUAL needs hpipm_mode=HPIPMMode.SPEED, BALANCE or "
                 "ROBUST; SPEED_ABS exits on the duality measure alone and can stop at a wrong point from "
                 "warm-started duals"
+            )
+        if self.rti_driver is RTIDriver.LEAN and self.nlp_solver is not NLPSolver.SQP_RTI:
+            raise ControllerArgumentError(
+                "option 'rti_driver': RTIDriver.LEAN drives real-time iterations only; it needs "
+                f"nlp_solver=NLPSolver.SQP_RTI, got {self.nlp_solver}"
             )
         law = self.c_beta_weight
         if not (0.0 <= law.high_until_fraction < law.low_from_fraction <= 1.0):

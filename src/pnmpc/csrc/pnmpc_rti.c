@@ -26,13 +26,16 @@
  * @MODEL@ is replaced by the acados model name when the file is rendered;
  * pnmpc_config.h holds the sizes, offsets and platform constants.
  */
+#define _POSIX_C_SOURCE 200112L /* clock_gettime, for the lean driver's timers */
 #include <math.h>
 #include <string.h>
 
 #include "acados_c/ocp_nlp_interface.h"
+#include "blasfeo_d_aux.h"
 #include "acados_solver_@MODEL@.h"
 #include "pnmpc_rti.h"
 #include "pnmpc_config.h"
+#include "pnmpc_lean_rti.c"
 #if PNMPC_NCB > 0
 #include "pnmpc_helpers.c" /* CasADi-generated @MODEL@_x0_c_beta from pnmpc.model */
 #endif
@@ -57,7 +60,8 @@ enum {
     PNMPC_CMD_SOLVE = 4,    /* set parameters and x0, full solve (SQP), read */
     PNMPC_CMD_LOAD = 8,     /* start from x0 at every node and u = 0 */
     PNMPC_CMD_SHIFT = 16,   /* shift the iterate before a SOLVE */
-    PNMPC_CMD_WEIGHTS = 32  /* evaluate the adaptive c_beta weights (eq. 12) */
+    PNMPC_CMD_WEIGHTS = 32, /* evaluate the adaptive c_beta weights (eq. 12) */
+    PNMPC_CMD_LEAN_RTI = 64 /* RTI phases through pnmpc_lean_rti.c (not with LOAD or SOLVE) */
 };
 
 
@@ -245,8 +249,12 @@ static void load_guess(@MODEL@_solver_capsule *c, const double *x0)
     for (int k = 0; k < NN; k++) ocp_nlp_out_set(c->nlp_config, c->nlp_dims, c->nlp_out, k, "u", zero_u);
 }
 
-static int solve_phase(@MODEL@_solver_capsule *c, int phase)
+static int solve_phase(@MODEL@_solver_capsule *c, int phase, int cmd)
 {
+    /* acados casts the workspace on the steps that load a guess, so the lean
+     * driver always finds it cast (see pnmpc_lean_rti.c). */
+    if ((cmd & PNMPC_CMD_LEAN_RTI) && !(cmd & (PNMPC_CMD_LOAD | PNMPC_CMD_SOLVE)))
+        return lean_rti_phase(c->nlp_solver, c->nlp_in, c->nlp_out, phase);
     ocp_nlp_solver_opts_set(c->nlp_config, c->nlp_opts, "rti_phase", &phase);
     return @MODEL@_acados_solve(c);
 }
@@ -294,14 +302,14 @@ int custom_update_function(@MODEL@_solver_capsule *capsule, double *data, int da
         /* Both RTI phases in one acados call: the solver casts its workspace
          * once instead of twice (about 4 % of a step). */
         set_x0(capsule, x0);
-        status = solve_phase(capsule, 0);
+        status = solve_phase(capsule, 0, cmd);
         read_solution(capsule, xs, us, stats, status);
         stats[7] = stats[2] - stats[3]; /* what the feedback phase alone would take */
         motor_commands(x0, us, commands);
         return PNMPC_RC_OK;
     }
     if (cmd & PNMPC_CMD_PREPARE) {
-        status = solve_phase(capsule, 1);
+        status = solve_phase(capsule, 1, cmd);
         ocp_nlp_get(capsule->nlp_config, capsule->nlp_solver, "time_tot", &t_prepare);
         stats[0] = status;
         stats[2] = t_prepare;
@@ -309,7 +317,7 @@ int custom_update_function(@MODEL@_solver_capsule *capsule, double *data, int da
     }
     if (cmd & (PNMPC_CMD_FEEDBACK | PNMPC_CMD_SOLVE)) {
         set_x0(capsule, x0);
-        status = solve_phase(capsule, (cmd & PNMPC_CMD_SOLVE) ? 0 : 2);
+        status = solve_phase(capsule, (cmd & PNMPC_CMD_SOLVE) ? 0 : 2, cmd);
         read_solution(capsule, xs, us, stats, status);
         stats[7] = stats[2]; /* the phase that saw x0 */
         stats[2] += t_prepare;
