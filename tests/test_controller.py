@@ -624,6 +624,38 @@ def test_lean_and_acados_rti_drivers_give_identical_steps(quad):
     assert max(r.max_slack for r in a_run) > 1e-3  # the FoV constraint was active somewhere
 
 
+def test_controllers_of_one_problem_step_in_parallel_threads(quad):
+    # Controllers of the same problem share one generated library and the C
+    # step runs without the GIL, so the library must keep no mutable state
+    # (its scratch buffers live on the stack).
+    import threading
+
+    ctrls = [pnmpc.NMPC(quad, n_features=1, control_period_s=CONTROL_PERIOD) for _ in range(2)]
+    assert ctrls[0].cache_entry.directory == ctrls[1].cache_entry.directory
+
+    def run(c, sign, out):
+        c.reset()
+        x, ref, feats = fixed_problem(quad, c)
+        for k in range(300):
+            r = ref.copy()
+            r[:, 0] += sign * 0.6 * math.sin(0.05 * k)
+            res = c.step(x, r, feats)
+            out.append(res.u.copy())
+            x = res.predicted_x[1].copy()
+
+    alone = [[], []]
+    for i, c in enumerate(ctrls):
+        run(c, (1, -1)[i], alone[i])
+    together = [[], []]
+    threads = [threading.Thread(target=run, args=(c, (1, -1)[i], together[i])) for i, c in enumerate(ctrls)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    for i in range(2):
+        np.testing.assert_array_equal(np.array(together[i]), np.array(alone[i]))
+
+
 def test_lean_rti_driver_needs_sqp_rti_and_a_checked_libacados(tmp_path, monkeypatch):
     from pnmpc.controller import _resolve_rti_driver
 

@@ -41,19 +41,13 @@ typedef void (*rti_feedback_step_fn)(ocp_nlp_config *, ocp_nlp_dims *, ocp_nlp_i
 static rti_feedback_step_fn rti_feedback_step(void)
 {
 #if PNMPC_RTI_FEEDBACK_CALL > 0
-    static rti_feedback_step_fn fn = NULL;
-    static int resolved = 0;
-    if (!resolved) {
-        const unsigned char *call =
-            (const unsigned char *)(uintptr_t)&ocp_nlp_sqp_rti + PNMPC_RTI_FEEDBACK_CALL;
-        resolved = 1;
-        if (call[0] == X86_CALL_REL32) {
-            int32_t rel;
-            memcpy(&rel, call + 1, sizeof rel);
-            fn = (rti_feedback_step_fn)(uintptr_t)(call + 5 + rel);
-        }
-    }
-    return fn;
+    /* Decoded at every call (a few instructions) rather than cached in a
+     * static that parallel controllers would race on. */
+    const unsigned char *call = (const unsigned char *)(uintptr_t)&ocp_nlp_sqp_rti + PNMPC_RTI_FEEDBACK_CALL;
+    if (call[0] != X86_CALL_REL32) return NULL;
+    int32_t rel;
+    memcpy(&rel, call + 1, sizeof rel);
+    return (rti_feedback_step_fn)(uintptr_t)(call + 5 + rel);
 #else
     return NULL;
 #endif
@@ -68,8 +62,10 @@ static double lean_clock_s(void)
     return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
 }
 
-/* acados points nlp_mem->sqp_iter at a zeroed local of its own call. */
-static int lean_sqp_iter;
+/* acados points nlp_mem->sqp_iter at a zeroed local of its own call; the
+ * RTI phases only read it, so one zero shared by every controller will do
+ * (never written: controllers may step in parallel threads). */
+static int lean_sqp_iter = 0;
 
 /* RTI phase `phase` (0 both, 1 preparation, 2 feedback) on an already cast
  * workspace; through ocp_nlp_solve() where the feedback step is unknown. */
@@ -92,7 +88,6 @@ static int lean_rti_phase(ocp_nlp_solver *solver, ocp_nlp_in *in, ocp_nlp_out *o
         mem->time_reg = 0.0;
         ocp_nlp_alias_memory_to_submodules(config, dims, in, out, opts->nlp_opts, nlp_mem, nlp_work);
         ocp_nlp_initialize_submodules(config, dims, in, out, opts->nlp_opts, nlp_mem, nlp_work);
-        lean_sqp_iter = 0;
         nlp_mem->sqp_iter = &lean_sqp_iter;
         const double t_lin = lean_clock_s();
         ocp_nlp_approximate_qp_matrices(config, dims, in, out, opts->nlp_opts, nlp_mem, nlp_work);

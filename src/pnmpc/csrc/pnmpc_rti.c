@@ -66,10 +66,9 @@ enum {
 
 
 
+/* No mutable statics: controllers of the same problem share this library,
+ * and each may step in its own thread (the C step runs without the GIL). */
 #define STAT_BUF 4096
-static double stat_buf[STAT_BUF];
-static double traj_x[(NN + 1) * NX];
-static double traj_u[NN * NU];
 
 int custom_update_init_function(@MODEL@_solver_capsule *capsule) { (void)capsule; return 0; }
 int custom_update_terminate_function(@MODEL@_solver_capsule *capsule) { (void)capsule; return 0; }
@@ -107,6 +106,7 @@ static void get_u(@MODEL@_solver_capsule *c, int k, double *u)
 static void shift_iterate(@MODEL@_solver_capsule *c, double shift)
 {
     struct blasfeo_dvec *ux = ((ocp_nlp_out *)c->nlp_out)->ux;
+    double traj_x[(NN + 1) * NX], traj_u[NN * NU];
     if (shift <= 0.0) return;
     for (int k = 0; k <= NN; k++) get_x(c, k, traj_x + k * NX);
     for (int k = 0; k < NN; k++) get_u(c, k, traj_u + k * NU);
@@ -121,17 +121,14 @@ static void shift_iterate(@MODEL@_solver_capsule *c, double shift)
     }
 }
 
-#if PNMPC_NCB > 0
-static casadi_real cb_w[PNMPC_CB_SZ_W + 1];
-static casadi_int cb_iw[PNMPC_CB_SZ_IW + 1];
-#endif
-
 /* x0's perception states from its pose and the features of node 0: the
  * augmented c_beta starts from the measurement, never from the prediction. */
 static void recompute_c_beta(double *x0, const double *params0)
 {
 #if PNMPC_NCB > 0
     double cb[PNMPC_NCB];
+    casadi_real cb_w[PNMPC_CB_SZ_W + 1];
+    casadi_int cb_iw[PNMPC_CB_SZ_IW + 1];
     const casadi_real *arg[2] = {x0, params0 + PNMPC_FEATURE_OFFSET};
     casadi_real *res[1] = {cb};
     @MODEL@_x0_c_beta(arg, res, cb_iw, cb_w, 0);
@@ -213,7 +210,7 @@ static void read_solution(@MODEL@_solver_capsule *c, double *xs, double *us, dou
     ocp_nlp_get(cfg, c->nlp_solver, "stat_m", &stat_m);
     ocp_nlp_get(cfg, c->nlp_solver, "stat_n", &stat_n);
     int rows = stat_m < sqp_iter + 1 ? stat_m : sqp_iter + 1;
-    double qp_iter = 0.0;
+    double qp_iter = 0.0, stat_buf[STAT_BUF];
     if (rows > 0 && (stat_n + 1) * rows <= STAT_BUF) {
         ocp_nlp_get(cfg, c->nlp_solver, "statistics", stat_buf);
         /* column-major (rows x (stat_n+1)); RTI keeps qp_iter in column 2, SQP in column 6 */
