@@ -265,7 +265,7 @@ class NMPC:
         # acados's MAXITER is a success of RTI (one iteration by design), a status of full SQP
         self._max_iter_status = _MAX_ITERATIONS if self._full_sqp else _SUCCESS
         # Where the lean RTI driver finds acados's feedback step (0: it cannot run here).
-        self._rti_feedback_call = 0 if self._full_sqp else _acados.lean_rti_feedback_call()
+        self._rti_feedback_call = _acados.lean_rti_feedback_call()
         self.rti_driver = _resolve_rti_driver(self.options.rti_driver, self.options.nlp_solver, self._rti_feedback_call)
         self._lean_flag = _CMD_LEAN_RTI if self.rti_driver is RTIDriver.LEAN else 0
         self._inv_c_f = 1.0 / platform.thrust_coefficients

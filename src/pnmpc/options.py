@@ -71,7 +71,7 @@ class RTIDriver(enum.Enum):
 
     AUTO = "AUTO"  # LEAN where the installed libacados is a checked build, else ACADOS
     # pnmpc's driver (csrc/pnmpc_lean_rti.c): acados's own phases without re-casting the
-    # solver workspace at every call, about 10 % faster; bit-identical results; an error
+    # solver workspace at every call, about 12 % faster; bit-identical results; an error
     # where libacados is not a build it was checked against, or with NLPSolver.SQP.
     LEAN = "LEAN"
     ACADOS = "ACADOS"  # acados's ocp_nlp_sqp_rti() for every call
