@@ -521,6 +521,14 @@ def test_erk_integrator_gives_the_same_plan_as_discrete_rk4(quad):
     assert_allclose(b.predicted_x[:, :12], a.predicted_x[:, :12], rtol=1e-3, atol=1e-4)
 
 
+def _assert_identical_steps(a, b, k):
+    """Two StepResults of step k agree bit for bit (timings aside)."""
+    assert (a.status, a.failure, a.qp_iterations) == (b.status, b.failure, b.qp_iterations), k
+    for name in ("u", "gamma_command", "motor_torque", "rotor_speed", "predicted_x", "predicted_u"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=f"{name} at step {k}")
+    assert a.max_slack == b.max_slack, k
+
+
 def _bindings_trajectory(c, quad, split):
     """Eight steps along a moving reference, fed the argument kinds a user may pass."""
     x, ref, feats = fixed_problem(quad, c)
@@ -560,11 +568,8 @@ def test_extension_and_ctypes_bindings_give_identical_steps(quad, n_features):
     for split in (False, True):
         ext.reset()
         ref.reset()
-        for a, b in zip(_bindings_trajectory(ext, quad, split), _bindings_trajectory(ref, quad, split)):
-            assert (a.status, a.failure, a.qp_iterations) == (b.status, b.failure, b.qp_iterations)
-            for name in ("u", "gamma_command", "motor_torque", "rotor_speed", "predicted_x", "predicted_u"):
-                np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
-            assert a.max_slack == b.max_slack
+        for k, (a, b) in enumerate(zip(_bindings_trajectory(ext, quad, split), _bindings_trajectory(ref, quad, split))):
+            _assert_identical_steps(a, b, k)
     assert a.status is SolverStatus.FALLBACK_SHIFTED_PLAN and a.failure is Failure.NAN
     # The arrays of a result are its own, not views of the shared buffer.
     no_features = np.zeros((ext.N + 1, n_features, 6))
@@ -613,10 +618,7 @@ def test_lean_and_acados_rti_drivers_give_identical_steps(quad):
     assert lean.cache_entry.directory == acados.cache_entry.directory
     a_run, b_run = _driver_trajectory(lean, quad), _driver_trajectory(acados, quad)
     for k, (a, b) in enumerate(zip(a_run, b_run)):
-        assert (a.status, a.failure, a.qp_iterations) == (b.status, b.failure, b.qp_iterations), k
-        for name in ("u", "gamma_command", "motor_torque", "predicted_x", "predicted_u"):
-            np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=f"{name} at step {k}")
-        assert a.max_slack == b.max_slack
+        _assert_identical_steps(a, b, k)
         if a.ok:  # the lean driver keeps acados's timers (a split step's solve time includes prepare())
             assert 0 < a.feedback_time_ms <= a.solve_time_ms
             assert k % 3 == 2 or a.solve_time_ms < a.step_time_ms
