@@ -1,8 +1,9 @@
 """The NMPC of eq. (14): regulation, RTI vs SQP, perception, torque bounds, fallback, cache.
 
 Every test asserts numbers.  The plant here is the controller's own model
-(``pnmpc.state_derivative``) integrated with RK4 at 1 ms, so the tests check
-the optimiser, not model mismatch.
+(the symbolic model with the motor torque as its input, held over the control
+period as a motor would) integrated with RK4 at 1 ms, so the tests check the
+optimiser, not model mismatch.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from pnmpc.options import (
     CostModule,
     HPIPMMode,
     InputBounds,
+    InputVariable,
     NLPSolver,
     QPSolver,
     QPWarmStart,
@@ -47,6 +49,7 @@ def ctrl(quad):
 def simulate_nominal(platform, ctrl, x, reference_fn, feature_fn, duration, record=None):
     """Closed loop with the nominal model; returns the final state and the results."""
     layout = StateLayout(platform.n_rotors, ctrl.n_features)
+    f = _numeric_functions(platform, ctrl.n_features, InputVariable.MOTOR_TORQUE)[0]
     results = []
     steps = int(round(duration / CONTROL_PERIOD))
     sub = 10
@@ -59,12 +62,13 @@ def simulate_nominal(platform, ctrl, x, reference_fn, feature_fn, duration, reco
         results.append(res)
         if record is not None:
             record(t, x, res)
-        f_now = feats[0]
+        f_now = feats[0].ravel()
+        tau = res.motor_torque
         for _ in range(sub):
-            k1 = state_derivative(platform, x, res.u, f_now)
-            k2 = state_derivative(platform, x + 0.5 * h * k1, res.u, f_now)
-            k3 = state_derivative(platform, x + 0.5 * h * k2, res.u, f_now)
-            k4 = state_derivative(platform, x + h * k3, res.u, f_now)
+            k1 = np.asarray(f(x, tau, f_now)).ravel()
+            k2 = np.asarray(f(x + 0.5 * h * k1, tau, f_now)).ravel()
+            k3 = np.asarray(f(x + 0.5 * h * k2, tau, f_now)).ravel()
+            k4 = np.asarray(f(x + h * k3, tau, f_now)).ravel()
             x = x + (h / 6) * (k1 + 2 * k2 + 2 * k3 + k4)
         x[layout.c_beta] = c_beta_from_pose(platform, x, f_now)
     return x, results
@@ -95,7 +99,7 @@ def test_hover_regulation_from_offset_converges_and_plans_respect_bounds(quad, c
     def record(t, x, res):
         gam = res.predicted_x[:, ctrl.layout.gamma]
         worst["gamma"] = max(worst["gamma"], np.max(g_lo - gam), np.max(gam - g_hi))
-        worst["u"] = max(worst["u"], np.max(u_lo - res.predicted_u), np.max(res.predicted_u - u_hi))
+        worst["u"] = max(worst["u"], np.max(u_lo - res.predicted_input), np.max(res.predicted_input - u_hi))
 
     x, results = simulate_nominal(quad, ctrl, x, hover_ref(ctrl, target), static_feature([0, 0, 0]), 3.0, record)
     assert all(r.status is SolverStatus.SUCCESS for r in results)
@@ -151,12 +155,12 @@ def test_repeated_rti_converges_to_full_sqp_solution(quad):
     # optimality of this point independently.
     assert ref_sol.status in (SolverStatus.SUCCESS, SolverStatus.MAX_ITERATIONS)
     again = sqp.step(x, ref, feats)  # restarted from its own solution: a fixed point
-    assert_allclose(again.predicted_u, ref_sol.predicted_u, atol=1e-9)
+    assert_allclose(again.predicted_input, ref_sol.predicted_input, atol=1e-9)
     gaps = []
     for _ in range(40):
         res = rti.step(x, ref, feats)
-        gaps.append(np.abs(res.predicted_u - ref_sol.predicted_u).max())
-    u_scale = np.abs(ref_sol.predicted_u).max()
+        gaps.append(np.abs(res.predicted_input - ref_sol.predicted_input).max())
+    u_scale = np.abs(ref_sol.predicted_input).max()
     # Gauss-Newton RTI on a fixed problem is a full-step SQP: it contracts.
     assert gaps[-1] < 1e-6 * max(u_scale, 1.0)
     assert gaps[-1] < 1e-3 * gaps[0]
@@ -184,8 +188,9 @@ def test_sqp_solution_is_first_order_optimal(quad):
     )
     x, ref, feats = fixed_problem(quad, sqp)
     sol = sqp.step(x, ref, feats)
-    model = build_model(quad, 1)
+    model = build_model(quad, 1, sqp.input_variable)  # the motor torques are the decision variable
     step = ca.Function("F", [model.x, model.u, model.features], [discrete_step(model, sqp.dt)])
+    thrust_rate = ca.Function("gd", [model.x, model.u], [model.gamma_dot])
     W = np.diag(sqp.options.weights.reference_diagonal())
     r_u = sqp.options.weights.input_rate
     w_e = sqp.options.weights.terminal_scale
@@ -195,12 +200,13 @@ def test_sqp_solution_is_first_order_optimal(quad):
         J = 0.0
         for k in range(sqp.N):
             e = output_map(quad, xk, U[k], feats[k])[:18] - ref[k]
-            J += sqp.dt * (e @ W @ e + r_u * U[k] @ U[k])
+            gd = np.asarray(thrust_rate(xk, U[k])).ravel()  # the input term regularises gamma_dot
+            J += sqp.dt * (e @ W @ e + r_u * gd @ gd)
             xk = np.asarray(step(xk, U[k], feats[k].ravel())).ravel()
         e = output_map(quad, xk, U[-1], feats[-1])[:18] - ref[-1]
         return J + w_e * (e @ W @ e)
 
-    U = sol.predicted_u
+    U = sol.predicted_input
     eps = 1e-6
     grad = np.zeros_like(U)
     for k in range(U.shape[0]):
@@ -212,6 +218,8 @@ def test_sqp_solution_is_first_order_optimal(quad):
     at_lo = U <= lo + 1e-7
     at_hi = U >= hi - 1e-7
     free = ~(at_lo | at_hi)
+    # Stationarity in the solver's own units (u scaled by input_scale, N/s at hover), where sqp_tol applies.
+    grad = grad / sqp.input_scale
     scale = np.abs(grad).max()
     assert free.sum() > 40
     # central differences with eps = 1e-6 are accurate to ~1e-8 here
@@ -225,7 +233,7 @@ def test_full_condensing_qpoases_matches_hpipm(quad):
     a, b = converge_pair(quad, 15, dict(qp_tol=1e-9), dict(qp_tol=1e-9, qp_solver=QPSolver.FULL_CONDENSING_QPOASES))
     assert a.status is SolverStatus.SUCCESS and b.status is SolverStatus.SUCCESS
     # Both converge to the same KKT point; qpOASES is an active-set solver, HPIPM an IPM.
-    assert_allclose(b.predicted_u, a.predicted_u, atol=1e-5 * max(1.0, np.abs(a.predicted_u).max()))
+    assert_allclose(b.predicted_input, a.predicted_input, atol=1e-5 * max(1.0, np.abs(a.predicted_input).max()))
 
 
 def test_feature_just_outside_view_is_brought_back(quad, ctrl):
@@ -270,7 +278,7 @@ def test_motor_torque_bounds_hold_when_enabled(quad):
 
     def record(t, x, res):
         gam = res.predicted_x[:-1, ctrl.layout.gamma]
-        tau = quad.torque_from_gamma_dot(res.predicted_u, gam)
+        tau = quad.torque_from_gamma_dot(res.predicted_input, gam)
         plans.append((tau.min(), tau.max(), res.motor_torque.min(), res.motor_torque.max()))
 
     # A 1 m climb step asks for more thrust rate than the motors can give.
@@ -294,8 +302,9 @@ def test_injected_failures_fall_back_then_recover(quad):
     feats = static_feature([0, 0, 0])(np.zeros(ctrl.N + 1))
     good = [ctrl.step(x, ref, feats) for _ in range(5)]
     assert all(r.status is SolverStatus.SUCCESS for r in good)
-    plan = good[-1].predicted_u
+    plan = good[-1].predicted_input
     u_lo, u_hi = ctrl.u_bounds
+    tau_lo, tau_hi = quad.torque_bounds
     g_lo, g_hi = quad.thrust_bounds
 
     bad = x.copy()
@@ -306,10 +315,12 @@ def test_injected_failures_fall_back_then_recover(quad):
         statuses.append(r.status)
         assert r.failure is Failure.NAN
         assert np.isfinite(r.u).all() and np.isfinite(r.motor_torque).all()
-        assert np.all(r.u >= u_lo - 1e-12) and np.all(r.u <= u_hi + 1e-12)
+        assert np.all(r.motor_torque >= tau_lo - 1e-12) and np.all(r.motor_torque <= tau_hi + 1e-12)
         assert np.all(r.gamma_command >= g_lo - 1e-12) and np.all(r.gamma_command <= g_hi + 1e-12)
+        # gamma_dot is what the commanded torque gives at the current forces
+        assert_allclose(r.u, quad.gamma_dot_from_torque(r.motor_torque, x[ctrl.layout.gamma]), rtol=1e-12, atol=1e-9)
         if i == 0:  # the previous plan, shifted by one control period (0.2 of a node, rounds to 0)
-            assert_allclose(r.u, np.clip(plan[0], u_lo, u_hi))
+            assert_allclose(r.motor_torque, np.clip(plan[0], u_lo, u_hi))
         assert r.consecutive_failures == i + 1
     assert statuses[:K] == [SolverStatus.FALLBACK_SHIFTED_PLAN] * K
     assert statuses[K:] == [SolverStatus.FALLBACK_HOVER] * 2
@@ -358,7 +369,7 @@ def test_external_gauss_newton_cost_gives_the_nonlinear_ls_steps(quad):
     for _ in range(6):
         ra, rb = a.step(x, ref, feats), b.step(x, ref, feats)
         assert ra.qp_iterations == rb.qp_iterations
-        assert_allclose(ra.predicted_u, rb.predicted_u, rtol=0, atol=1e-8 * max(1.0, np.abs(rb.predicted_u).max()))
+        assert_allclose(ra.predicted_input, rb.predicted_input, rtol=0, atol=1e-8 * max(1.0, np.abs(rb.predicted_input).max()))
         assert_allclose(ra.predicted_x, rb.predicted_x, rtol=0, atol=1e-9)
         x = ra.predicted_x[1].copy()
 
@@ -515,16 +526,17 @@ def test_erk_integrator_gives_the_same_plan_as_discrete_rk4(quad):
     from pnmpc.options import Integrator
 
     a, b = converge_pair(quad, 20, {}, dict(integrator=Integrator.ERK))
-    scale = np.abs(a.predicted_u).max()
-    assert np.abs(b.predicted_u - a.predicted_u).max() < 2e-3 * scale
-    # the two c_beta integrations differ by ~3e-4 relative, which the plans inherit
-    assert_allclose(b.predicted_x[:, :12], a.predicted_x[:, :12], rtol=1e-3, atol=1e-4)
+    t_lo, t_hi = quad.torque_bounds
+    assert np.abs(b.predicted_input - a.predicted_input).max() < 2e-3 * (t_hi - t_lo).max()  # N m
+    # the two c_beta integrations differ by ~3e-4 relative, which the plans inherit (with the
+    # motor torque as the input, up to 5e-4 rad/s in the body rates)
+    assert_allclose(b.predicted_x[:, :12], a.predicted_x[:, :12], rtol=1e-3, atol=1e-3)
 
 
 def _assert_identical_steps(a, b, k):
     """Two StepResults of step k agree bit for bit (timings aside)."""
     assert (a.status, a.failure, a.qp_iterations) == (b.status, b.failure, b.qp_iterations), k
-    for name in ("u", "gamma_command", "motor_torque", "rotor_speed", "predicted_x", "predicted_u"):
+    for name in ("u", "gamma_command", "motor_torque", "rotor_speed", "predicted_x", "predicted_input"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=f"{name} at step {k}")
     assert a.max_slack == b.max_slack, k
 

@@ -24,8 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .controller import NMPC, RTIDriver, StepBinding
-from .model import FEATURE_DIM, _numeric_functions
+from .controller import NMPC, InputBounds, InputVariable, RTIDriver, StepBinding
+from .model import FEATURE_DIM, _numeric_functions, holding_torque
 from .ocp import hover_state
 from .platform import Platform
 
@@ -81,7 +81,7 @@ class BenchResult:
                 "  (C helper and Python side of step())",
                 f"  naive template loop median {n['median_ms']:.3f} ms  p99 {n['p99_ms']:.3f} ms  max {n['max_ms']:.3f} ms",
                 f"  step / naive (medians) = {self.ratio_median:.2f};  QP iterations median {self.qp_iterations_median:.0f};"
-                f"  max |u - u_naive| = {self.max_command_difference:.2e} N/s",
+                f"  max |u - u_naive| = {self.max_command_difference:.2e} (N m or N/s: the decision variable)",
                 f"  rate: {1e3 / s['median_ms']:.0f} Hz at the median step",
                 "  targets (2-core VM): " + ", ".join(
                     f"{name} {'met' if ok else 'MISSED'}" for name, ok in self.targets().items()
@@ -107,22 +107,39 @@ def _marker(t: np.ndarray) -> np.ndarray:
     return out
 
 
+def _features(t: np.ndarray, n_features: int) -> np.ndarray:
+    """(len(t), P, 6): the marker, and for P > 1 points 0.15 m around it (a tag's corners)."""
+    base = _marker(t)
+    out = np.repeat(base[:, None, :], n_features, axis=1)
+    if n_features > 1:
+        angles = 2 * np.pi * np.arange(n_features) / n_features
+        out[:, :, 0] += 0.15 * np.cos(angles)
+        out[:, :, 1] += 0.15 * np.sin(angles)
+    return out
+
+
 def run_benchmark(
     platform_name: str = "quad_x",
     steps: int = 2000,
     control_rate_hz: float = 200.0,
     options: dict | None = None,
+    horizon_steps: int = 20,
+    n_features: int = 1,
 ) -> BenchResult:
     """Run both loops and return the timings.
 
-    ``options`` are extra :class:`pnmpc.NMPCOptions` fields (e.g. another QP solver).
+    ``options`` are extra :class:`pnmpc.NMPCOptions` fields (e.g. another QP
+    solver).  The horizon is 1 s whatever ``horizon_steps``.
     """
     platform = Platform.from_spec(platform_name)
     period = 1.0 / control_rate_hz
-    ctrl = NMPC(platform, n_features=1, horizon_steps=20, horizon_s=1.0, control_period_s=period, **(options or {}))
-    f, _, cb_fun = _numeric_functions(platform, 1)
+    P = n_features
+    ctrl = NMPC(platform, n_features=P, horizon_steps=horizon_steps, horizon_s=1.0, control_period_s=period,
+                **(options or {}))
+    # The nominal plant holds the decision variable (torque or thrust rate) over the period.
+    f, _, cb_fun = _numeric_functions(platform, P, ctrl.input_variable)
     layout = ctrl.layout
-    x = hover_state(platform, 1)
+    x = hover_state(platform, P)
     x[2] = 1.5
     offset = np.array([0.0, 0.0, 1.5])
     records, step_ms, fb_ms, solve_ms, qp_it, commands = [], [], [], [], [], []
@@ -130,23 +147,25 @@ def run_benchmark(
     h = period / sub
     for k in range(steps):
         t = k * period
-        feats = _marker(t + ctrl.dt * np.arange(ctrl.N + 1))[:, None, :]
+        feats = _features(t + ctrl.dt * np.arange(ctrl.N + 1), P)
         ref = ctrl.hover_reference()
-        ref[:, 0:3] = feats[:, 0, 0:3] + offset
-        ref[:, 3:6] = feats[:, 0, 3:6]
+        centroid = feats.mean(axis=1)
+        ref[:, 0:3] = centroid[:, 0:3] + offset
+        ref[:, 3:6] = centroid[:, 3:6]
         records.append((x.copy(), ref, feats))
         res = ctrl.step(x, ref, feats)
         step_ms.append(res.step_time_ms)
         fb_ms.append(res.feedback_time_ms)
         solve_ms.append(res.solve_time_ms)
         qp_it.append(res.qp_iterations)
-        commands.append(res.u)
-        fe = feats[0, 0]
+        applied = res.motor_torque if ctrl.input_variable is InputVariable.MOTOR_TORQUE else res.u
+        commands.append(np.clip(res.predicted_input[0], *ctrl.u_bounds))
+        fe = feats[0].ravel()
         for _ in range(sub):  # RK4 on the nominal model
-            k1 = np.asarray(f(x, res.u, fe)).ravel()
-            k2 = np.asarray(f(x + 0.5 * h * k1, res.u, fe)).ravel()
-            k3 = np.asarray(f(x + 0.5 * h * k2, res.u, fe)).ravel()
-            k4 = np.asarray(f(x + h * k3, res.u, fe)).ravel()
+            k1 = np.asarray(f(x, applied, fe)).ravel()
+            k2 = np.asarray(f(x + 0.5 * h * k1, applied, fe)).ravel()
+            k3 = np.asarray(f(x + 0.5 * h * k2, applied, fe)).ravel()
+            k4 = np.asarray(f(x + h * k3, applied, fe)).ravel()
             x = x + (h / 6) * (k1 + 2 * k2 + 2 * k3 + k4)
 
     naive = _NaiveLoop(ctrl, cb_fun)
@@ -164,7 +183,7 @@ def run_benchmark(
     return BenchResult(
         platform=platform.name,
         horizon_steps=ctrl.N,
-        n_features=1,
+        n_features=P,
         steps=int(step_arr.size),
         step=_percentiles(step_arr),
         feedback=_percentiles(np.asarray(fb_ms)[warm]),
@@ -219,8 +238,11 @@ class _NaiveLoop:
             guess = [x0] * (N + 1)
             for k in range(N + 1):
                 s.set(k, "x", x0)
+            hold = np.zeros(ctrl.layout.nu)
+            if ctrl.input_variable is InputVariable.MOTOR_TORQUE:  # as the C step's first guess
+                hold = np.asarray(holding_torque(ctrl.platform, x0[ctrl.layout.gamma])).ravel()
             for k in range(N):
-                s.set(k, "u", np.zeros(ctrl.layout.nu))
+                s.set(k, "u", hold * ctrl.input_scale)
             self.first = False
         else:  # shift by a fraction of a node, as the batched step does
             xs = [s.get(k, "x") for k in range(N + 1)]
@@ -248,7 +270,7 @@ class _NaiveLoop:
         s.constraints_set(0, "ubx", x0)
         s.options_set("rti_phase", 0)
         s.solve()
-        u = np.clip(s.get(0, "u"), *ctrl.u_bounds)
+        u = np.clip(s.get(0, "u") / ctrl.input_scale, *ctrl.u_bounds)
         self.plan = np.array([s.get(k, "x") for k in range(N + 1)])  # read the plan, as step() does
         return u
 
@@ -271,9 +293,25 @@ def main(argv=None) -> int:
         default=RTIDriver.AUTO.name.lower(),
         help="what runs the RTI phases (default auto: pnmpc's lean driver where libacados is a checked build)",
     )
+    parser.add_argument("--horizon-steps", type=int, default=20, help="shooting intervals N over 1 s (default 20)")
+    parser.add_argument("--features", type=int, default=1, help="features P (default 1)")
+    parser.add_argument(
+        "--input-bounds", choices=[b.value for b in InputBounds], default=InputBounds.MOTOR_TORQUE.value,
+        help="bounds on the thrust rates (default motor_torque: eq. 9)",
+    )
+    parser.add_argument(
+        "--input-variable", choices=[v.value for v in InputVariable],
+        help="the decision variable (default: motor_torque with motor-torque bounds, thrust_rate with constant ones)",
+    )
     args = parser.parse_args(argv)
-    options = {"step_binding": StepBinding[args.step_binding.upper()], "rti_driver": RTIDriver[args.rti_driver.upper()]}
-    result = run_benchmark(args.platform, steps=args.steps, options=options)
+    options = {
+        "step_binding": StepBinding[args.step_binding.upper()],
+        "rti_driver": RTIDriver[args.rti_driver.upper()],
+        "input_bounds": InputBounds(args.input_bounds),
+        "input_variable": InputVariable(args.input_variable) if args.input_variable else None,
+    }
+    result = run_benchmark(args.platform, steps=args.steps, options=options, horizon_steps=args.horizon_steps,
+                           n_features=args.features)
     print(result.report())
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)

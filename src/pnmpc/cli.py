@@ -116,8 +116,13 @@ def summary_text(summary: dict) -> str:
         lines.append(
             f"bounds   thrust use {_fmt(s.get('thrust_low_use'), '.2f')}..{_fmt(s.get('thrust_peak_use'), '.2f')}, "
             f"torque use {_fmt(s.get('torque_low_use'), '.2f')}..{_fmt(s.get('torque_peak_use'), '.2f')} "
-            f"of the range; within limits: thrust {s.get('thrust_within_limits')}, torque {s.get('torque_within_limits')}; "
-            f"saturated commands in {s.get('torque_saturated_steps', 'n/a')} steps"
+            f"of the range; within limits: thrust {s.get('thrust_within_limits')}, torque {s.get('torque_within_limits')}"
+        )
+    if "torque_command_outside_steps" in s:
+        lines.append(
+            f"commands torque outside the motor range in {s['torque_command_outside_steps']} of {s.get('steps')} steps "
+            f"(worst {_fmt(s.get('torque_command_max_excess_Nm'), '.4f', ' N m')} beyond); "
+            f"saturated by the plant in {s.get('torque_saturated_steps')} steps"
         )
     for name, label in (("solve_ms", "solve"), ("feedback_ms", "feedback"), ("step_ms", "step")):
         st = s.get(name)
@@ -131,6 +136,22 @@ def summary_text(summary: dict) -> str:
         "fallback " + (", ".join(f"{k}: {v}" for k, v in fb.items()) if fb else "none")
     )
     return "\n".join(lines)
+
+
+# pnmpc simulate warns when more than this fraction of the steps commanded torques outside the motor range.
+TORQUE_WARNING_FRACTION = 0.01
+
+
+def torque_command_warning(summary: dict) -> str | None:
+    """The warning of a run whose plans left the motor's torque range in more than 1 % of the steps, or None."""
+    fraction = summary.get("torque_command_outside_fraction")
+    if fraction is None or fraction <= TORQUE_WARNING_FRACTION:
+        return None
+    return (
+        f"the controller's plan asked torques outside the motor range in {100 * fraction:.1f} % of the steps "
+        f"(up to {summary.get('torque_command_max_excess_Nm', float('nan')):.3g} N m beyond; the commands were "
+        f"clamped); input_bounds: {summary.get('input_bounds')} - use input_bounds: motor_torque (eq. 9)"
+    )
 
 
 def _default_out(scenario, args) -> Path:
@@ -166,6 +187,9 @@ def _cmd_simulate(args) -> int:
         print(f"pnmpc: error: {exc}; the partial log is in {out / 'log.csv'}", file=sys.stderr)
         return EXIT_FAILED
     print(summary_text(result.summary))
+    warning = torque_command_warning(result.summary)
+    if warning:
+        print(f"pnmpc: warning: {warning}", file=sys.stderr)
     print(f"wrote {out / 'log.csv'} and {out / 'summary.json'}")
     for p in result.plots:
         print(f"plot  {p}")

@@ -25,14 +25,16 @@ import numpy as np
 
 from . import _acados, _solver_cache, _stepper
 from .errors import ControllerArgumentError, SolverBuildError
-from .model import FEATURE_DIM, REFERENCE_DIM, StateLayout
-from .ocp import ParameterLayout, batched_step_sources, formulate_ocp, input_box
+from .model import FEATURE_DIM, REFERENCE_DIM, StateLayout, motor_command_function
+from .ocp import ParameterLayout, batched_step_sources, formulate_ocp, input_box, input_scale
 from .options import (
     CBetaWeightLaw,
     CostModule,
     CostWeights,
+    FovConstraint,
     HPIPMMode,
     InputBounds,
+    InputVariable,
     Integrator,
     NLPSolver,
     NMPCOptions,
@@ -50,8 +52,10 @@ __all__ = [
     "CostModule",
     "CostWeights",
     "Failure",
+    "FovConstraint",
     "HPIPMMode",
     "InputBounds",
+    "InputVariable",
     "Integrator",
     "NLPSolver",
     "NMPC",
@@ -68,7 +72,7 @@ __all__ = [
 
 # Command bits of the C helper (pnmpc_rti.c).
 _CMD_PREPARE, _CMD_FEEDBACK, _CMD_SOLVE, _CMD_LOAD, _CMD_SHIFT, _CMD_WEIGHTS, _CMD_LEAN_RTI = 1, 2, 4, 8, 16, 32, 64
-_N_STATS = 8
+_N_STATS = 9
 # Time constant of the safe hover command that steers the forces to hover.
 _HOVER_RECOVERY_TIME_S = 0.05
 
@@ -113,15 +117,18 @@ class StepResult:
     Attributes
     ----------
     u : ndarray (n,)
-        ``gamma_dot`` to apply over the control period, N/s.
+        ``gamma_dot`` that ``motor_torque`` gives at the current forces, N/s.
     gamma_command : ndarray (n,)
         Propeller forces at the end of the control period, N.
     motor_torque : ndarray (n,)
-        Motor torques that realise ``u`` at the current forces, N m.
+        The motor torques to apply over the control period, N m: always
+        finite and inside ``[torque_min, torque_max]``.
     rotor_speed : ndarray (n,)
         Rotor speeds at the current forces, rad/s.
     predicted_x : ndarray (N+1, 12+n+P)
-    predicted_u : ndarray (N, n)
+    predicted_input : ndarray (N, n)
+        The plan of the decision variable (:attr:`NMPC.input_variable`):
+        motor torques in N m, or thrust rates ``gamma_dot`` in N/s.
     status : SolverStatus
     failure : Failure
         Why the step fell back (``Failure.NONE`` on success).
@@ -135,6 +142,11 @@ class StepResult:
     max_slack : float
         Largest slack of the soft FoV constraint over the horizon.
     consecutive_failures : int
+    torque_excess : float
+        How far the plan's own first torque lay outside the motor's range
+        before the guard clamped it, N m (0: the plan respected the motor).
+        Only ``InputBounds.CONSTANT`` plans leave the range by more than the
+        QP tolerance.
     """
 
     u: np.ndarray
@@ -142,7 +154,7 @@ class StepResult:
     motor_torque: np.ndarray
     rotor_speed: np.ndarray
     predicted_x: np.ndarray
-    predicted_u: np.ndarray
+    predicted_input: np.ndarray
     status: SolverStatus
     failure: Failure
     qp_iterations: int
@@ -151,6 +163,7 @@ class StepResult:
     step_time_ms: float
     max_slack: float
     consecutive_failures: int
+    torque_excess: float
 
     @property
     def ok(self) -> bool:
@@ -208,11 +221,18 @@ class NMPC:
         Horizon ``T`` in s (default 1.0).
     **options
         Fields of :class:`NMPCOptions`, e.g. ``qp_solver=QPSolver.FULL_CONDENSING_QPOASES``,
-        ``nlp_solver=NLPSolver.SQP``, ``input_bounds=InputBounds.MOTOR_TORQUE``,
+        ``nlp_solver=NLPSolver.SQP``, ``input_bounds=InputBounds.CONSTANT``,
+        ``input_variable=InputVariable.THRUST_RATE``, ``fov_constraint=FovConstraint.HARD``,
         ``perception=False``.
 
     Attributes
     ----------
+    input_variable : InputVariable
+        The OCP's decision variable: ``MOTOR_TORQUE`` (the default; the
+        motor's torque range is a box on it) or ``THRUST_RATE`` (the paper's
+        ``u = gamma_dot``).
+    u_bounds : tuple of ndarray (n,)
+        The box on the decision variable (N m, or N/s).
     step_binding : StepBinding
         How :meth:`step` reaches the C step: ``EXTENSION`` (the CPython
         binding) or ``CTYPES`` (where the extension cannot be built).
@@ -258,8 +278,15 @@ class NMPC:
         self.control_period = self.options.control_period_s or self.dt
         self._shift_nodes = self.control_period / self.dt if self.options.warm_start is WarmStart.SHIFT else 0.0
         self.gamma_bounds = platform.thrust_bounds
+        self.input_variable = self.options.decision_variable
         self.u_bounds = input_box(platform, self.options)
+        self.input_scale = input_scale(platform, self.options)  # the solver's u = input_scale * decision
         self._hover_gamma = platform.hover_thrusts()
+        # The fallback's commands go through the same motor model as the C step's.
+        self._motor_command = motor_command_function(platform, self.input_variable, self.u_bounds, self.control_period)
+        self._motor_command_from_torque = motor_command_function(
+            platform, InputVariable.MOTOR_TORQUE, platform.torque_bounds, self.control_period
+        )
         self._full_sqp = self.options.nlp_solver is NLPSolver.SQP
         self._weights_flag = _CMD_WEIGHTS if (self.options.perception and self.n_features) else 0
         # acados's MAXITER is a success of RTI (one iteration by design), a status of full SQP
@@ -268,9 +295,6 @@ class NMPC:
         self._rti_feedback_call = _acados.lean_rti_feedback_call()
         self.rti_driver = _resolve_rti_driver(self.options.rti_driver, self.options.nlp_solver, self._rti_feedback_call)
         self._lean_flag = _CMD_LEAN_RTI if self.rti_driver is RTIDriver.LEAN else 0
-        self._inv_c_f = 1.0 / platform.thrust_coefficients
-        self._half_Jr_over_cf = 0.5 * platform.rotor_inertias / platform.thrust_coefficients
-        self._c_tau = platform.drag_coefficients
         self._load_solver()
         self._buf = _StepBuffer(self.layout.nx, self.layout.nu, self.params.n_params, self.N)
         self._stepper = self._bind_step()
@@ -432,7 +456,7 @@ class NMPC:
             out = self._custom(self._capsule, b.pointer, b.length)
             st = b.stats.tolist()
             if out == 0 and cmd & (_CMD_FEEDBACK | _CMD_SOLVE) and st[0] in (_ACADOS_SUCCESS, _ACADOS_MAXITER):
-                out = (int(st[0]), int(st[1]), st[2], st[5], st[7], b.u0.copy(), b.gamma_next.copy(),
+                out = (int(st[0]), int(st[1]), st[2], st[5], st[7], st[8], b.u0.copy(), b.gamma_next.copy(),
                        b.rotor_speed.copy(), b.motor_torque.copy(), b.xs.copy(), b.us.copy())
         return out
 
@@ -525,7 +549,7 @@ class NMPC:
 
     def _success(self, out: tuple, t0: float, prepare_ms: float) -> StepResult:
         """The StepResult of a solved step (the tuple of ``Stepper.run``; positional: it is the hot path)."""
-        status, qp_iterations, time_tot, max_slack, time_feedback, u, gamma_next, speed, torque, xs, us = out
+        status, qp_iterations, time_tot, max_slack, time_feedback, excess, u, gamma_next, speed, torque, xs, us = out
         self._needs_init = False
         self._consecutive_failures = 0
         self._last_plan_u = us
@@ -534,7 +558,7 @@ class NMPC:
             u, gamma_next, torque, speed, xs, us,
             _SUCCESS if status == _ACADOS_SUCCESS else self._max_iter_status, _NO_FAILURE,
             qp_iterations, prepare_ms + 1e3 * time_tot, 1e3 * time_feedback, 1e3 * (perf_counter() - t0),
-            max_slack, 0,
+            max_slack, 0, excess,
         )  # fmt: skip
 
     def _outcome(self, out, x, t0: float, prepare_ms: float) -> StepResult:
@@ -561,61 +585,41 @@ class NMPC:
         self._needs_init = True
         L = self.layout
         gamma = x0[L.gamma] if np.isfinite(x0[L.gamma]).all() else self._hover_gamma
-        gamma = np.clip(gamma, *self.gamma_bounds)
         self._steps_since_plan += 1
         # the plan's interval that contains the current time
         shift = int(self._steps_since_plan * self._shift_nodes + 1e-9)
         plan = self._last_plan_u
         if plan is not None and self._consecutive_failures <= self.options.max_consecutive_failures and shift < self.N:
             status = SolverStatus.FALLBACK_SHIFTED_PLAN
+            motor = self._motor_command
             u = plan[shift]
-            predicted_u = np.vstack([plan[shift:], np.repeat(plan[-1:], shift, axis=0)])
+            predicted_input = np.vstack([plan[shift:], np.repeat(plan[-1:], shift, axis=0)])
         else:
             status = SolverStatus.FALLBACK_HOVER
-            u = (self._hover_gamma - gamma) / _HOVER_RECOVERY_TIME_S
-            predicted_u = np.zeros((self.N, L.nu))
-        u = np.clip(u, *self.u_bounds)
-        # Stay inside the force box over the coming control period.
-        lo, hi = self.gamma_bounds
-        u = np.clip(u, (lo - gamma) / self.control_period, (hi - gamma) / self.control_period)
-        predicted_x = np.repeat(np.nan_to_num(x0)[None, :], self.N + 1, axis=0)
-        return self._result(
-            gamma,
-            u,
-            status,
-            failure,
-            qp_iterations=0,
-            solve_ms=solve_ms,
-            feedback_ms=0.0,
-            max_slack=0.0,
-            t0=t0,
-            predicted_x=predicted_x,
-            predicted_u=predicted_u,
-        )
-
-    def _result(self, gamma, u, status, failure, *, qp_iterations, solve_ms, feedback_ms, max_slack, t0,
-                predicted_x, predicted_u) -> StepResult:
-        lo, hi = self.gamma_bounds
-        gamma = np.minimum(np.maximum(gamma, lo), hi)
-        gamma_next = np.minimum(np.maximum(gamma + u * self.control_period, lo), hi)
-        w = np.sqrt(gamma * self._inv_c_f)
+            motor = self._motor_command_from_torque
+            u = self._hover_torque(gamma)
+            predicted_input = None
+        gamma_dot, gamma_next, w, tau, excess = (np.asarray(v).ravel() for v in motor(gamma, u))
+        if predicted_input is None:  # hold the hover command, in the decision variable's units
+            first = tau if self.input_variable is InputVariable.MOTOR_TORQUE else gamma_dot
+            predicted_input = np.repeat(first[None, :], self.N, axis=0)
         return StepResult(
-            u=u,
-            gamma_command=gamma_next,
-            # tau_m = J_r u / (2 c_f w) + c_tau w^2, the motor model of CONVENTIONS.md
-            motor_torque=self._half_Jr_over_cf * u / w + self._c_tau * w * w,
-            rotor_speed=w,
-            predicted_x=predicted_x,
-            predicted_u=predicted_u,
-            status=status,
-            failure=failure,
-            qp_iterations=qp_iterations,
-            solve_time_ms=solve_ms,
-            feedback_time_ms=feedback_ms,
-            step_time_ms=1e3 * (time.perf_counter() - t0),
-            max_slack=max_slack,
-            consecutive_failures=self._consecutive_failures,
-        )
+            gamma_dot, gamma_next, tau, w, np.repeat(np.nan_to_num(x0)[None, :], self.N + 1, axis=0),
+            predicted_input, status, failure, 0, solve_ms, 0.0, 1e3 * (time.perf_counter() - t0), 0.0,
+            self._consecutive_failures, float(excess[0]),
+        )  # fmt: skip
+
+    def _hover_torque(self, gamma: np.ndarray) -> np.ndarray:
+        """Motor torques that steer the rotor speeds to hover in about ``_HOVER_RECOVERY_TIME_S``, N m.
+
+        ``tau = c_tau w_h^2 + J_r (w_h - w) / T``: the torque that holds the
+        hover speed plus a proportional term, finite from stopped rotors
+        (the motor-command function then clamps it into the motor's range).
+        """
+        p = self.platform
+        w = p.speed_from_thrust(np.clip(gamma, *self.gamma_bounds))
+        w_hover = p.speed_from_thrust(self._hover_gamma)
+        return p.drag_coefficients * w_hover**2 + p.rotor_inertias * (w_hover - w) / _HOVER_RECOVERY_TIME_S
 
 
 def set_solver_option(solver, field: bytes, value) -> None:

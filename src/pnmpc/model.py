@@ -6,7 +6,9 @@ expressions built here:
 
 * body:        ``p_dot = v``, ``eta_dot = T(eta) omega`` (eq. 5),
                ``v_dot``, ``omega_dot`` from the allocation matrix (eq. 6);
-* actuators:   ``gamma_dot = u`` (eq. 4);
+* actuators:   ``gamma_dot = u`` (eq. 4) when the decision variable is the
+               thrust rate, or ``gamma_dot = 2 c_f w (tau - c_tau w^2) / J_r``
+               when it is the motor torque itself (:class:`InputVariable`);
 * perception:  ``c_beta_j_dot`` from the feature's position and velocity
                (augmented state of eq. 13, derivative in ``CONVENTIONS.md``).
 
@@ -28,10 +30,17 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
+from .options import InputVariable
 from .platform import Platform
 
 __all__ = [
     "FEATURE_DIM",
+    "InputVariable",
+    "holding_torque",
+    "motor_command_function",
+    "rotor_speed",
+    "thrust_rate_from_torque",
+    "torque_from_thrust_rate",
     "REFERENCE_DIM",
     "OutputLayout",
     "StateLayout",
@@ -45,6 +54,12 @@ __all__ = [
 
 FEATURE_DIM = 6  # [M (3), M_dot (3)] per feature, m and m/s, world frame
 REFERENCE_DIM = 18  # [p, v, eta, omega, acc, omega_dot] per shooting node
+
+
+# Below this fraction of speed_max the motor model is evaluated at the floor
+# speed: gamma = c_f w^2 is a poor coordinate at w = 0 (d w / d gamma is
+# infinite there), and a thrust rate at w = 0 would need an infinite torque.
+SPEED_FLOOR_FRACTION = 0.02
 
 
 def _block(start: int, size: int) -> slice:
@@ -156,6 +171,91 @@ def perception_cosines(platform: Platform, p: ca.SX, R_WB: ca.SX, positions: lis
     return out
 
 
+# --------------------------------------------------------------------------- motor model
+
+
+def rotor_speed(platform: Platform, gamma):
+    """``w = sqrt(gamma / c_f)`` (rad/s), evaluated no lower than the floor speed.
+
+    The floor (``SPEED_FLOOR_FRACTION * speed_max``) lies below every
+    ``speed_min`` of a sensible motor; it only keeps the motor model finite
+    and differentiable for a stopped rotor.  Works on CasADi SX/DM.
+    """
+    c_f = ca.DM(platform.thrust_coefficients)
+    floor = c_f * ca.DM(SPEED_FLOOR_FRACTION * platform.speed_bounds[1]) ** 2
+    return ca.sqrt(ca.fmax(gamma, floor) / c_f)
+
+
+def thrust_rate_from_torque(platform: Platform, gamma, tau):
+    """``gamma_dot = 2 c_f w (tau - c_tau w^2) / J_r`` (N/s) from ``J_r w_dot = tau - c_tau w^2``."""
+    c_f = ca.DM(platform.thrust_coefficients)
+    c_tau = ca.DM(platform.drag_coefficients)
+    J_r = ca.DM(platform.rotor_inertias)
+    w = rotor_speed(platform, gamma)
+    return 2.0 * c_f * w * (tau - c_tau * w**2) / J_r
+
+
+def torque_from_thrust_rate(platform: Platform, gamma, gamma_dot):
+    """``tau_m = J_r gamma_dot / (2 c_f w) + c_tau w^2`` (N m): the torque that realises ``gamma_dot``."""
+    c_f = ca.DM(platform.thrust_coefficients)
+    c_tau = ca.DM(platform.drag_coefficients)
+    J_r = ca.DM(platform.rotor_inertias)
+    w = rotor_speed(platform, gamma)
+    return J_r * gamma_dot / (2.0 * c_f * w) + c_tau * w**2
+
+
+def holding_torque(platform: Platform, gamma):
+    """``c_tau w^2`` (N m): the motor torque that holds the rotor speed (``gamma_dot = 0``)."""
+    return ca.DM(platform.drag_coefficients) * rotor_speed(platform, gamma) ** 2
+
+
+def _clamp(v, lo, hi):
+    return ca.fmin(ca.fmax(v, ca.DM(lo)), ca.DM(hi))
+
+
+def motor_command_function(
+    platform: Platform,
+    input_variable: InputVariable,
+    input_box: tuple[np.ndarray, np.ndarray],
+    control_period_s: float,
+    name: str = "motor_command",
+) -> ca.Function:
+    """The commands that leave the controller, from the plan's first input.
+
+    ``(gamma (n), u0 (n)) -> (gamma_dot, gamma_next, w, tau, excess)``:
+    ``gamma`` is the measured force (clamped into eq. 8's range), ``u0`` the
+    plan's first decision value (clamped into ``input_box``).  The torque
+    ``tau`` is always inside ``[tau_min, tau_max]``; ``gamma_dot`` is the
+    rate that torque gives (so the two agree), ``gamma_next`` the force after
+    one control period, ``w`` the rotor speed (0 for a stopped rotor) and
+    ``excess`` (scalar, N m) how far the plan's own torque lay outside the
+    motor's range before that clamp (0 when it was inside).
+
+    The C step compiles this function (see ``csrc/pnmpc_rti.c``) and the
+    controller's fallback calls it, so the motor model exists once.
+    """
+    n = platform.n_rotors
+    gamma = ca.SX.sym("gamma", n)
+    u0 = ca.SX.sym("u0", n)
+    g_lo, g_hi = platform.thrust_bounds
+    t_lo, t_hi = platform.torque_bounds
+    g = _clamp(gamma, g_lo, g_hi)
+    u = _clamp(u0, *input_box)
+    if input_variable is InputVariable.MOTOR_TORQUE:
+        tau_plan = u
+    else:
+        tau_plan = torque_from_thrust_rate(platform, g, u)
+    tau = _clamp(tau_plan, t_lo, t_hi)
+    gamma_dot = thrust_rate_from_torque(platform, g, tau)
+    gamma_next = _clamp(g + control_period_s * gamma_dot, g_lo, g_hi)
+    w = ca.sqrt(g / ca.DM(platform.thrust_coefficients))
+    excess = ca.mmax(ca.fmax(ca.fmax(ca.DM(t_lo) - tau_plan, tau_plan - ca.DM(t_hi)), 0.0))
+    return ca.Function(
+        name, [gamma, u0], [gamma_dot, gamma_next, w, tau, excess],
+        ["gamma", "u0"], ["gamma_dot", "gamma_next", "w", "tau", "excess"],
+    )
+
+
 # --------------------------------------------------------------------------- the model
 
 
@@ -176,6 +276,11 @@ class SymbolicModel:
     c_beta_algebraic : SX (P,)
         ``c_beta`` computed from the pose in ``x`` and the feature positions,
         used to (re)initialise the augmented state.
+    input_variable : InputVariable
+        What ``u`` is: the motor torques (N m) or the thrust rates (N/s).
+    gamma_dot : SX (n,)
+        The thrust rates ``f(x, u)`` gives the forces (``u`` itself for
+        ``InputVariable.THRUST_RATE``).
     """
 
     platform: Platform
@@ -187,6 +292,8 @@ class SymbolicModel:
     x_dot: ca.SX
     y: ca.SX
     c_beta_algebraic: ca.SX
+    input_variable: InputVariable
+    gamma_dot: ca.SX
 
     @property
     def n_features(self) -> int:
@@ -200,8 +307,10 @@ class SymbolicModel:
         return [features[FEATURE_DIM * j : FEATURE_DIM * j + 3] for j in range(self.n_features)]
 
 
-def _dynamics(platform: Platform, layout: StateLayout, x: ca.SX, u: ca.SX, features: ca.SX):
-    """Return ``(x_dot, acc, omega_dot)`` as SX expressions."""
+def _dynamics(
+    platform: Platform, layout: StateLayout, x: ca.SX, u: ca.SX, features: ca.SX, input_variable: InputVariable
+):
+    """Return ``(x_dot, acc, omega_dot, gamma_dot)`` as SX expressions."""
     G = platform.allocation_matrix()
     J = platform.inertia
     p, v, eta, omega = x[layout.p], x[layout.v], x[layout.eta], x[layout.omega]
@@ -231,13 +340,17 @@ def _dynamics(platform: Platform, layout: StateLayout, x: ca.SX, u: ca.SX, featu
         bearing_dot = d_dot * inv_norm - d * (ca.dot(d, d_dot) * inv_norm**3)
         c_beta_dot.append(ca.dot(axis_w_dot, bearing) + ca.dot(axis_w, bearing_dot))
 
-    x_dot = ca.vertcat(v, acc, eta_dot, omega_dot, u, *c_beta_dot) if c_beta_dot else ca.vertcat(
-        v, acc, eta_dot, omega_dot, u
-    )
-    return x_dot, acc, omega_dot
+    if input_variable is InputVariable.MOTOR_TORQUE:
+        gamma_dot = thrust_rate_from_torque(platform, gamma, u)
+    else:
+        gamma_dot = u
+    x_dot = ca.vertcat(v, acc, eta_dot, omega_dot, gamma_dot, *c_beta_dot)
+    return x_dot, acc, omega_dot, gamma_dot
 
 
-def build_model(platform: Platform, n_features: int) -> SymbolicModel:
+def build_model(
+    platform: Platform, n_features: int, input_variable: InputVariable = InputVariable.THRUST_RATE
+) -> SymbolicModel:
     """Build the symbolic model ``x_dot = f(x, u, features)`` and ``y = h(x, u)``.
 
     Parameters
@@ -245,13 +358,15 @@ def build_model(platform: Platform, n_features: int) -> SymbolicModel:
     platform : Platform
     n_features : int
         Number ``P >= 0`` of perception features.
+    input_variable : InputVariable
+        What ``u`` is; the paper's ``u = gamma_dot`` by default.
     """
     layout = StateLayout(platform.n_rotors, n_features)
     outputs = OutputLayout(n_features)
     x = ca.SX.sym("x", layout.nx)
     u = ca.SX.sym("u", layout.nu)
     features = ca.SX.sym("features", FEATURE_DIM * n_features)
-    x_dot, acc, omega_dot = _dynamics(platform, layout, x, u, features)
+    x_dot, acc, omega_dot, gamma_dot = _dynamics(platform, layout, x, u, features, input_variable)
     y = ca.vertcat(
         x[layout.p], x[layout.v], x[layout.eta], x[layout.omega], acc, omega_dot, x[layout.c_beta]
     )
@@ -269,6 +384,8 @@ def build_model(platform: Platform, n_features: int) -> SymbolicModel:
         x_dot=x_dot,
         y=y,
         c_beta_algebraic=c_beta_algebraic,
+        input_variable=input_variable,
+        gamma_dot=gamma_dot,
     )
 
 
@@ -328,8 +445,10 @@ def rk4_step(model: SymbolicModel, dt: float, steps: int = 1) -> ca.SX:
 
 
 @lru_cache(maxsize=32)
-def _numeric_functions(platform: Platform, n_features: int) -> tuple[ca.Function, ca.Function, ca.Function]:
-    model = build_model(platform, n_features)
+def _numeric_functions(
+    platform: Platform, n_features: int, input_variable: InputVariable = InputVariable.THRUST_RATE
+) -> tuple[ca.Function, ca.Function, ca.Function]:
+    model = build_model(platform, n_features, input_variable)
     return (
         model.function("f", [model.x_dot]),
         model.function("h", [model.y]),

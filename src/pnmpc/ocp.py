@@ -21,11 +21,21 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .model import FEATURE_DIM, REFERENCE_DIM, StateLayout, SymbolicModel, build_model, discrete_step
-from .options import CostModule, InputBounds, Integrator, NLPSolver, NMPCOptions
+from .model import (
+    FEATURE_DIM,
+    REFERENCE_DIM,
+    StateLayout,
+    SymbolicModel,
+    build_model,
+    discrete_step,
+    holding_torque,
+    motor_command_function,
+    torque_from_thrust_rate,
+)
+from .options import CostModule, FovConstraint, InputBounds, InputVariable, Integrator, NLPSolver, NMPCOptions
 from .platform import Platform
 
-__all__ = ["ParameterLayout", "OcpDescription", "batched_step_sources", "formulate_ocp", "hover_state", "input_box",
+__all__ = ["ParameterLayout", "OcpDescription", "batched_step_sources", "formulate_ocp", "hover_state", "input_box", "input_scale",
            "state_range_limits"]
 
 # c_beta is a cosine; its upper box is never active but acados wants one.
@@ -66,8 +76,9 @@ class OcpDescription:
     params: ParameterLayout
     horizon_steps: int
     horizon_s: float
-    u_bounds: tuple[np.ndarray, np.ndarray]  # constant u box actually used, N/s
+    u_bounds: tuple[np.ndarray, np.ndarray]  # the box on u: N m (motor torque) or N/s (thrust rate)
     gamma_bounds: tuple[np.ndarray, np.ndarray]  # N
+    input_scale: np.ndarray  # solver u = input_scale * decision variable, (n,)
 
     @property
     def dt(self) -> float:
@@ -75,16 +86,35 @@ class OcpDescription:
 
 
 def input_box(platform: Platform, options: NMPCOptions) -> tuple[np.ndarray, np.ndarray]:
-    """The box on ``u = gamma_dot`` the OCP uses, N/s, each shape (n,).
+    """The box on the decision variable ``u``, each shape (n,).
 
-    The torque-derived bounds at hover (eq. 14f) by default; with
-    ``InputBounds.MOTOR_TORQUE`` the nonlinear torque constraint bounds ``u``
-    and only a wide safety box remains.
+    * motor torque as ``u`` (the default): the motor's torque range, N m (eq. 9);
+    * thrust rate with ``InputBounds.CONSTANT``: eq. 9 at hover (eq. 14f), N/s;
+    * thrust rate with ``InputBounds.MOTOR_TORQUE``: the nonlinear torque
+      constraint bounds ``u``, and only a wide safety box remains, N/s.
     """
+    if options.decision_variable is InputVariable.MOTOR_TORQUE:
+        return platform.torque_bounds
     if options.input_bounds is InputBounds.CONSTANT:
         return platform.gamma_dot_bounds_constant()
     box = np.full(platform.n_rotors, U_BOX_WITH_TORQUE_BOUNDS)
     return -box, box
+
+
+def input_scale(platform: Platform, options: NMPCOptions) -> np.ndarray:
+    """Factor from the decision variable to the solver's ``u``, shape (n,).
+
+    For the motor torque, ``2 c_f w_hover / J_r`` (N/s per N m): the solver
+    then sees torques in units of the thrust rate they give at hover, and
+    HPIPM's absolute tolerances, its barrier start and the input-rate
+    regularisation keep the scale they have with ``u = gamma_dot``.
+    Unscaled torques took 5 IPM iterations a step where the thrust rate
+    takes 3 (docs/design.md).  1 for the thrust rate.
+    """
+    if options.decision_variable is InputVariable.THRUST_RATE:
+        return np.ones(platform.n_rotors)
+    w_hover = platform.speed_from_thrust(platform.hover_thrusts())
+    return 2.0 * platform.thrust_coefficients * w_hover / platform.rotor_inertias
 
 
 def state_range_limits(platform: Platform, n_features: int, options: NMPCOptions) -> np.ndarray:
@@ -101,15 +131,6 @@ def state_range_limits(platform: Platform, n_features: int, options: NMPCOptions
     limits[layout.p] = 1e6  # m: only non-finite positions are out of range
     limits[layout.c_beta] = 1e6  # recomputed from the pose anyway
     return limits
-
-
-def _motor_torque_expr(platform: Platform, gamma: ca.SX, u: ca.SX) -> ca.SX:
-    """``tau_m = J_r u / (2 c_f w) + c_tau w^2`` with ``w = sqrt(gamma / c_f)``."""
-    c_f = ca.DM(platform.thrust_coefficients)
-    c_tau = ca.DM(platform.drag_coefficients)
-    J_r = ca.DM(platform.rotor_inertias)
-    w = ca.sqrt(gamma / c_f)
-    return J_r * u / (2.0 * c_f * w) + c_tau * w**2
 
 
 def formulate_ocp(
@@ -129,21 +150,30 @@ def formulate_ocp(
     from ._acados import acados_template
 
     at = acados_template()
-    model = build_model(platform, n_features)
+    model = build_model(platform, n_features, options.decision_variable)
     layout = model.layout
     plyt = ParameterLayout(n_features)
     p = ca.SX.sym("p", plyt.n_params)
     feats = p[plyt.features]
     dt = horizon_s / horizon_steps
+    # The solver's u is the decision variable times input_scale(): the same
+    # order of magnitude whatever the decision variable (see input_scale).
+    scale = input_scale(platform, options)
+    u_solver = ca.SX.sym("u", layout.nu)
 
-    # Substitute the parameter's feature block for the model's feature symbols.
+    # Substitute the parameter's feature block for the model's feature symbols,
+    # and the scaled solver input for the model's input.
     def with_params(expr: ca.SX) -> ca.SX:
-        return ca.substitute(expr, model.features, feats) if n_features else expr
+        syms, values = [model.u], [u_solver / ca.DM(scale)]
+        if n_features:
+            syms.append(model.features)
+            values.append(feats)
+        return ca.substitute([expr], syms, values)[0]
 
     am = at.AcadosModel()
     am.name = name
     am.x = model.x
-    am.u = model.u
+    am.u = u_solver
     am.p = p
     if options.integrator is Integrator.DISCRETE_RK4:
         am.disc_dyn_expr = with_params(discrete_step(model, dt))
@@ -157,7 +187,9 @@ def formulate_ocp(
     out = model.outputs
     tracking = y[out.reference] - yref
     cb_residual = p[plyt.sqrt_weight] * (y[out.c_beta] - 1.0)
-    residual = ca.vertcat(tracking, cb_residual, model.u)
+    # The input term regularises gamma_dot whatever u is, so that its weight
+    # means the same in both formulations.
+    residual = ca.vertcat(tracking, cb_residual, with_params(model.gamma_dot))
     residual_e = ca.vertcat(tracking, cb_residual)
 
     ocp = at.AcadosOcp()
@@ -178,7 +210,7 @@ def formulate_ocp(
     else:
         ocp.cost.cost_type = ocp.cost.cost_type_e = "EXTERNAL"
         am.cost_expr_ext_cost, am.cost_expr_ext_cost_custom_hess = _gauss_newton_cost(
-            residual, w, ca.vertcat(model.u, model.x)
+            residual, w, ca.vertcat(u_solver, model.x)
         )
         am.cost_expr_ext_cost_e, am.cost_expr_ext_cost_custom_hess_e = _gauss_newton_cost(residual_e, w_e, model.x)
 
@@ -194,7 +226,7 @@ def formulate_ocp(
     ubx = np.concatenate([g_hi, np.full(n_features, C_BETA_UPPER)]) if use_fov else g_hi
     c.idxbx, c.lbx, c.ubx = idxbx, lbx, ubx
     c.idxbx_e, c.lbx_e, c.ubx_e = idxbx, lbx, ubx
-    if use_fov:
+    if use_fov and options.fov_constraint is FovConstraint.SOFT:
         soft = np.arange(layout.nu, layout.nu + n_features)  # positions of c_beta inside idxbx
         c.idxsbx = soft
         c.idxsbx_e = soft
@@ -206,12 +238,12 @@ def formulate_ocp(
             setattr(ocp.cost, "Zu" + suffix, np.full(ns, options.slack_l2))
 
     u_lo, u_hi = input_box(platform, options)
-    if options.input_bounds is InputBounds.MOTOR_TORQUE:
-        am.con_h_expr = _motor_torque_expr(platform, model.x[layout.gamma], model.u)
+    if options.input_bounds is InputBounds.MOTOR_TORQUE and options.decision_variable is InputVariable.THRUST_RATE:
+        am.con_h_expr = torque_from_thrust_rate(platform, model.x[layout.gamma], u_solver / ca.DM(scale))
         t_lo, t_hi = platform.torque_bounds
         c.lh, c.uh = t_lo, t_hi
     c.idxbu = np.arange(layout.nu)
-    c.lbu, c.ubu = u_lo, u_hi
+    c.lbu, c.ubu = u_lo * scale, u_hi * scale
     c.x0 = hover_state(platform, n_features)
 
     # --- solver -------------------------------------------------------------
@@ -249,6 +281,7 @@ def formulate_ocp(
         horizon_s=horizon_s,
         u_bounds=(u_lo, u_hi),
         gamma_bounds=(g_lo, g_hi),
+        input_scale=scale,
     )
     return ocp, desc
 
@@ -259,18 +292,24 @@ def batched_step_sources(
     """CasADi functions and ``#define`` values that ``csrc/pnmpc_rti.c`` compiles with.
 
     The helper recomputes x0's ``c_beta`` in C from the same symbolic
-    expression as the model, evaluates the adaptive weight law and the motor
-    model, so the hot path needs no Python arithmetic.
+    expression as the model, evaluates the adaptive weight law, and turns the
+    plan into motor commands with :func:`pnmpc.model.motor_command_function`,
+    so the hot path needs no Python arithmetic.
     """
     m = desc.model
     platform = m.platform
     functions = {}
+    name = f"{model_name}_motor_command"
+    functions[name] = motor_command_function(platform, m.input_variable, desc.u_bounds, control_period_s, name)
+    # The first guess's input holds the current forces (zero torque would brake every rotor).
+    gamma = ca.SX.sym("gamma", m.layout.nu)
+    hold = holding_torque(platform, gamma) if m.input_variable is InputVariable.MOTOR_TORQUE else ca.SX.zeros(m.layout.nu)
+    name = f"{model_name}_guess_input"
+    functions[name] = ca.Function(name, [gamma], [hold * ca.DM(desc.input_scale)])
     if m.n_features:
         name = f"{model_name}_x0_c_beta"
         functions[name] = ca.Function(name, [m.x, m.features], [m.c_beta_algebraic])
     c_high, c_low = options.c_beta_weight.breakpoints(platform.sensor.cos_fov)
-    g_lo, g_hi = desc.gamma_bounds
-    u_lo, u_hi = desc.u_bounds
     config = {
         "PNMPC_NCB": m.n_features,
         "PNMPC_CB_START": m.layout.c_beta.start,
@@ -279,20 +318,13 @@ def batched_step_sources(
         "PNMPC_N_USER_PARAMS": desc.params.features.stop,  # reference and features: checked finite
         "PNMPC_X_LIMITS": state_range_limits(platform, m.n_features, options),
         "PNMPC_SQRT_WEIGHT_OFFSET": desc.params.sqrt_weight.start,
-        "PNMPC_CB_SZ_W": max((f.sz_w() for f in functions.values()), default=0),
-        "PNMPC_CB_SZ_IW": max((f.sz_iw() for f in functions.values()), default=0),
+        "PNMPC_INPUT_SCALE": desc.input_scale,
+        "PNMPC_FN_SZ_W": max(f.sz_w() for f in functions.values()),
+        "PNMPC_FN_SZ_IW": max(f.sz_iw() for f in functions.values()),
         "PNMPC_WEIGHT_LOW": float(options.c_beta_weight.low),
         "PNMPC_WEIGHT_HIGH": float(options.c_beta_weight.high),
         "PNMPC_WEIGHT_C_HIGH": float(c_high),
         "PNMPC_WEIGHT_C_LOW": float(c_low),
-        "PNMPC_CONTROL_PERIOD": float(control_period_s),
-        "PNMPC_THRUST_COEFFICIENTS": platform.thrust_coefficients,
-        "PNMPC_DRAG_COEFFICIENTS": platform.drag_coefficients,
-        "PNMPC_ROTOR_INERTIAS": platform.rotor_inertias,
-        "PNMPC_GAMMA_MIN": g_lo,
-        "PNMPC_GAMMA_MAX": g_hi,
-        "PNMPC_U_MIN": u_lo,
-        "PNMPC_U_MAX": u_hi,
     }
     return functions, config
 

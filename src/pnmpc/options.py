@@ -20,7 +20,9 @@ __all__ = [
     "CBetaWeightLaw",
     "CostModule",
     "CostWeights",
+    "FovConstraint",
     "InputBounds",
+    "InputVariable",
     "HPIPMMode",
     "Integrator",
     "NLPSolver",
@@ -124,11 +126,37 @@ class CostModule(enum.Enum):
     EXTERNAL_GAUSS_NEWTON = "EXTERNAL_GAUSS_NEWTON"
 
 
-class InputBounds(enum.Enum):
-    """Bounds on ``u = gamma_dot``."""
+class InputVariable(enum.Enum):
+    """The OCP's decision variable ``u`` (one per rotor)."""
 
-    CONSTANT = "constant"  # eq. 14f, the torque-derived bounds at hover
-    MOTOR_TORQUE = "motor_torque"  # eq. 9 as a nonlinear constraint on tau_m(u, gamma)
+    # The motor torque tau_m itself, N m: gamma_dot = 2 c_f w (tau - c_tau w^2) / J_r
+    # enters the dynamics, and the motor's torque range (eq. 9) is a plain box on u.
+    MOTOR_TORQUE = "motor_torque"
+    # The paper's u = gamma_dot (eq. 4), N/s; eq. 9 is then a nonlinear constraint.
+    THRUST_RATE = "thrust_rate"
+
+
+class InputBounds(enum.Enum):
+    """What bounds the thrust rates ``gamma_dot``."""
+
+    # Eq. 9: the motor's torque range at the current rotor speed.  With
+    # InputVariable.MOTOR_TORQUE (the default) a box on u; with THRUST_RATE a
+    # nonlinear constraint on tau_m(u, gamma).
+    MOTOR_TORQUE = "motor_torque"
+    # Eq. 14f: constant gamma_dot bounds, eq. 9 frozen at hover (needs THRUST_RATE).
+    # Wrong away from hover in both directions: commands can leave the torque range.
+    CONSTANT = "constant"
+
+
+class FovConstraint(enum.Enum):
+    """How the conic field-of-view constraint (eq. 11 / 14g) enters the OCP."""
+
+    # Exact L1 penalty (slack_l1 above the constraint's multiplier) plus an L2
+    # term: the constraint holds whenever it can, and a QP stays feasible when
+    # the marker cannot be kept in view.
+    SOFT = "soft"
+    # Eq. 14g as written: an infeasible QP is a QP failure (status and fallback).
+    HARD = "hard"
 
 
 @dataclass(frozen=True)
@@ -201,7 +229,10 @@ class NMPCOptions:
     weights: CostWeights = field(default_factory=CostWeights)
     c_beta_weight: CBetaWeightLaw = field(default_factory=CBetaWeightLaw)
     perception: bool = True  # False drops the FoV constraint and its cost term (ablation)
-    input_bounds: InputBounds = InputBounds.CONSTANT
+    input_bounds: InputBounds = InputBounds.MOTOR_TORQUE
+    # The decision variable; None: MOTOR_TORQUE with motor-torque bounds, THRUST_RATE with constant ones.
+    input_variable: InputVariable | None = None
+    fov_constraint: FovConstraint = FovConstraint.SOFT
     # Exact L1 penalty (must exceed the constraint's multiplier) plus a small L2 term.
     slack_l1: float = 200.0
     slack_l2: float = 10.0
@@ -233,9 +264,17 @@ class NMPCOptions:
     step_binding: StepBinding = StepBinding.AUTO  # run time only: not part of the solver's cache key
     rti_driver: RTIDriver = RTIDriver.AUTO  # run time only: not part of the solver's cache key
 
+    @property
+    def decision_variable(self) -> InputVariable:
+        """The OCP's ``u``: ``input_variable``, or the natural one for ``input_bounds`` when it is None."""
+        if self.input_variable is not None:
+            return self.input_variable
+        return InputVariable.MOTOR_TORQUE if self.input_bounds is InputBounds.MOTOR_TORQUE else InputVariable.THRUST_RATE
+
     def code_key(self) -> str:
         """A stable text of the fields that change the generated solver (the cache key's part)."""
-        return repr(replace(self, step_binding=StepBinding.AUTO, rti_driver=RTIDriver.AUTO))
+        return repr(replace(self, step_binding=StepBinding.AUTO, rti_driver=RTIDriver.AUTO,
+                            input_variable=self.decision_variable))
 
     @classmethod
     def from_kwargs(cls, kwargs: Mapping[str, Any]) -> "NMPCOptions":
@@ -253,6 +292,7 @@ class NMPCOptions:
     def validate(self) -> None:
         enums = {
             "input_bounds": InputBounds,
+            "fov_constraint": FovConstraint,
             "nlp_solver": NLPSolver,
             "qp_solver": QPSolver,
             "integrator": Integrator,
@@ -278,6 +318,15 @@ class NMPCOptions:
                 raise ControllerArgumentError(f"option {name!r} must be an integer >= 1, got {value!r}")
         if self.control_period_s is not None and not self.control_period_s > 0:
             raise ControllerArgumentError(f"option 'control_period_s' must be > 0 s, got {self.control_period_s!r}")
+        if self.input_variable is not None and not isinstance(self.input_variable, InputVariable):
+            allowed = ", ".join(f"InputVariable.{m.name}" for m in InputVariable)
+            raise ControllerArgumentError(f"option 'input_variable' must be None or one of {allowed}, got {self.input_variable!r}")
+        if self.input_bounds is InputBounds.CONSTANT and self.input_variable is InputVariable.MOTOR_TORQUE:
+            raise ControllerArgumentError(
+                "option 'input_bounds': InputBounds.CONSTANT bounds gamma_dot and needs "
+                "input_variable=InputVariable.THRUST_RATE; with the motor torque as the decision variable "
+                "the torque range itself is the bound (InputBounds.MOTOR_TORQUE)"
+            )
         if self.qp_warm_start is QPWarmStart.PRIMAL_DUAL and self.qp_solver is QPSolver.FULL_CONDENSING_QPOASES:
             raise ControllerArgumentError(
                 "option 'qp_warm_start': QPWarmStart.PRIMAL_DUAL is refused with QPSolver.FULL_CONDENSING_QPOASES; "

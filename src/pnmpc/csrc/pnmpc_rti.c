@@ -18,10 +18,11 @@
  *   next (N+1)*NP  in/out: parameters of every node (the weights are written here)
  *   next (N+1)*NX  in/out: state trajectory
  *   next N*NU      in/out: input trajectory
- *   next 8         out: status, qp_iter, time_tot (s, all phases run), time_lin,
- *                       time_qp, max lower slack, sqp_iter, feedback-phase time
- *   next 4*NU      out: u0 within its box, gamma at the end of the period,
- *                       rotor speed, motor torque
+ *   next 9         out: status, qp_iter, time_tot (s, all phases run), time_lin,
+ *                       time_qp, max lower slack, sqp_iter, feedback-phase time,
+ *                       how far the plan's first torque left the motor range (N m)
+ *   next 4*NU      out: gamma_dot, gamma at the end of the period, rotor speed,
+ *                       motor torque (always inside the motor's range)
  *
  * @MODEL@ is replaced by the acados model name when the file is rendered;
  * pnmpc_config.h holds the sizes, offsets and platform constants.
@@ -36,14 +37,15 @@
 #include "pnmpc_rti.h"
 #include "pnmpc_config.h"
 #include "pnmpc_lean_rti.c"
-#if PNMPC_NCB > 0
-#include "pnmpc_helpers.c" /* CasADi-generated @MODEL@_x0_c_beta from pnmpc.model */
-#endif
+/* CasADi-generated from pnmpc.model: @MODEL@_motor_command, @MODEL@_guess_input, and
+ * @MODEL@_x0_c_beta with features */
+#include "pnmpc_helpers.c"
 
 #define NX @MODEL_UPPER@_NX
 #define NU @MODEL_UPPER@_NU
 #define NP @MODEL_UPPER@_NP
 #define NN @MODEL_UPPER@_N
+#define N_STATS 9
 
 /* Return codes; the step has not touched the solver when it returns one. */
 enum {
@@ -127,8 +129,8 @@ static void recompute_c_beta(double *x0, const double *params0)
 {
 #if PNMPC_NCB > 0
     double cb[PNMPC_NCB];
-    casadi_real cb_w[PNMPC_CB_SZ_W + 1];
-    casadi_int cb_iw[PNMPC_CB_SZ_IW + 1];
+    casadi_real cb_w[PNMPC_FN_SZ_W + 1];
+    casadi_int cb_iw[PNMPC_FN_SZ_IW + 1];
     const casadi_real *arg[2] = {x0, params0 + PNMPC_FEATURE_OFFSET};
     casadi_real *res[1] = {cb};
     @MODEL@_x0_c_beta(arg, res, cb_iw, cb_w, 0);
@@ -169,24 +171,15 @@ static void set_x0(@MODEL@_solver_capsule *c, double *x0)
     ocp_nlp_constraints_model_set(c->nlp_config, c->nlp_dims, c->nlp_in, 0, "ubx", x0);
 }
 
-static double clamp(double v, double lo, double hi) { return v < lo ? lo : (v > hi ? hi : v); }
-
-/* The first input as motor commands, with the motor model of CONVENTIONS.md. */
-static void motor_commands(const double *x0, const double *u_plan, double *out)
+/* The first input as motor commands (pnmpc.model.motor_command_function):
+ * out = [gamma_dot, gamma_next, w, tau] (4 NU), and the plan's torque excess. */
+static void motor_commands(const double *x0, const double *u_plan, double *out, double *excess)
 {
-    static const double c_f[NU] = PNMPC_THRUST_COEFFICIENTS;
-    static const double c_tau[NU] = PNMPC_DRAG_COEFFICIENTS;
-    static const double J_r[NU] = PNMPC_ROTOR_INERTIAS;
-    static const double g_lo[NU] = PNMPC_GAMMA_MIN, g_hi[NU] = PNMPC_GAMMA_MAX;
-    static const double u_lo[NU] = PNMPC_U_MIN, u_hi[NU] = PNMPC_U_MAX;
-    double *u = out, *gamma_next = out + NU, *w = out + 2 * NU, *tau = out + 3 * NU;
-    for (int i = 0; i < NU; i++) {
-        double gamma = clamp(x0[PNMPC_GAMMA_START + i], g_lo[i], g_hi[i]);
-        u[i] = clamp(u_plan[i], u_lo[i], u_hi[i]);
-        gamma_next[i] = clamp(gamma + u[i] * PNMPC_CONTROL_PERIOD, g_lo[i], g_hi[i]);
-        w[i] = sqrt(gamma / c_f[i]);
-        tau[i] = J_r[i] * u[i] / (2.0 * c_f[i] * w[i]) + c_tau[i] * w[i] * w[i];
-    }
+    casadi_real w[PNMPC_FN_SZ_W + 1];
+    casadi_int iw[PNMPC_FN_SZ_IW + 1];
+    const casadi_real *arg[2] = {x0 + PNMPC_GAMMA_START, u_plan};
+    casadi_real *res[5] = {out, out + NU, out + 2 * NU, out + 3 * NU, excess};
+    @MODEL@_motor_command(arg, res, iw, w, 0);
 }
 
 static int all_finite(const double *v, int n)
@@ -201,8 +194,12 @@ static void read_solution(@MODEL@_solver_capsule *c, double *xs, double *us, dou
     ocp_nlp_config *cfg = c->nlp_config;
     ocp_nlp_dims *dims = c->nlp_dims;
     struct blasfeo_dvec *ux = ((ocp_nlp_out *)c->nlp_out)->ux;
+    static const double input_scale[NU] = PNMPC_INPUT_SCALE;
     for (int k = 0; k <= NN; k++) get_x(c, k, xs + k * NX);
-    for (int k = 0; k < NN; k++) get_u(c, k, us + k * NU);
+    for (int k = 0; k < NN; k++) {
+        get_u(c, k, us + k * NU);
+        for (int i = 0; i < NU; i++) us[k * NU + i] /= input_scale[i]; /* the solver's u is scaled */
+    }
     if (!all_finite(xs, (NN + 1) * NX) || !all_finite(us, NN * NU)) status = ACADOS_NAN_DETECTED;
 
     int sqp_iter = 0, stat_m = 0, stat_n = 0;
@@ -238,12 +235,17 @@ static void read_solution(@MODEL@_solver_capsule *c, double *xs, double *us, dou
     stats[6] = sqp_iter;
 }
 
+/* x0 at every node, and the input that holds x0's forces (@MODEL@_guess_input, in the solver's scale). */
 static void load_guess(@MODEL@_solver_capsule *c, const double *x0)
 {
-    double zero_u[NU];
-    memset(zero_u, 0, sizeof zero_u);
+    double u[NU];
+    casadi_real w[PNMPC_FN_SZ_W + 1];
+    casadi_int iw[PNMPC_FN_SZ_IW + 1];
+    const casadi_real *arg[1] = {x0 + PNMPC_GAMMA_START};
+    casadi_real *res[1] = {u};
+    @MODEL@_guess_input(arg, res, iw, w, 0);
     for (int k = 0; k <= NN; k++) ocp_nlp_out_set(c->nlp_config, c->nlp_dims, c->nlp_out, k, "x", (void *)x0);
-    for (int k = 0; k < NN; k++) ocp_nlp_out_set(c->nlp_config, c->nlp_dims, c->nlp_out, k, "u", zero_u);
+    for (int k = 0; k < NN; k++) ocp_nlp_out_set(c->nlp_config, c->nlp_dims, c->nlp_out, k, "u", u);
 }
 
 static int solve_phase(@MODEL@_solver_capsule *c, int phase, int cmd)
@@ -273,7 +275,7 @@ static int check_inputs(int cmd, const double *x0, const double *params)
 
 int custom_update_function(@MODEL@_solver_capsule *capsule, double *data, int data_len)
 {
-    const int need = 2 + NX + (NN + 1) * NP + (NN + 1) * NX + NN * NU + 8 + 4 * NU;
+    const int need = 2 + NX + (NN + 1) * NP + (NN + 1) * NX + NN * NU + N_STATS + 4 * NU;
     if (data_len < need) return PNMPC_RC_BUFFER;
     int cmd = (int)data[0];
     double shift = data[1];
@@ -282,7 +284,7 @@ int custom_update_function(@MODEL@_solver_capsule *capsule, double *data, int da
     double *xs = params + (NN + 1) * NP;
     double *us = xs + (NN + 1) * NX;
     double *stats = us + NN * NU;
-    double *commands = stats + 8;
+    double *commands = stats + N_STATS;
     int status = 0;
     double t_prepare = 0.0;
     int rc = check_inputs(cmd, x0, params);
@@ -302,7 +304,7 @@ int custom_update_function(@MODEL@_solver_capsule *capsule, double *data, int da
         status = solve_phase(capsule, 0, cmd);
         read_solution(capsule, xs, us, stats, status);
         stats[7] = stats[2] - stats[3]; /* what the feedback phase alone would take */
-        motor_commands(x0, us, commands);
+        motor_commands(x0, us, commands, stats + 8);
         return PNMPC_RC_OK;
     }
     if (cmd & PNMPC_CMD_PREPARE) {
@@ -319,7 +321,7 @@ int custom_update_function(@MODEL@_solver_capsule *capsule, double *data, int da
         stats[7] = stats[2]; /* the phase that saw x0 */
         stats[2] += t_prepare;
         if (cmd & PNMPC_CMD_FEEDBACK) stats[3] = t_prepare; /* RTI: preparation = linearisation */
-        motor_commands(x0, us, commands);
+        motor_commands(x0, us, commands, stats + 8);
     }
     return PNMPC_RC_OK;
 }

@@ -73,7 +73,7 @@ static int Stepper_init(Stepper *self, PyObject *args, PyObject *kwds)
     self->off.xs = self->off.params + (Py_ssize_t)(N + 1) * self->n_params;
     self->off.us = self->off.xs + (Py_ssize_t)(N + 1) * self->nx;
     self->off.stats = self->off.us + (Py_ssize_t)N * self->nu;
-    self->off.commands = self->off.stats + 8;
+    self->off.commands = self->off.stats + 9; /* N_STATS of pnmpc_rti.c */
     if (PyArray_SIZE(arr) < self->off.commands + 4 * self->nu ||
         self->feature_offset + self->feature_dim > self->n_params || self->ref_dim > self->n_params) {
         PyErr_SetString(PyExc_ValueError, "buffer layout does not match the sizes");
@@ -120,7 +120,7 @@ static PyObject *new_copy(const double *src, int ndim, npy_intp d0, npy_intp d1)
  *          when the solver did not succeed or the command makes no plan
  *          (read the buffer's statistics);
  *   tuple  (status, qp_iterations (int), time_total_s, max_slack, time_feedback_s,
- *           u, gamma_next, rotor_speed, motor_torque, xs, us) on success. */
+ *           torque_excess, u, gamma_next, rotor_speed, motor_torque, xs, us) on success. */
 static PyObject *Stepper_run(Stepper *self, PyObject *const *args, Py_ssize_t nargs)
 {
     if (nargs != 5) {
@@ -176,8 +176,8 @@ static PyObject *Stepper_run(Stepper *self, PyObject *const *args, Py_ssize_t na
         }
     }
     /* "N" steals the references to the arrays */
-    return Py_BuildValue("(iidddNNNNNN)", status, (int)stats[1], stats[2], stats[5], stats[7], items[0], items[1],
-                         items[2], items[3], items[4], items[5]);
+    return Py_BuildValue("(iiddddNNNNNN)", status, (int)stats[1], stats[2], stats[5], stats[7], stats[8], items[0],
+                         items[1], items[2], items[3], items[4], items[5]);
 }
 
 static PyMethodDef Stepper_methods[] = {

@@ -14,7 +14,7 @@ reference: {type: follow_feature, offset: [0, 0, 1.5], yaw: 0.0}
 controller:
   horizon_steps: 20
   horizon_s: 1.0
-  input_bounds: constant
+  input_bounds: motor_torque   # eq. 9: the motor torque is the decision variable, its range a box
   slack_l1: 200.0
   slack_l2: 10.0
   weights:

@@ -19,7 +19,9 @@ Extra columns follow, after ``status``::
     featv1_x featv1_y featv1_z ...   true feature velocity, m/s
     ax ay az                         true world acceleration at t (plant), m/s^2
     speed1..speedn                   rotor speeds, rad/s
-    tau_cmd1..tau_cmdn               torques the controller asked for, N m
+    tau_cmd1..tau_cmdn               torques the controller commanded, N m (tau1..taun: what the plant applied)
+    tau_excess                       how far the plan's first torque lay outside the motor's range before
+                                     the controller's guard clamped it, N m (0 when it was inside)
     ref_vx ref_vy ref_vz             reference velocity at node 0, m/s
     feedback_ms step_ms qp_iter slack
     fallback                         why the step fell back ("none" when it did not)
@@ -80,6 +82,7 @@ class LogColumns:
         cols += ["ax", "ay", "az"]
         cols += [f"speed{i + 1}" for i in range(n)]
         cols += [f"tau_cmd{i + 1}" for i in range(n)]
+        cols += ["tau_excess"]
         cols += ["ref_vx", "ref_vy", "ref_vz"]
         cols += ["feedback_ms", "step_ms", "qp_iter", "slack", "fallback", "n_meas"]
         cols += [f"meas_age{j + 1}" for j in range(P)]
@@ -376,9 +379,8 @@ def summarize(
         out["torque_within_limits"] = bool(np.all(tau >= t_lo - tol) and np.all(tau <= t_hi + tol))
         out["u_peak_use"] = float(np.nanmax(u_use))
         out["u_low_use"] = float(np.nanmin(u_use))
-        if f"tau_cmd1" in log:
-            cmd = np.column_stack([log[f"tau_cmd{i + 1}"] for i in range(n)])
-            out["torque_saturated_steps"] = int(np.any((cmd < t_lo - tol) | (cmd > t_hi + tol), axis=1).sum())
+        if "tau_cmd1" in log:
+            out.update(_torque_command_figures(log, tau, t_lo, t_hi))
     # tracking
     if K:
         p = np.column_stack([log["px"], log["py"], log["pz"]])
@@ -418,6 +420,34 @@ def summarize(
     if extra:
         out.update(extra)
     return out
+
+
+# A command counts as outside the motor's range beyond this fraction of torque_max (CONVENTIONS.md).
+TORQUE_OUTSIDE_TOLERANCE = 0.01
+
+
+def _torque_command_figures(log: Mapping[str, np.ndarray], applied: np.ndarray, t_lo, t_hi) -> dict[str, Any]:
+    """What the controller commanded against the motor's range, and what the plant saturated.
+
+    A step's command is outside when the commanded torque, or the plan's own
+    torque before the controller's guard (``tau_excess``), left
+    ``[torque_min, torque_max]`` by more than ``TORQUE_OUTSIDE_TOLERANCE *
+    torque_max``.
+    """
+    n = applied.shape[1]
+    cmd = np.column_stack([log[f"tau_cmd{i + 1}"] for i in range(n)])
+    beyond = np.max(np.maximum(np.maximum(t_lo - cmd, cmd - t_hi), 0.0), axis=1)
+    if "tau_excess" in log:
+        beyond = np.maximum(beyond, np.asarray(log["tau_excess"], dtype=float))
+    outside = beyond > TORQUE_OUTSIDE_TOLERANCE * float(np.max(t_hi))
+    K = max(len(cmd), 1)
+    return {
+        "torque_command_outside_steps": int(outside.sum()),
+        "torque_command_outside_fraction": float(outside.sum() / K),
+        "torque_command_max_excess_Nm": float(beyond.max()) if len(beyond) else 0.0,
+        "torque_command_Nm": {"min": float(cmd.min()), "max": float(cmd.max())} if len(cmd) else None,
+        "torque_saturated_steps": int(np.any(np.abs(applied - cmd) > 1e-9, axis=1).sum()),
+    }
 
 
 def write_summary(path: str | Path, summary: Mapping[str, Any]) -> None:

@@ -23,7 +23,9 @@ Keys (optional ones with their defaults)::
       horizon_steps: 20
       horizon_s: 1.0
       perception: true                # false: the --no-perception ablation
-      input_bounds: constant          # or motor_torque
+      input_bounds: motor_torque      # the default (eq. 9); or constant (eq. 14f)
+      input_variable: motor_torque    # the decision variable; or thrust_rate (u = gamma_dot)
+      fov_constraint: soft            # or hard (eq. 14g as written)
       qp_solver: PARTIAL_CONDENSING_HPIPM      # optional, pnmpc.QPSolver names
       nlp_solver: SQP_RTI                      # optional, pnmpc.NLPSolver names
       slack_l1: 5000.0                # optional, exact penalty of the soft FoV constraint
@@ -63,7 +65,7 @@ import yaml
 from .._keyed_parser import KeyedParser
 from ..errors import ScenarioError
 from ..model import c_beta_from_pose
-from ..options import CBetaWeightLaw, CostWeights, InputBounds, NLPSolver, QPSolver
+from ..options import CBetaWeightLaw, CostWeights, FovConstraint, InputBounds, InputVariable, NLPSolver, QPSolver
 from ..perception import MotionModel
 from ..platform import Platform, PlatformPreset, load_yaml
 from .motions import Motion, motion_from_spec
@@ -165,7 +167,9 @@ class ControllerConfig:
     horizon_steps: int = 20
     horizon_s: float = 1.0
     perception: bool = True
-    input_bounds: InputBounds = InputBounds.CONSTANT
+    input_bounds: InputBounds = InputBounds.MOTOR_TORQUE
+    input_variable: InputVariable | None = None  # None: the natural one for input_bounds
+    fov_constraint: FovConstraint = FovConstraint.SOFT
     qp_solver: QPSolver | None = None
     nlp_solver: NLPSolver | None = None
     slack_l1: float | None = SCENARIO_SLACK_L1
@@ -181,8 +185,9 @@ class ControllerConfig:
             "control_period_s": control_period_s,
             "perception": self.perception,
             "input_bounds": self.input_bounds,
+            "fov_constraint": self.fov_constraint,
         }
-        for name in ("qp_solver", "nlp_solver", "slack_l1", "slack_l2", "weights", "c_beta_weight"):
+        for name in ("input_variable", "qp_solver", "nlp_solver", "slack_l1", "slack_l2", "weights", "c_beta_weight"):
             value = getattr(self, name)
             if value is not None:
                 kw[name] = value
@@ -473,7 +478,8 @@ _TOP_KEYS = {
 _REQUIRED_TOP = {"name", "platform", "duration_s", "control_rate_hz", "features", "reference"}
 _CAMERA_KEYS = {"rate_hz", "latency_s", "pixel_noise", "dropout", "tag_size_m"}
 _CONTROLLER_KEYS = {
-    "horizon_steps", "horizon_s", "perception", "input_bounds", "qp_solver", "nlp_solver",
+    "horizon_steps", "horizon_s", "perception", "input_bounds", "input_variable", "fov_constraint",
+    "qp_solver", "nlp_solver",
     "slack_l1", "slack_l2", "weights", "c_beta_weight",
 }
 _WEIGHT_VECTORS = ("position", "velocity", "attitude", "angular_rate", "acceleration", "angular_acceleration")
@@ -637,6 +643,13 @@ class _ScenarioParser(KeyedParser):
         }
         if "input_bounds" in raw:
             kw["input_bounds"] = self.choice(raw["input_bounds"], "controller.input_bounds", InputBounds)
+        if "input_variable" in raw:
+            kw["input_variable"] = self.choice(raw["input_variable"], "controller.input_variable", InputVariable)
+        if "fov_constraint" in raw:
+            kw["fov_constraint"] = self.choice(raw["fov_constraint"], "controller.fov_constraint", FovConstraint)
+        if kw.get("input_variable") is InputVariable.MOTOR_TORQUE and kw.get("input_bounds") is InputBounds.CONSTANT:
+            raise self.fail("controller.input_bounds", "constant bounds gamma_dot: they need input_variable: "
+                            "thrust_rate (with input_variable: motor_torque the torque range is the bound)")
         if "qp_solver" in raw:
             kw["qp_solver"] = self.choice(raw["qp_solver"], "controller.qp_solver", QPSolver, by="name")
         if "nlp_solver" in raw:

@@ -315,8 +315,8 @@ def simulate(
     i_acc = sl(["ax", "ay", "az"])
     i_age = sl(columns.group("meas_age", P))
     i_speed, i_cmd = sl(columns.group("speed", n)), sl(columns.group("tau_cmd", n))
+    i_excess = ix["tau_excess"]
     node_offsets = ctrl.dt * np.arange(ctrl.N + 1)
-    w_hold_tau = platform.drag_coefficients
     cb_true = _numeric_functions(platform, P)[2] if P else None
 
     status = "completed"
@@ -352,9 +352,7 @@ def simulate(
                 ).ravel()
                 x_ctrl = np.concatenate([x_ctrl, np.zeros(P)])
             res = ctrl.step(x_ctrl, ref, pred)
-            tau_cmd = np.asarray(res.motor_torque, dtype=float)
-            if not np.all(np.isfinite(tau_cmd)):  # never expected: hold the rotor speeds
-                tau_cmd = w_hold_tau * plant.rotor_speeds**2
+            tau_cmd = res.motor_torque  # finite and inside the motor's range (NMPC guarantees it)
             step = plant.step(tau_cmd)
 
             row = log.new_row()
@@ -374,6 +372,7 @@ def simulate(
             row[i_acc] = step.acceleration_start
             row[i_speed] = np.sqrt(gamma / platform.thrust_coefficients)
             row[i_cmd] = tau_cmd
+            row[i_excess] = res.torque_excess
             row[ix["solve_ms"]] = res.solve_time_ms
             row[ix["feedback_ms"]] = res.feedback_time_ms
             row[ix["step_ms"]] = res.step_time_ms
@@ -423,6 +422,8 @@ def simulate(
                 "horizon_steps": ctrl.N,
                 "horizon_s": ctrl.T,
                 "input_bounds": scenario.controller.input_bounds.value,
+                "input_variable": ctrl.input_variable.value,
+                "fov_constraint": ctrl.options.fov_constraint.value,
                 "predictor_model": scenario.predictor.model.value,
                 "plant_substep_s": plant.substep_s,
                 "plant_nominal": scenario.plant.disturbances.nominal,
