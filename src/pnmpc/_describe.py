@@ -7,6 +7,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .agility import Agility
+
 if TYPE_CHECKING:
     from .platform import Platform
 
@@ -20,7 +22,7 @@ def _vector(a: np.ndarray) -> str:
 
 
 def describe_platform(platform: "Platform") -> str:
-    """Allocation matrix, rank, hover forces, thrust-to-weight and every bound."""
+    """Allocation matrix, rank, hover forces, thrust-to-weight, every bound and the agility figures."""
     G = platform.allocation_matrix()
     hover = platform.hover_thrusts()
     g_lo, g_hi = platform.thrust_bounds
@@ -46,5 +48,6 @@ def describe_platform(platform: "Platform") -> str:
         f"gamma_dot bounds at hover (eq. 9 / 14f) [N/s]: [{_vector(u_lo)}, {_vector(u_hi)}]",
         f"sensor: position {_vector(s.position)} m, optical axis (B) {_vector(s.optical_axis)}, "
         f"FoV half-angle {math.degrees(s.fov_half_angle):.4g} deg (cos = {s.cos_fov:.4f})",
+        *Agility.from_platform(platform).lines(),
     ]
     return "\n".join(lines)
