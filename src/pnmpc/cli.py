@@ -154,6 +154,11 @@ def _cmd_simulate(args) -> int:
         perception=False if args.no_perception else None,
     )
     out = args.out if args.out is not None else _default_out(scenario, args)
+    from .agility import check_scenario
+
+    warning = check_scenario(scenario)
+    if warning:
+        print(f"pnmpc: warning: {warning}", file=sys.stderr)
     if not args.quiet:
         print(f"pnmpc: {scenario.summary_line()} -> {out}", file=sys.stderr)
     try:
