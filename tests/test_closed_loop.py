@@ -80,16 +80,52 @@ def test_x_is_tracked_and_the_marker_is_fast(fast_run):
     assert s["fallback_steps"] == 0
 
 
-def test_thrusts_and_torques_stay_within_the_limits(fast_run):
+def test_commanded_torques_and_thrusts_stay_within_the_limits(fast_run):
+    """What the controller *commanded* (tau_cmd), not what the plant applied after saturating."""
     log, platform = fast_run.log, fast_run.scenario.platform
     f = np.column_stack([log[f"f{i + 1}"] for i in range(4)])
-    tau = np.column_stack([log[f"tau{i + 1}"] for i in range(4)])
+    cmd = np.column_stack([log[f"tau_cmd{i + 1}"] for i in range(4)])
+    applied = np.column_stack([log[f"tau{i + 1}"] for i in range(4)])
     g_lo, g_hi = platform.thrust_bounds
     t_lo, t_hi = platform.torque_bounds
     assert np.all(f >= g_lo - 1e-9) and np.all(f <= g_hi + 1e-9)
-    assert np.all(tau >= t_lo - 1e-12) and np.all(tau <= t_hi + 1e-12)
-    assert fast_run.summary["thrust_within_limits"] and fast_run.summary["torque_within_limits"]
+    assert np.all(np.isfinite(cmd))
+    assert np.all(cmd >= t_lo - 1e-12) and np.all(cmd <= t_hi + 1e-12)
+    # the plan itself respected the motor (eq. 9 as a box on the torque): within the QP's tolerance
+    assert np.max(log["tau_excess"]) <= 1e-3 * t_hi.max()
+    assert fast_run.summary["torque_command_outside_steps"] == 0
+    # so the plant never had to saturate, and the run does use the torque range
+    np.testing.assert_allclose(applied, cmd, atol=1e-12)
+    assert fast_run.summary["torque_saturated_steps"] == 0
+    assert fast_run.summary["torque_peak_use"] >= 0.9 or fast_run.summary["torque_low_use"] <= 0.1
+    # the logged gamma_dot is what the commanded torque gives at the logged forces (the motor model)
+    u = np.column_stack([log[f"u{i + 1}"] for i in range(4)])
+    for k in range(0, len(log["t"]), 37):
+        np.testing.assert_allclose(u[k], platform.gamma_dot_from_torque(cmd[k], f[k]), rtol=1e-8, atol=1e-6)
     assert 0.0 <= fast_run.summary["thrust_peak_use"] <= 1.0
+
+
+def test_constant_bounds_plans_leave_the_torque_range_and_the_summary_says_so():
+    """The paper's eq. 14f frozen at hover: far from hover its plans ask torques the motor cannot give.
+
+    The guard clamps the command, so the command stays inside the range, and
+    the summary counts the steps whose plan left it (a detector that works).
+    """
+    from pnmpc.cli import torque_command_warning
+    from pnmpc.options import InputBounds
+
+    base = short_increasing_speed(duration=2.0)
+    sc = dataclasses.replace(base, controller=dataclasses.replace(base.controller, input_bounds=InputBounds.CONSTANT))
+    run = simulate(sc, progress=False, plots=False)
+    log, platform = run.log, sc.platform
+    t_lo, t_hi = platform.torque_bounds
+    cmd = np.column_stack([log[f"tau_cmd{i + 1}"] for i in range(4)])
+    assert np.all(cmd >= t_lo - 1e-12) and np.all(cmd <= t_hi + 1e-12)
+    outside = np.asarray(log["tau_excess"]) > 0.01 * t_hi.max()
+    assert run.summary["torque_command_outside_steps"] == int(outside.sum()) >= 0.02 * len(log["t"])
+    assert run.summary["torque_command_max_excess_Nm"] == pytest.approx(np.max(log["tau_excess"]))
+    warning = torque_command_warning(run.summary)
+    assert warning is not None and "constant" in warning and "motor_torque" in warning
 
 
 def test_logged_accelerations_agree_with_the_logged_forces(fast_run):
@@ -234,3 +270,27 @@ def test_a_user_file_with_only_the_conventions_keys_keeps_the_marker_in_view(tmp
     assert result.summary["marker_peak_speed_mps"] >= 2.5
     x_rms = math.sqrt(np.mean((log["px"][settled] - log["ref_px"][settled]) ** 2))
     assert x_rms <= 0.35
+
+
+def test_motor_torque_and_thrust_rate_formulations_give_the_same_closed_loop(fast_run):
+    """Eq. 9 two ways: the torque as the decision variable with a box, and the paper's
+    u = gamma_dot with the nonlinear torque constraint.  Same optimal control problem up to
+    the discretisation (one holds the torque over a shooting interval, the other gamma_dot),
+    so the same flight: measured 8 mm apart at most, c_beta 0.0025, torques 1.4e-3 N m (median)."""
+    from pnmpc.options import InputVariable
+
+    base = short_increasing_speed()
+    sc = dataclasses.replace(
+        base, controller=dataclasses.replace(base.controller, input_variable=InputVariable.THRUST_RATE)
+    )
+    rate = simulate(sc, progress=False, plots=False)
+    torque = fast_run
+    assert torque.summary["input_variable"] == "motor_torque" and rate.summary["input_variable"] == "thrust_rate"
+    gap = np.linalg.norm(rate.position - torque.position, axis=1)
+    assert gap.max() <= 0.02  # m
+    assert np.abs(rate.log["cb1"] - torque.log["cb1"]).max() <= 0.01
+    cmd = lambda r: np.column_stack([r.log[f"tau_cmd{i + 1}"] for i in range(4)])  # noqa: E731
+    t_hi = sc.platform.torque_bounds[1].max()
+    assert np.median(np.abs(cmd(rate) - cmd(torque))) <= 0.025 * t_hi
+    # both respect the motor
+    assert rate.summary["torque_command_outside_steps"] == 0 == torque.summary["torque_command_outside_steps"]

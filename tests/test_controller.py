@@ -731,3 +731,66 @@ def test_benchmark_baseline_solves_the_same_problems():
     result.ratio_median = 0.6
     assert list(result.targets().values()) == [True, False, True]
     assert "step p99 <= 1.0 ms MISSED" in result.report()
+
+
+# --------------------------------------------------------------------- eq. 14g as a hard constraint
+def test_hard_fov_constraint_holds_on_every_node_and_an_infeasible_qp_falls_back(quad):
+    """``fov_constraint=HARD``: no slacks; a marker the vehicle can pull into view gives a plan
+    with ``c_beta >= cos(alpha)`` on every node; a marker 3 m off to the side at 1.5 m cannot be
+    brought into view within the first interval, so the QP is infeasible: a reported QP failure,
+    the fallback's command (finite, inside the torque range), never a crash."""
+    from pnmpc.options import FovConstraint
+
+    ctrl = pnmpc.NMPC(quad, n_features=1, control_period_s=CONTROL_PERIOD, fov_constraint=FovConstraint.HARD)
+    cos_alpha = quad.sensor.cos_fov
+    t_lo, t_hi = quad.torque_bounds
+    x = hover_state(quad, 1)
+    x[2] = 1.5
+    ref = ctrl.hover_reference((0.0, 0.0, 1.5))
+    inside = static_feature([1.0, 0.0, 0.0])(np.zeros(ctrl.N + 1))  # c_beta 0.83 at the start, near the border
+    for _ in range(3):
+        r = ctrl.step(x, ref, inside)
+        assert r.status is SolverStatus.SUCCESS
+        assert r.max_slack == 0.0  # there are none
+        assert r.predicted_x[1:, ctrl.layout.c_beta].min() >= cos_alpha - 1e-4
+    far = static_feature([3.0, 0.0, 0.0])(np.zeros(ctrl.N + 1))
+    r = ctrl.step(x, ref, far)
+    assert r.status is SolverStatus.FALLBACK_SHIFTED_PLAN and r.failure is Failure.QP_FAILURE
+    assert np.all(np.isfinite(r.motor_torque)) and np.all((r.motor_torque >= t_lo) & (r.motor_torque <= t_hi))
+    # the soft constraint keeps the same QP feasible: it pays a slack instead
+    soft = pnmpc.NMPC(quad, n_features=1, control_period_s=CONTROL_PERIOD)
+    r = soft.step(x, ref, far)
+    assert r.status is SolverStatus.SUCCESS and r.max_slack > 0.01
+
+
+# --------------------------------------------------------------------- commands from stopped rotors
+def test_commands_from_stopped_rotors_are_finite_and_inside_the_motor_range():
+    """speed_min = 0: a stopped rotor (gamma = 0) used to give an infinite torque (J_r u / (2 c_f w)).
+    Every command, solved or fallback, stays finite and within [tau_min, tau_max]."""
+    import yaml
+    from importlib import resources
+
+    data = yaml.safe_load((resources.files("pnmpc") / "presets" / "quad_x.yaml").read_text())
+    data["name"] = "quad_idle0"
+    data["propeller"]["speed_min"] = 0.0
+    quad0 = Platform.from_dict(data)
+    t_lo, t_hi = quad0.torque_bounds
+    assert quad0.thrust_bounds[0].max() == 0.0
+    for variable in (InputVariable.MOTOR_TORQUE, InputVariable.THRUST_RATE):
+        ctrl = pnmpc.NMPC(quad0, n_features=1, control_period_s=CONTROL_PERIOD, input_variable=variable)
+        ref = ctrl.hover_reference((0.0, 0.0, 1.0))
+        feats = static_feature([0.0, 0.0, 0.0])(np.zeros(ctrl.N + 1))
+        x = hover_state(quad0, 1)
+        x[2] = 1.0
+        x[ctrl.layout.gamma] = 0.0  # every rotor stopped, in the air
+        results = [ctrl.step(x, ref, feats)]
+        bad = x.copy()
+        bad[3] = np.nan  # and the fallback's hover command from stopped rotors
+        results += [ctrl.step(bad, ref, feats) for _ in range(ctrl.options.max_consecutive_failures + 2)]
+        assert results[-1].status is SolverStatus.FALLBACK_HOVER
+        for r in results:
+            assert np.all(np.isfinite(r.motor_torque)) and np.all(np.isfinite(r.u)), variable
+            assert np.all(r.motor_torque >= t_lo - 1e-12) and np.all(r.motor_torque <= t_hi + 1e-12), variable
+            assert np.all(r.rotor_speed == 0.0)
+        # spinning up: the hover command asks the full torque of a stopped rotor
+        assert_allclose(results[-1].motor_torque, t_hi)
