@@ -16,6 +16,7 @@ so the weight matrix ``W`` is constant and never re-uploaded.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import casadi as ca
@@ -117,6 +118,17 @@ def input_scale(platform: Platform, options: NMPCOptions) -> np.ndarray:
     return 2.0 * platform.thrust_coefficients * w_hover / platform.rotor_inertias
 
 
+def tilt_excess(x_eta: ca.SX, limit: float) -> ca.SX:
+    """How far the body's z axis tilts beyond ``limit`` (rad), as ``max(0, cos(limit) - R_WB[2, 2])``.
+
+    ``R_WB[2, 2] = cos(roll) cos(pitch)`` is the cosine of the tilt.  Zero
+    inside the limit, so it costs nothing there; beyond it, an exterior
+    penalty in the least-squares cost (no inequality: a soft box on roll and
+    pitch took HPIPM from 3 to 5 iterations a step, docs/design.md).
+    """
+    return ca.fmax(0.0, math.cos(limit) - ca.cos(x_eta[0]) * ca.cos(x_eta[1]))
+
+
 def state_range_limits(platform: Platform, n_features: int, options: NMPCOptions) -> np.ndarray:
     """Bounds on ``|x|`` beyond which a measured state is out of range, shape (nx,).
 
@@ -131,6 +143,47 @@ def state_range_limits(platform: Platform, n_features: int, options: NMPCOptions
     limits[layout.p] = 1e6  # m: only non-finite positions are out of range
     limits[layout.c_beta] = 1e6  # recomputed from the pose anyway
     return limits
+
+
+@dataclass(frozen=True)
+class StateBoxes:
+    """The box constraints on the states of nodes 1..N (acados ``idxbx``) and which are soft.
+
+    In this order: the forces (eq. 8, hard); each feature's ``c_beta >= cos(alpha)``
+    (eq. 11, soft unless ``FovConstraint.HARD``, only with perception).
+    ``soft`` indexes into ``index``; the FoV slacks come first among the
+    slacks (the C step reports their largest as ``max_slack``).
+    """
+
+    index: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    soft: np.ndarray  # positions in index of the soft boxes
+    l1: np.ndarray  # their exact (L1) penalties
+    l2: np.ndarray  # and quadratic ones
+    n_fov_slacks: int
+
+
+def state_boxes(platform: Platform, n_features: int, options: NMPCOptions) -> StateBoxes:
+    """The state boxes of the OCP (see :class:`StateBoxes`)."""
+    layout = StateLayout(platform.n_rotors, n_features)
+    g_lo, g_hi = platform.thrust_bounds
+    index = [np.arange(layout.gamma.start, layout.gamma.stop)]
+    lower, upper = [g_lo], [g_hi]
+    soft, l1, l2 = [], [], []
+    n_fov = 0
+    if options.perception and n_features > 0:
+        start = layout.nu
+        index.append(np.arange(layout.c_beta.start, layout.c_beta.stop))
+        lower.append(np.full(n_features, platform.sensor.cos_fov))
+        upper.append(np.full(n_features, C_BETA_UPPER))
+        if options.fov_constraint is FovConstraint.SOFT:
+            n_fov = n_features
+            soft.append(np.arange(start, start + n_features))
+            l1.append(np.full(n_features, options.slack_l1))
+            l2.append(np.full(n_features, options.slack_l2))
+    cat = lambda parts, kind=float: np.concatenate(parts).astype(kind) if parts else np.zeros(0, kind)  # noqa: E731
+    return StateBoxes(cat(index, int), cat(lower), cat(upper), cat(soft, int), cat(l1), cat(l2), n_fov)
 
 
 def formulate_ocp(
@@ -187,10 +240,11 @@ def formulate_ocp(
     out = model.outputs
     tracking = y[out.reference] - yref
     cb_residual = p[plyt.sqrt_weight] * (y[out.c_beta] - 1.0)
+    tilt = math.sqrt(options.tilt_weight) * tilt_excess(x_eta=model.x[layout.eta], limit=options.tilt_limit_rad)
     # The input term regularises gamma_dot whatever u is, so that its weight
     # means the same in both formulations.
-    residual = ca.vertcat(tracking, cb_residual, with_params(model.gamma_dot))
-    residual_e = ca.vertcat(tracking, cb_residual)
+    residual = ca.vertcat(tracking, cb_residual, tilt, with_params(model.gamma_dot))
+    residual_e = ca.vertcat(tracking, cb_residual, tilt)
 
     ocp = at.AcadosOcp()
     ocp.model = am
@@ -200,8 +254,8 @@ def formulate_ocp(
 
     weights = options.weights
     w_ref = weights.reference_diagonal()
-    w = np.concatenate([w_ref, np.ones(n_features), np.full(layout.nu, weights.input_rate)])
-    w_e = weights.terminal_scale * np.concatenate([w_ref, np.ones(n_features)])
+    w = np.concatenate([w_ref, np.ones(n_features), [1.0], np.full(layout.nu, weights.input_rate)])
+    w_e = weights.terminal_scale * np.concatenate([w_ref, np.ones(n_features), [1.0]])
     if options.cost_module is CostModule.NONLINEAR_LS:
         am.cost_y_expr, am.cost_y_expr_e = residual, residual_e
         ocp.cost.cost_type = ocp.cost.cost_type_e = "NONLINEAR_LS"
@@ -216,26 +270,15 @@ def formulate_ocp(
 
     # --- constraints --------------------------------------------------------
     c = ocp.constraints
-    gamma_idx = np.arange(layout.gamma.start, layout.gamma.stop)
-    cb_idx = np.arange(layout.c_beta.start, layout.c_beta.stop)
-    g_lo, g_hi = platform.thrust_bounds
-    cos_alpha = platform.sensor.cos_fov
-    use_fov = options.perception and n_features > 0
-    idxbx = np.concatenate([gamma_idx, cb_idx]) if use_fov else gamma_idx
-    lbx = np.concatenate([g_lo, np.full(n_features, cos_alpha)]) if use_fov else g_lo
-    ubx = np.concatenate([g_hi, np.full(n_features, C_BETA_UPPER)]) if use_fov else g_hi
-    c.idxbx, c.lbx, c.ubx = idxbx, lbx, ubx
-    c.idxbx_e, c.lbx_e, c.ubx_e = idxbx, lbx, ubx
-    if use_fov and options.fov_constraint is FovConstraint.SOFT:
-        soft = np.arange(layout.nu, layout.nu + n_features)  # positions of c_beta inside idxbx
-        c.idxsbx = soft
-        c.idxsbx_e = soft
-        ns = n_features
+    boxes = state_boxes(platform, n_features, options)
+    c.idxbx, c.lbx, c.ubx = boxes.index, boxes.lower, boxes.upper
+    c.idxbx_e, c.lbx_e, c.ubx_e = boxes.index, boxes.lower, boxes.upper
+    if boxes.soft.size:
+        c.idxsbx = c.idxsbx_e = boxes.soft
         for suffix in ("", "_e"):
-            setattr(ocp.cost, "zl" + suffix, np.full(ns, options.slack_l1))
-            setattr(ocp.cost, "zu" + suffix, np.full(ns, options.slack_l1))
-            setattr(ocp.cost, "Zl" + suffix, np.full(ns, options.slack_l2))
-            setattr(ocp.cost, "Zu" + suffix, np.full(ns, options.slack_l2))
+            for name, weight in (("zl", boxes.l1), ("zu", boxes.l1), ("Zl", boxes.l2), ("Zu", boxes.l2)):
+                setattr(ocp.cost, name + suffix, weight)
+    g_lo, g_hi = platform.thrust_bounds
 
     u_lo, u_hi = input_box(platform, options)
     if options.input_bounds is InputBounds.MOTOR_TORQUE and options.decision_variable is InputVariable.THRUST_RATE:
@@ -318,6 +361,7 @@ def batched_step_sources(
         "PNMPC_N_USER_PARAMS": desc.params.features.stop,  # reference and features: checked finite
         "PNMPC_X_LIMITS": state_range_limits(platform, m.n_features, options),
         "PNMPC_SQRT_WEIGHT_OFFSET": desc.params.sqrt_weight.start,
+        "PNMPC_N_FOV_SLACKS": state_boxes(platform, m.n_features, options).n_fov_slacks,
         "PNMPC_INPUT_SCALE": desc.input_scale,
         "PNMPC_FN_SZ_W": max(f.sz_w() for f in functions.values()),
         "PNMPC_FN_SZ_IW": max(f.sz_iw() for f in functions.values()),

@@ -236,6 +236,12 @@ class NMPCOptions:
     # Exact L1 penalty (must exceed the constraint's multiplier) plus a small L2 term.
     slack_l1: float = 200.0
     slack_l2: float = 10.0
+    # Tilt beyond tilt_limit_rad is penalised (an exterior penalty on cos(tilt),
+    # pnmpc.ocp.tilt_excess): when the reference or the marker asks more than the
+    # platform can do, the vehicle stays upright and tracking degrades; it also keeps
+    # the plans away from the ZYX singularity.
+    tilt_limit_rad: float = 1.0  # 57 deg
+    tilt_weight: float = 1.0e5  # per (unit of cosine)^2 and second
     nlp_solver: NLPSolver = NLPSolver.SQP_RTI
     qp_solver: QPSolver = QPSolver.PARTIAL_CONDENSING_HPIPM
     integrator: Integrator = Integrator.DISCRETE_RK4
@@ -308,7 +314,7 @@ class NMPCOptions:
             if not isinstance(getattr(self, name), kind):
                 allowed = ", ".join(f"{kind.__name__}.{m.name}" for m in kind)
                 raise ControllerArgumentError(f"option {name!r} must be one of {allowed}, got {getattr(self, name)!r}")
-        for name in ("slack_l1", "slack_l2", "sqp_tol", "qp_mu0", "qp_tol", "max_abs_attitude_rad", "max_speed_mps", "max_rate_radps"):
+        for name in ("slack_l1", "slack_l2", "tilt_weight", "sqp_tol", "qp_mu0", "qp_tol", "max_abs_attitude_rad", "max_speed_mps", "max_rate_radps"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ControllerArgumentError(f"option {name!r} must be a finite number > 0, got {value!r}")
@@ -316,6 +322,11 @@ class NMPCOptions:
             value = getattr(self, name)
             if not (isinstance(value, int) and value >= 1):
                 raise ControllerArgumentError(f"option {name!r} must be an integer >= 1, got {value!r}")
+        if not (isinstance(self.tilt_limit_rad, (int, float)) and 0.1 <= self.tilt_limit_rad < self.max_abs_attitude_rad):
+            raise ControllerArgumentError(
+                f"option 'tilt_limit_rad' must be in [0.1, max_abs_attitude_rad = {self.max_abs_attitude_rad}) rad, "
+                f"got {self.tilt_limit_rad!r}"
+            )
         if self.control_period_s is not None and not self.control_period_s > 0:
             raise ControllerArgumentError(f"option 'control_period_s' must be > 0 s, got {self.control_period_s!r}")
         if self.input_variable is not None and not isinstance(self.input_variable, InputVariable):

@@ -219,9 +219,10 @@ static void read_solution(@MODEL@_solver_capsule *c, double *xs, double *us, dou
     ocp_nlp_get(cfg, c->nlp_solver, "time_lin", &t_lin);
     ocp_nlp_get(cfg, c->nlp_solver, "time_qp", &t_qp);
 
+    /* the FoV slacks come first among the soft boxes (pnmpc.ocp.StateBoxes) */
     double max_slack = 0.0, sl[64];
-    for (int k = 1; k <= NN; k++) { /* x0 is fixed: its slack says nothing about the plan */
-        int ns = dims->ns[k];
+    for (int k = 1; k <= NN && PNMPC_N_FOV_SLACKS > 0; k++) { /* x0 is fixed: its slack says nothing */
+        int ns = dims->ns[k] < PNMPC_N_FOV_SLACKS ? dims->ns[k] : PNMPC_N_FOV_SLACKS;
         if (ns <= 0 || ns > 64) continue;
         blasfeo_unpack_dvec(ns, ux + k, dims->nu[k] + dims->nx[k], sl, 1); /* the lower slacks */
         for (int j = 0; j < ns; j++) if (sl[j] > max_slack) max_slack = sl[j];
