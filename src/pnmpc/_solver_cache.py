@@ -3,7 +3,8 @@
 Layout::
 
     $PNMPC_CACHE_DIR (default ~/.cache/pnmpc)/
-        solvers/<key>/          complete build: generated C, libacados_ocp_solver_*.so, ocp.json
+        solvers/<key>/          complete build: generated C, libacados_ocp_solver_*.so, ocp.json,
+                                pnmpc-build.json (the manifest: sha256 and size of every file loaded)
         solvers/<key>.lock      flock(2) taken while a process builds <key>
         solvers/<key>.tmp-*     a build in progress (renamed into place when complete)
 
@@ -13,22 +14,33 @@ versions).  A build happens in a private temporary directory that is renamed
 into place only when it is complete, under an exclusive lock, so two
 processes that build the same solver at once neither corrupt nor duplicate
 each other, and an interrupted build leaves nothing that looks complete.
+
+An entry is used only after the files it loads match its manifest (written
+last, before the rename): a truncated or overwritten library, a missing or
+garbled ``ocp.json``, an entry that is not a directory or has no manifest is
+rebuilt in place under the lock, or, where that cannot be done, refused with
+a :class:`SolverBuildError` that names the directory to delete.  Nothing is
+ever ``dlopen``-ed unverified.
 """
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import fcntl
 import hashlib
 import json
 import os
 import shutil
+import stat
 import subprocess
 import tempfile
 import time
+import uuid
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Iterator, Sequence
 
 from . import _acados
 from .errors import SolverBuildError
@@ -36,7 +48,8 @@ from .errors import SolverBuildError
 CACHE_ENV = "PNMPC_CACHE_DIR"
 _FORMULATION_SOURCES = ("model.py", "ocp.py", "options.py", "_solver_cache.py", "csrc/pnmpc_rti.c", "csrc/pnmpc_rti.h",
                         "csrc/pnmpc_lean_rti.c")
-_COMPLETE_MARK = "pnmpc-build.json"
+_COMPLETE_MARK = "pnmpc-build.json"  # the manifest; its presence marks a complete build
+_MANIFEST_VERSION = 1
 
 
 def cache_root() -> Path:
@@ -126,8 +139,13 @@ def _render_c_functions(target: Path, functions: dict, config: dict) -> None:
         (target / "pnmpc_helpers.c").write_text("/* no helper functions */\n")
 
 
+def solver_files(model_name: str) -> tuple[str, ...]:
+    """The files of a solver entry that a controller loads (their checksums are in the manifest)."""
+    return (f"libacados_ocp_solver_{model_name}.so", "ocp.json")
+
+
 def get_or_build(key: str, model_name: str, make_ocp: Callable[[], tuple]) -> CachedSolver:
-    """Return the cached build of ``key``, building it first if needed.
+    """Return the cached build of ``key``, building (or repairing) it first if needed.
 
     Parameters
     ----------
@@ -141,47 +159,234 @@ def get_or_build(key: str, model_name: str, make_ocp: Callable[[], tuple]) -> Ca
         ``#define`` values for ``pnmpc_config.h``.
     """
     directory, built_now, seconds = atomic_build(
-        cache_root() / "solvers", key, lambda tmp, final: _build_into(tmp, final, model_name, make_ocp)
+        cache_root() / "solvers",
+        key,
+        lambda tmp, final: _build_into(tmp, final, model_name, make_ocp),
+        solver_files(model_name),
     )
     return CachedSolver(directory, directory / "ocp.json", model_name, built_now, seconds)
 
 
-def atomic_build(root: Path, key: str, build: Callable[[Path, Path], None]) -> tuple[Path, bool, float]:
-    """``root/key``, built by ``build(tmp, final)`` first if it is not complete.
+def entry_id(directory: Path) -> str | None:
+    """The build id in ``directory``'s manifest (for ``atomic_build(reject=...)``), or None."""
+    try:
+        manifest = json.loads((directory / _COMPLETE_MARK).read_bytes())
+        return manifest.get("id") if isinstance(manifest, dict) else None
+    except (OSError, ValueError):
+        return None
+
+
+def atomic_build(
+    root: Path,
+    key: str,
+    build: Callable[[Path, Path], None],
+    files: Sequence[str],
+    *,
+    reject: str | None = None,
+) -> tuple[Path, bool, float]:
+    """``root/key``, built by ``build(tmp, final)`` first if it is not complete and intact.
 
     The build runs in a private temporary directory under an exclusive lock
-    and is renamed into place only when ``build`` has returned, with a
-    completion mark, so concurrent builders of one key wait for each other
-    and an interrupted build leaves nothing that looks complete.
+    and is renamed into place only when ``build`` has returned and the
+    manifest (sha256 and size of each of ``files``) is written, so concurrent
+    builders of one key wait for each other and an interrupted build leaves
+    nothing that looks complete.  An existing entry is used only when its
+    files match its manifest; a damaged one (see :func:`verify_entry`) is
+    rebuilt the same way and replaces it.
+
+    Parameters
+    ----------
+    files : sequence of str
+        Names (in the entry) of the files the caller loads.
+    reject : str, optional
+        The :func:`entry_id` of an entry that verified but failed to load:
+        rebuild it even though it verifies (unless another process already has).
 
     Returns
     -------
     (directory, built_now, seconds)
+
+    Raises
+    ------
+    SolverBuildError
+        The build failed, or the entry is damaged and cannot be rebuilt (the
+        message names the directory to delete).
     """
     t0 = time.perf_counter()
     final = root / key
-    if (final / _COMPLETE_MARK).exists():
+    manifest, problem = verify_entry(final, files)
+    if manifest is not None and (reject is None or manifest.get("id") != reject):
         return final, False, time.perf_counter() - t0
-    _acados.require_toolchain()
+    if manifest is not None:
+        problem = "it matches its manifest but failed to load"
     try:
-        root.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise SolverBuildError(f"cannot create the solver cache {root} ({exc.strerror}); set {CACHE_ENV}") from None
-    with open(root / f"{key}.lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)  # a concurrent builder of the same key waits here
-        if (final / _COMPLETE_MARK).exists():
-            return final, False, time.perf_counter() - t0
-        tmp = Path(tempfile.mkdtemp(prefix=f"{key}.tmp-", dir=root))
+        _acados.require_toolchain()
         try:
-            build(tmp, final)
-            (tmp / _COMPLETE_MARK).write_text(json.dumps({"key": key, "built": time.time()}))
-            if final.exists():  # a stale incomplete directory from a crashed older version
-                shutil.rmtree(final)
-            os.rename(tmp, final)
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
+            root.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise SolverBuildError(f"cannot create the solver cache {root} ({exc.strerror}); set {CACHE_ENV}") from None
+        with _exclusive_lock(root / f"{key}.lock"):  # a concurrent builder of the same key waits here
+            manifest, _ = verify_entry(final, files)
+            if manifest is not None and (reject is None or manifest.get("id") != reject):
+                return final, False, time.perf_counter() - t0  # built or repaired by another process meanwhile
+            _build_entry(root, key, build, files)
+    except SolverBuildError as exc:
+        if problem is None:
             raise
+        raise type(exc)(
+            f"the cached build {final} is damaged ({problem}) and could not be rebuilt: {exc}\n"
+            f"delete {final} (rm -r) and try again"
+        ) from exc
     return final, True, time.perf_counter() - t0
+
+
+def verify_entry(directory: Path, files: Sequence[str]) -> tuple[dict | None, str | None]:
+    """Whether ``directory`` is a complete build whose files match its manifest.
+
+    Returns
+    -------
+    (manifest, None)
+        Complete and intact, and the manifest lists every one of ``files``.
+    (None, None)
+        Absent.
+    (None, problem)
+        Damaged; ``problem`` says how (for messages).
+    """
+    try:
+        st = os.stat(directory)
+    except OSError as exc:
+        if exc.errno in (errno.ENOENT, errno.ENOTDIR):
+            return None, None
+        return None, f"it cannot be read: {exc.strerror}"
+    if not stat.S_ISDIR(st.st_mode):
+        return None, "it is not a directory"
+    try:
+        manifest = json.loads((directory / _COMPLETE_MARK).read_bytes())
+    except FileNotFoundError:
+        return None, f"it has no {_COMPLETE_MARK}: an interrupted build, or one by an older pnmpc"
+    except (OSError, ValueError) as exc:
+        return None, f"its {_COMPLETE_MARK} is unreadable: {exc}"
+    recorded = manifest.get("files") if isinstance(manifest, dict) else None
+    if not isinstance(manifest, dict) or manifest.get("version") != _MANIFEST_VERSION or not isinstance(recorded, dict):
+        return None, f"its {_COMPLETE_MARK} is not a version-{_MANIFEST_VERSION} manifest"
+    for name in files:
+        if name not in recorded:
+            return None, f"its manifest does not list {name}"
+    for name, want in recorded.items():
+        if not isinstance(name, str) or os.sep in name or name in ("", ".", "..") or not isinstance(want, dict):
+            return None, f"its manifest has a malformed entry {name!r}"
+        try:
+            digest, size = _file_digest(directory / name)
+        except FileNotFoundError:
+            return None, f"{name} is missing"
+        except OSError as exc:
+            return None, f"{name} cannot be read: {exc.strerror or exc}"
+        if size != want.get("size"):
+            return None, f"{name} has {size} bytes, its manifest {want.get('size')}"
+        if digest != want.get("sha256"):
+            return None, f"{name} does not match its sha256 in the manifest"
+    return manifest, None
+
+
+def _file_digest(path: Path) -> tuple[str, int]:
+    """sha256 (hex) and size of the regular file ``path``."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        st = os.fstat(f.fileno())
+        if not stat.S_ISREG(st.st_mode):
+            raise OSError(errno.EINVAL, "not a regular file")
+        while chunk := f.read(1 << 20):
+            h.update(chunk)
+    return h.hexdigest(), st.st_size
+
+
+@contextlib.contextmanager
+def _exclusive_lock(path: Path) -> Iterator[None]:
+    """Hold ``flock(LOCK_EX)`` on ``path`` (created if missing; read-only when it is another user's)."""
+    try:
+        try:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+        except PermissionError:
+            fd = os.open(path, os.O_RDONLY)
+    except OSError as exc:
+        raise SolverBuildError(f"cannot open the build lock {path} ({exc.strerror})") from None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def _remove(path: Path) -> None:
+    """Remove a file, symlink or directory tree, as far as possible."""
+    try:
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path, ignore_errors=True)
+        else:
+            path.unlink()
+    except OSError:
+        pass
+
+
+def _fsync_dir(path: Path) -> None:
+    with contextlib.suppress(OSError):
+        fd = os.open(path, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+def _seal(tmp: Path, key: str, files: Sequence[str]) -> None:
+    """The last step of a build in ``tmp``: the manifest of ``files``, written atomically."""
+    records = {}
+    for name in files:
+        path = tmp / name
+        if not path.is_file():
+            raise SolverBuildError(f"the build of {key} did not produce {name}")
+        digest, size = _file_digest(path)
+        with open(path, "rb") as f:
+            os.fsync(f.fileno())  # on disk before the manifest that vouches for it
+        records[name] = {"sha256": digest, "size": size}
+    manifest = {"version": _MANIFEST_VERSION, "key": key, "id": uuid.uuid4().hex, "built": time.time(), "files": records}
+    part = tmp / f"{_COMPLETE_MARK}.part"
+    with open(part, "w") as f:
+        json.dump(manifest, f)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(part, tmp / _COMPLETE_MARK)
+    _fsync_dir(tmp)
+
+
+def _build_entry(root: Path, key: str, build: Callable[[Path, Path], None], files: Sequence[str]) -> None:
+    """Build ``root/key`` in a temporary directory and rename it into place (the caller holds the lock).
+
+    Whatever is at ``root/key`` (a damaged entry, a plain file) is moved aside
+    to ``<key>.tmp-damaged-*`` first and then removed: a process that still has
+    its library mapped keeps a valid mapping.
+    """
+    final = root / key
+    try:
+        tmp = Path(tempfile.mkdtemp(prefix=f"{key}.tmp-", dir=root))
+    except OSError as exc:
+        raise SolverBuildError(f"cannot create a build directory in {root} ({exc.strerror}); set {CACHE_ENV}") from None
+    aside = None
+    try:
+        build(tmp, final)
+        _seal(tmp, key, files)
+        if os.path.lexists(final):
+            aside = root / f"{key}.tmp-damaged-{uuid.uuid4().hex[:8]}"
+            os.rename(final, aside)
+        os.rename(tmp, final)
+        _fsync_dir(root)
+    except OSError as exc:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise SolverBuildError(f"building {final} failed: {exc}") from exc
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    if aside is not None:
+        _remove(aside)
 
 
 def _build_into(tmp: Path, final: Path, model_name: str, make_ocp: Callable[[], tuple]) -> None:

@@ -5,7 +5,8 @@ solver's batched step through a function pointer, without ctypes (see its
 header for why).  It does not depend on the solver, so one build serves every
 controller: it lives in ``$PNMPC_CACHE_DIR/stepper/<key>``, keyed by its
 source, the interpreter's ABI and the numpy version, and is built with the
-same lock-and-rename scheme as the solvers.
+same lock-and-rename scheme as the solvers, and verified against its
+manifest before it is imported (a truncated or deleted library is rebuilt).
 
 Where the interpreter's C headers are missing (a Python without its ``-dev``
 package), :func:`load_stepper_module` raises :class:`StepperUnavailable` and
@@ -75,8 +76,23 @@ def load_stepper_module() -> ModuleType:
                 + done.stderr[-3000:]
             )
 
-    directory, _, _ = _solver_cache.atomic_build(_solver_cache.cache_root() / "stepper", _key(source), build)
-    path = directory / filename
+    root, key = _solver_cache.cache_root() / "stepper", _key(source)
+    directory, _, _ = _solver_cache.atomic_build(root, key, build, (filename,))
+    try:
+        return _import(directory / filename)
+    except (ImportError, OSError):
+        pass
+    # It matches its manifest and still does not import: rebuild it once.
+    directory, _, _ = _solver_cache.atomic_build(root, key, build, (filename,), reject=_solver_cache.entry_id(directory))
+    try:
+        return _import(directory / filename)
+    except (ImportError, OSError) as exc:
+        raise StepperUnavailable(
+            f"the CPython step binding {directory / filename} does not import ({exc}); delete {directory}"
+        ) from exc
+
+
+def _import(path: Path) -> ModuleType:
     loader = importlib.machinery.ExtensionFileLoader(_MODULE, str(path))
     spec = importlib.util.spec_from_file_location(_MODULE, str(path), loader=loader)
     module = importlib.util.module_from_spec(spec)
