@@ -20,7 +20,8 @@ last, before the rename): a truncated or overwritten library, a missing or
 garbled ``ocp.json``, an entry that is not a directory or has no manifest is
 rebuilt in place under the lock, or, where that cannot be done, refused with
 a :class:`SolverBuildError` that names the directory to delete.  Nothing is
-ever ``dlopen``-ed unverified.
+ever ``dlopen``-ed unverified.  Finished entries get the permissions of the
+umask (``mkdtemp`` makes them private), so one user's cache can be shared.
 """
 
 from __future__ import annotations
@@ -328,6 +329,38 @@ def _remove(path: Path) -> None:
         pass
 
 
+def _umask() -> int:
+    """The process's umask, read without changing it where /proc tells it."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)  # not thread-safe for a moment; only where /proc has no Umask line
+    os.umask(mask)
+    return mask
+
+
+def _apply_umask(top: Path) -> None:
+    """Give ``top`` (made private by mkdtemp) and its contents the modes the umask gives new files.
+
+    Directories get ``0o777 & ~umask`` (keeping a setgid bit inherited from a
+    shared parent); files ``0o666 & ~umask``, or ``0o777 & ~umask`` when the
+    owner may execute them.  Symlinks are left alone.
+    """
+    mask = _umask()
+    for dirpath, _, filenames in os.walk(top):
+        st = os.lstat(dirpath)
+        os.chmod(dirpath, (0o777 & ~mask) | (st.st_mode & stat.S_ISGID))
+        for name in filenames:
+            path = os.path.join(dirpath, name)
+            st = os.lstat(path)
+            if stat.S_ISREG(st.st_mode):
+                os.chmod(path, (0o777 if st.st_mode & stat.S_IXUSR else 0o666) & ~mask)
+
+
 def _fsync_dir(path: Path) -> None:
     with contextlib.suppress(OSError):
         fd = os.open(path, os.O_RDONLY)
@@ -338,7 +371,7 @@ def _fsync_dir(path: Path) -> None:
 
 
 def _seal(tmp: Path, key: str, files: Sequence[str]) -> None:
-    """The last step of a build in ``tmp``: the manifest of ``files``, written atomically."""
+    """The last step of a build in ``tmp``: modes, then the manifest of ``files``, written atomically."""
     records = {}
     for name in files:
         path = tmp / name
@@ -348,6 +381,7 @@ def _seal(tmp: Path, key: str, files: Sequence[str]) -> None:
         with open(path, "rb") as f:
             os.fsync(f.fileno())  # on disk before the manifest that vouches for it
         records[name] = {"sha256": digest, "size": size}
+    _apply_umask(tmp)
     manifest = {"version": _MANIFEST_VERSION, "key": key, "id": uuid.uuid4().hex, "built": time.time(), "files": records}
     part = tmp / f"{_COMPLETE_MARK}.part"
     with open(part, "w") as f:
