@@ -21,7 +21,8 @@ garbled ``ocp.json``, an entry that is not a directory or has no manifest is
 rebuilt in place under the lock, or, where that cannot be done, refused with
 a :class:`SolverBuildError` that names the directory to delete.  Nothing is
 ever ``dlopen``-ed unverified.  Finished entries get the permissions of the
-umask (``mkdtemp`` makes them private), so one user's cache can be shared.
+umask (``mkdtemp`` makes them private), so one user's cache can be shared;
+``.tmp-*`` directories left by a killed build are removed by the next build.
 """
 
 from __future__ import annotations
@@ -51,6 +52,8 @@ _FORMULATION_SOURCES = ("model.py", "ocp.py", "options.py", "_solver_cache.py", 
                         "csrc/pnmpc_lean_rti.c")
 _COMPLETE_MARK = "pnmpc-build.json"  # the manifest; its presence marks a complete build
 _MANIFEST_VERSION = 1
+# A `<key>.tmp-*` directory of another key is removed when it is this old and its lock is free.
+_STALE_TMP_SECONDS = 3600.0
 
 
 def cache_root() -> Path:
@@ -230,6 +233,7 @@ def atomic_build(
             manifest, _ = verify_entry(final, files)
             if manifest is not None and (reject is None or manifest.get("id") != reject):
                 return final, False, time.perf_counter() - t0  # built or repaired by another process meanwhile
+            _remove_stale_builds(root, key)
             _build_entry(root, key, build, files)
     except SolverBuildError as exc:
         if problem is None:
@@ -318,6 +322,23 @@ def _exclusive_lock(path: Path) -> Iterator[None]:
         os.close(fd)  # releases the lock
 
 
+def _lock_is_free(path: Path) -> bool:
+    """Whether no process holds ``path``'s build lock (a missing lock file is free)."""
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except FileNotFoundError:
+        return True
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        return True
+    except OSError:  # held (EWOULDBLOCK), or cannot tell: keep its directory
+        return False
+    finally:
+        os.close(fd)
+
+
 def _remove(path: Path) -> None:
     """Remove a file, symlink or directory tree, as far as possible."""
     try:
@@ -327,6 +348,32 @@ def _remove(path: Path) -> None:
             path.unlink()
     except OSError:
         pass
+
+
+def _remove_stale_builds(root: Path, key: str) -> None:
+    """Remove the ``.tmp-*`` directories that no build is using.
+
+    Called under ``key``'s lock: every ``<key>.tmp-*`` is then stale (a build
+    killed by SIGKILL, a damaged entry moved aside); another key's is stale when
+    it is older than ``_STALE_TMP_SECONDS`` and its lock is free.
+    """
+    now = time.time()
+    try:
+        children = list(root.iterdir())
+    except OSError:
+        return
+    for child in children:
+        owner, sep, _ = child.name.partition(".tmp-")
+        if not sep:
+            continue
+        if owner != key:
+            try:
+                age = now - os.lstat(child).st_mtime
+            except OSError:
+                continue
+            if age < _STALE_TMP_SECONDS or not _lock_is_free(root / f"{owner}.lock"):
+                continue
+        _remove(child)
 
 
 def _umask() -> int:
@@ -420,7 +467,7 @@ def _build_entry(root: Path, key: str, build: Callable[[Path, Path], None], file
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     if aside is not None:
-        _remove(aside)
+        _remove(aside)  # what is left is removed by the next build of this key
 
 
 def _build_into(tmp: Path, final: Path, model_name: str, make_ocp: Callable[[], tuple]) -> None:
