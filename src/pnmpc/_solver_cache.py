@@ -171,6 +171,42 @@ def get_or_build(key: str, model_name: str, make_ocp: Callable[[], tuple]) -> Ca
     return CachedSolver(directory, directory / "ocp.json", model_name, built_now, seconds)
 
 
+def load_solver(entry: CachedSolver):
+    """An ``AcadosOcpSolver`` on ``entry``'s library, loaded from the entry's own directory.
+
+    ``ocp.json`` records two absolute paths of the build: the export directory,
+    from which acados_template loads the solver library, and acados's library
+    directory.  A cache that was copied or moved (or a venv that moved) would
+    load the original's files, or none, so both are overridden here with the
+    entry's directory and the current acados (in a temporary copy of the JSON,
+    removed once the solver is loaded).  The entry is the one
+    :func:`atomic_build` has just verified.
+    """
+    at = _acados.acados_template()
+    directory = entry.directory.absolute()
+    patched = None
+    try:
+        data = json.loads(entry.json_file.read_bytes())
+        paths = {"code_export_directory": str(directory), "acados_lib_path": str(_acados.acados_root() / "lib")}
+        json_file = entry.json_file
+        if any(data.get(name) != value for name, value in paths.items()):
+            data.update(paths)
+            fd, name = tempfile.mkstemp(prefix="pnmpc-ocp-", suffix=".json")
+            patched = Path(name)
+            with os.fdopen(fd, "w") as f:
+                json.dump(data, f)
+            json_file = patched
+        with _acados.quiet_stdout():
+            return at.AcadosOcpSolver(None, json_file=str(json_file), build=False, generate=False)
+    except Exception as exc:  # noqa: BLE001 - re-raised as a typed error naming the entry
+        raise SolverBuildError(
+            f"cannot load the cached solver {directory}: {exc!r}; delete {directory} to rebuild it"
+        ) from exc
+    finally:
+        if patched is not None:
+            patched.unlink(missing_ok=True)
+
+
 def entry_id(directory: Path) -> str | None:
     """The build id in ``directory``'s manifest (for ``atomic_build(reject=...)``), or None."""
     try:

@@ -198,11 +198,9 @@ class _NaiveLoop:
     """
 
     def __init__(self, ctrl: NMPC, cb_fun):
-        from . import _acados
+        from . import _solver_cache
 
-        at = _acados.acados_template()
-        with _acados.quiet_stdout():
-            self.s = at.AcadosOcpSolver(None, json_file=str(ctrl.cache_entry.json_file), build=False, generate=False)
+        self.s = _solver_cache.load_solver(ctrl.cache_entry)
         ctrl.apply_runtime_options(self.s)
         self.ctrl = ctrl
         self.cb_fun = cb_fun

@@ -12,14 +12,11 @@ from __future__ import annotations
 
 import ctypes
 import enum
-import json
 import math
-import tempfile
 import time
 import warnings
 from time import perf_counter
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -306,13 +303,7 @@ class NMPC:
             return ocp, functions, config
 
         self.cache_entry = _solver_cache.get_or_build(key, self.model_name, make_ocp)
-        at = _acados.acados_template()
-        json_file = _patched_json(self.cache_entry.json_file)
-        try:
-            with _acados.quiet_stdout():
-                self._solver = at.AcadosOcpSolver(None, json_file=str(json_file), build=False, generate=False)
-        except Exception as exc:  # noqa: BLE001
-            raise SolverBuildError(f"cannot load the cached solver {self.cache_entry.directory}: {exc}") from exc
+        self._solver = _solver_cache.load_solver(self.cache_entry)  # from the entry's own directory
         lib = self._solver.shared_lib
         self._capsule = ctypes.c_void_p(self._solver.capsule)
         self._custom = getattr(lib, f"{self.model_name}_acados_custom_update")
@@ -624,16 +615,4 @@ def set_solver_option(solver, field: bytes, value) -> None:
     fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_char_p, ctypes.c_void_p]
     fn.restype = None
     fn(solver.nlp_config, solver.nlp_opts, field, ctypes.byref(value))
-
-
-def _patched_json(json_file: Path) -> Path:
-    """The solver JSON with the current acados library path (venvs may move)."""
-    data = json.loads(json_file.read_text())
-    lib_path = str(_acados.acados_root() / "lib")
-    if data.get("acados_lib_path") == lib_path:
-        return json_file
-    data["acados_lib_path"] = lib_path
-    tmp = Path(tempfile.mkstemp(prefix="pnmpc-ocp-", suffix=".json")[1])
-    tmp.write_text(json.dumps(data))
-    return tmp
 
