@@ -10,6 +10,7 @@ from __future__ import annotations
 from typing import Any
 
 from .errors import (
+    ConcurrentStepError,
     ControllerArgumentError,
     PlatformError,
     PnmpcError,
@@ -46,6 +47,7 @@ _LAZY = {
 
 __all__ = [
     "CameraIntrinsics",
+    "ConcurrentStepError",
     "ControllerArgumentError",
     "Platform",
     "PlatformError",

@@ -10,8 +10,11 @@ hover command takes over until the solver succeeds again.
 
 from __future__ import annotations
 
+import collections
 import ctypes
 import enum
+import functools
+import inspect
 import math
 import time
 import warnings
@@ -21,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _acados, _solver_cache, _stepper
-from .errors import ControllerArgumentError, SolverBuildError
+from .errors import ConcurrentStepError, ControllerArgumentError, SolverBuildError
 from .model import FEATURE_DIM, REFERENCE_DIM, StateLayout
 from .ocp import ParameterLayout, batched_step_sources, formulate_ocp, input_box
 from .options import (
@@ -191,6 +194,51 @@ def _resolve_rti_driver(choice: RTIDriver, nlp_solver: NLPSolver, feedback_call:
     return RTIDriver.ACADOS
 
 
+def _exclusive(method):
+    """``method``, run holding the controller's token: a call from a second thread meanwhile raises.
+
+    The C step runs with the GIL released on the controller's one buffer (and
+    ``reset`` inside acados's memory), so two threads inside one controller
+    would crash the process.  The guard takes the one token of
+    ``self._idle``, a deque (its pops and appends are atomic), and gives it
+    back on return.  Measured on ``step()`` (quad_x, N = 20, P = 1; guarded
+    and unguarded calls interleaved, 4000-10000 steps of ~200 us a run):
+    +0.02-0.55 us at the median (the larger with the other core busy).  A
+    non-blocking ``threading.Lock`` costs +0.7-1.4 us there (its ``acquire``
+    parses its arguments, on cold caches after the C step), a ``*args,
+    **kwargs`` wrapper +0.4-1.7 us: the wrapper is generated with the
+    method's own parameters.
+    """
+    params = list(inspect.signature(method).parameters.values())[1:]
+    plain = all(p.kind is p.POSITIONAL_OR_KEYWORD for p in params)
+    args = "".join(f", {p.name}" for p in params) if plain else ", *args, **kwargs"
+    source = (
+        f"def guarded(self{args}):\n"
+        "    _idle = self._idle\n"
+        "    try:\n"
+        "        _idle.pop()\n"
+        "    except IndexError:\n"
+        "        raise _concurrent_call(_method.__name__) from None\n"
+        "    try:\n"
+        f"        return _method(self{args})\n"
+        "    finally:\n"
+        "        _idle.append(True)\n"
+    )
+    scope = {"_method": method, "_concurrent_call": _concurrent_call}
+    exec(source, scope)  # noqa: S102 - a fixed template over the method's own parameter names
+    guarded = functools.wraps(method)(scope["guarded"])
+    guarded.__defaults__ = method.__defaults__
+    return guarded
+
+
+def _concurrent_call(name: str) -> ConcurrentStepError:
+    return ConcurrentStepError(
+        f"NMPC.{name}() was called while another thread is inside the same controller "
+        "(step, prepare, feedback or reset); a controller is not thread-safe: use one per thread "
+        "or serialise the calls"
+    )
+
+
 class NMPC:
     """Perception-constrained motor-level NMPC solved by acados (eq. 14).
 
@@ -225,7 +273,10 @@ class NMPC:
     construction of the same controller only loads the library.
 
     A controller is not thread-safe: its steps share one buffer with the C
-    step, which runs with the GIL released.  Use one controller per thread.
+    step, which runs with the GIL released.  Use one controller per thread:
+    a call of :meth:`step`, :meth:`prepare`, :meth:`feedback` or :meth:`reset`
+    while another thread is inside one of them raises
+    :class:`~pnmpc.errors.ConcurrentStepError`.
     """
 
     def __init__(
@@ -272,6 +323,7 @@ class NMPC:
         self._buf = _StepBuffer(self.layout.nx, self.layout.nu, self.params.n_params, self.N)
         self._stepper = self._bind_step()
         self.step_binding = StepBinding.CTYPES if self._stepper is None else StepBinding.EXTENSION
+        self._idle = collections.deque((True,))  # one token, taken by step/prepare/feedback/reset (_exclusive)
         self._last_plan_u: np.ndarray | None = None
         self._steps_since_plan = 0
         self._consecutive_failures = 0
@@ -432,6 +484,7 @@ class NMPC:
         raise ControllerArgumentError(f"{bad} must be finite (found NaN or inf)")
 
     # ------------------------------------------------------------------ public loop
+    @_exclusive
     def reset(self) -> None:
         """Forget the warm start and the failure history."""
         self._reset_fn(self._capsule, 1)
@@ -440,6 +493,7 @@ class NMPC:
         self._needs_init = True
         self._prepared = False
 
+    @_exclusive
     def prepare(self, reference, features) -> None:
         """RTI preparation phase: upload the horizon data and linearise.
 
@@ -461,6 +515,7 @@ class NMPC:
         self._pending = None
         self._prepared = True
 
+    @_exclusive
     def feedback(self, x) -> StepResult:
         """RTI feedback phase: the QP with the new ``x0``; returns the step result."""
         t0 = time.perf_counter()
@@ -474,6 +529,7 @@ class NMPC:
             return self._outcome(self._invoke(x, ref, feats, self._solve_command()), x, t0, 0.0)
         return self._outcome(self._invoke(x, None, None, _CMD_FEEDBACK | self._lean_flag), x, t0, self._prepare_time_ms)
 
+    @_exclusive
     def step(self, x, reference, features) -> StepResult:
         """One control step (RTI: preparation and feedback in one call).
 
@@ -615,4 +671,3 @@ def set_solver_option(solver, field: bytes, value) -> None:
     fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_char_p, ctypes.c_void_p]
     fn.restype = None
     fn(solver.nlp_config, solver.nlp_opts, field, ctypes.byref(value))
-

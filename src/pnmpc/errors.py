@@ -27,5 +27,15 @@ class ControllerArgumentError(PnmpcError, ValueError):
     """An argument given to the NMPC at construction or at ``step()`` is invalid."""
 
 
+class ConcurrentStepError(ControllerArgumentError):
+    """A second thread called into an ``NMPC`` while another thread was inside it.
+
+    A controller shares one buffer with its C step, which runs with the GIL
+    released, so it serves one thread at a time: use one controller per
+    thread, or serialise the calls.  ``step()``, ``prepare()``, ``feedback()``
+    and ``reset()`` take a per-controller token without blocking.
+    """
+
+
 class SolverBuildError(PnmpcError, RuntimeError):
     """The acados solver could not be generated, compiled or loaded."""
