@@ -19,7 +19,7 @@ from .motions import (
     motion_from_spec,
 )
 from .plant import EstimateNoise, Gust, Plant, PlantDisturbances, PlantStep
-from .reference import FollowFeatureReference, HoverReference, ReferenceType
+from .reference import FollowCentroidReference, FollowFeatureReference, HoverReference, ReferenceType
 from .scenario import (
     CameraConfig,
     ControllerConfig,
@@ -38,6 +38,7 @@ __all__ = [
     "ControllerConfig",
     "EstimateNoise",
     "FigureEightMotion",
+    "FollowCentroidReference",
     "FollowFeatureReference",
     "Gust",
     "HoverReference",

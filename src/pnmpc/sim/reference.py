@@ -20,6 +20,7 @@ from ..errors import ScenarioError
 from ..model import FEATURE_DIM, REFERENCE_DIM
 
 __all__ = [
+    "FollowCentroidReference",
     "FollowFeatureReference",
     "HoverReference",
     "ReferenceGenerator",
@@ -31,6 +32,7 @@ class ReferenceType(enum.Enum):
     """Kinds of reference, by their scenario-file name."""
 
     FOLLOW_FEATURE = "follow_feature"  # keep an offset from the predicted feature
+    FOLLOW_CENTROID = "follow_centroid"  # keep an offset from the centroid of all predicted features
     HOVER = "hover"  # hold a fixed point
 
 
@@ -114,6 +116,51 @@ class FollowFeatureReference:
     def initial_position(self, feature_positions: np.ndarray) -> np.ndarray:
         """Reference position for the true feature positions (P, 3) at t = 0, m."""
         return np.asarray(feature_positions, dtype=float)[self.feature, 0:3] + np.asarray(self.offset)
+
+
+@dataclass(frozen=True)
+class FollowCentroidReference:
+    """Keep ``offset`` from the centroid of all the predicted features.
+
+    The position reference at node k is ``mean_j M_j(t_k) + offset``, the
+    velocity reference ``mean_j M_j_dot(t_k)`` (the centroid's velocity);
+    attitude (apart from ``yaw``), rates, acceleration and angular
+    acceleration are zero.  With one feature it is
+    :class:`FollowFeatureReference`.  The centroid is that of the
+    *prediction*: a feature that is lost keeps its frozen preview in it
+    (``pnmpc.sim.simulate``), so the reference does not jump when the camera
+    loses one.
+
+    Attributes
+    ----------
+    offset : tuple of 3 float
+        From the centroid to the vehicle in W, m (e.g. ``(0, 0, 1.5)``: 1.5 m above).
+    yaw : float
+        Yaw reference, rad.
+    """
+
+    offset: tuple[float, float, float]
+    yaw: float = 0.0
+    reference_type = ReferenceType.FOLLOW_CENTROID
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "offset", _vec3(self.offset, "offset"))
+        if not math.isfinite(self.yaw):
+            raise ScenarioError(f"yaw must be finite, got {self.yaw!r}")
+
+    def __call__(self, t_nodes: np.ndarray, features: np.ndarray) -> np.ndarray:
+        feats = np.asarray(features, dtype=float)
+        if feats.ndim != 3 or feats.shape[2] != FEATURE_DIM or feats.shape[1] < 1:
+            raise ScenarioError(f"features must have shape (N+1, P, 6) with P >= 1, got {feats.shape}")
+        ref = _empty(feats.shape[0], self.yaw)
+        centroid = feats.mean(axis=1)
+        ref[:, 0:3] = centroid[:, 0:3] + np.asarray(self.offset)
+        ref[:, 3:6] = centroid[:, 3:6]
+        return ref
+
+    def initial_position(self, feature_positions: np.ndarray) -> np.ndarray:
+        """Reference position for the true feature positions (P, 3) at t = 0, m."""
+        return np.asarray(feature_positions, dtype=float)[:, 0:3].mean(axis=0) + np.asarray(self.offset)
 
 
 @dataclass(frozen=True)

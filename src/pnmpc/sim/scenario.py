@@ -17,7 +17,8 @@ Keys (optional ones with their defaults)::
     camera: {rate_hz: 60, latency_s: 0.0, pixel_noise: 0.5, dropout: 0.0, tag_size_m: 0.1}
     features:                         # one or more motion specs (pnmpc.sim.motions)
       - {motion: back_and_forth, start: [0, 0, 0], end: [2, 0, 0], speed_start_mps: 0.3, speed_end_mps: 3.0}
-    reference: {type: follow_feature, offset: [0, 0, 1.5], yaw: 0.0}   # or yaw_deg
+    reference: {type: follow_feature, offset: [0, 0, 1.5], yaw: 0.0}   # or yaw_deg; feature: j (0-based)
+    #          {type: follow_centroid, offset: [0, 0, 1.5], yaw: 0.0}  # centroid of all predicted features
     #          {type: hover, position: [x, y, z], yaw: 0.0}
     controller:
       horizon_steps: 20
@@ -70,7 +71,7 @@ from ..perception import MotionModel
 from ..platform import Platform, PlatformPreset, load_yaml
 from .motions import Motion, motion_from_spec
 from .plant import DEFAULT_SUBSTEP_S, EstimateNoise, Gust, PlantDisturbances
-from .reference import FollowFeatureReference, HoverReference, ReferenceType
+from .reference import FollowCentroidReference, FollowFeatureReference, HoverReference, ReferenceType
 
 __all__ = [
     "CameraConfig",
@@ -224,7 +225,7 @@ class ReferenceConfig:
     """The reference generator of the scenario."""
 
     type: ReferenceType
-    generator: FollowFeatureReference | HoverReference
+    generator: FollowFeatureReference | FollowCentroidReference | HoverReference
 
 
 # --------------------------------------------------------------------------- scenario
@@ -563,6 +564,9 @@ class _ScenarioParser(KeyedParser):
         camera = self.camera(top.get("camera", {}))
         specs, motions = self.features(top["features"])
         reference = self.reference(top["reference"])
+        if reference.type is ReferenceType.FOLLOW_FEATURE and reference.generator.feature >= len(motions):
+            raise self.fail("reference.feature", f"must be a feature index in [0, {len(motions) - 1}] "
+                            f"({len(motions)} feature(s)), got {reference.generator.feature}")
         controller = self.controller(top.get("controller", {}))
         if controller.horizon_s / controller.horizon_steps < 1.0 / rate - 1e-12:
             raise self.fail(
@@ -614,18 +618,26 @@ class _ScenarioParser(KeyedParser):
 
     def reference(self, value: Any) -> ReferenceConfig:
         if not isinstance(value, Mapping) or "type" not in value:
-            raise self.fail("reference.type", "missing (follow_feature or hover)")
+            raise self.fail("reference.type", "missing (follow_feature, follow_centroid or hover)")
         kind = self.choice(value["type"], "reference.type", ReferenceType)
         if kind is ReferenceType.FOLLOW_FEATURE:
             raw = self.mapping(value, "reference", {"type", "offset", "yaw", "yaw_deg", "feature"}, {"offset"})
             offset = self.vector(raw["offset"], "reference.offset", "m")
             feature = self.integer(raw.get("feature", 0), "reference.feature", 0)
             gen = FollowFeatureReference(offset=offset, yaw=self.yaw(raw, "reference"), feature=feature)
+        elif kind is ReferenceType.FOLLOW_CENTROID:
+            gen = self.follow_centroid(value)
         else:
             raw = self.mapping(value, "reference", {"type", "position", "yaw", "yaw_deg"}, {"position"})
             gen = HoverReference(position=self.vector(raw["position"], "reference.position", "m"),
                                  yaw=self.yaw(raw, "reference"))
         return ReferenceConfig(type=kind, generator=gen)
+
+    def follow_centroid(self, value: Mapping) -> FollowCentroidReference:
+        """``{type: follow_centroid, offset: [x, y, z], yaw: ...}``: the centroid of every feature."""
+        raw = self.mapping(value, "reference", {"type", "offset", "yaw", "yaw_deg"}, {"offset"})
+        offset = self.vector(raw["offset"], "reference.offset", "m")
+        return FollowCentroidReference(offset=offset, yaw=self.yaw(raw, "reference"))
 
     def controller(self, value: Any) -> ControllerConfig:
         raw = self.mapping(value, "controller", _CONTROLLER_KEYS)
