@@ -288,6 +288,7 @@ def summarize(
     status: str,
     wall_time_s: float,
     reference_offset: Sequence[float] | None = None,
+    reference_features: Sequence[int] | None = None,
     settle_s: float = 0.5,
     extra: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
@@ -304,8 +305,11 @@ def summarize(
     wall_time_s : float
         Wall time of the run, s (for the real-time factor).
     reference_offset : (3,), optional
-        For ``follow_feature``: the offset, to report the RMS against the
-        *true* feature as well.
+        For ``follow_feature`` and ``follow_centroid``: the offset, to report
+        the RMS against the *true* feature (or centroid) as well.
+    reference_features : sequence of int, optional
+        The 0-based features whose centroid the reference follows (one for
+        ``follow_feature``, all for ``follow_centroid``); default ``[0]``.
     settle_s : float
         The "after the first ... s" figures start here, s.
 
@@ -346,9 +350,17 @@ def summarize(
             None if out["min_c_beta_after_settle"] is None else out["min_c_beta_after_settle"] - cos_alpha
         )
         out["min_c_beta_per_feature"] = [_minimum(cb[:, j]) for j in range(P)]
-        out_of_view = cb_min < cos_alpha
+        out["min_c_beta_after_settle_per_feature"] = [_minimum(cb[after, j]) for j in range(P)]
+        # A step counts as out of view when any feature is outside the cone (the "all features" figure);
+        # the per-feature figures count each feature's own steps outside.
+        outside = cb < cos_alpha
+        out_of_view = outside.any(axis=1)
         out["time_out_of_view_s"] = float(out_of_view.sum() * dt)
         out["time_out_of_view_after_settle_s"] = float((out_of_view & after).sum() * dt)
+        out["time_out_of_view_per_feature_s"] = [float(outside[:, j].sum() * dt) for j in range(P)]
+        out["time_out_of_view_after_settle_per_feature_s"] = [
+            float((outside[:, j] & after).sum() * dt) for j in range(P)
+        ]
         speeds = [
             np.linalg.norm(np.column_stack([log[f"featv{j + 1}_{a}"] for a in "xyz"]), axis=1)
             for j in range(P)
@@ -393,7 +405,10 @@ def summarize(
         out["tracking_rms_x_after_settle_m"] = _rms(err[after, 0])
         out["tracking_rms_3d_after_settle_m"] = _rms(np.linalg.norm(err[after], axis=1))
         if reference_offset is not None and P:
-            true_ref = np.column_stack([log[f"feat1_{a}"] for a in "xyz"]) + np.asarray(reference_offset)
+            followed = list(reference_features) if reference_features is not None else [0]
+            true_ref = np.mean(
+                [np.column_stack([log[f"feat{j + 1}_{a}"] for a in "xyz"]) for j in followed], axis=0
+            ) + np.asarray(reference_offset)
             e2 = p - true_ref
             out["tracking_rms_x_true_m"] = _rms(e2[:, 0])
             out["tracking_rms_3d_true_m"] = _rms(np.linalg.norm(e2, axis=1))

@@ -209,6 +209,16 @@ def _preview(
     return out
 
 
+def _followed(scenario: Scenario) -> tuple[tuple[float, float, float] | None, list[int] | None]:
+    """The reference's offset and the features it follows (for the summary), or (None, None)."""
+    kind, gen = scenario.reference.type, scenario.reference.generator
+    if kind is ReferenceType.FOLLOW_FEATURE:
+        return gen.offset, [gen.feature]
+    if kind is ReferenceType.FOLLOW_CENTROID:
+        return gen.offset, list(range(scenario.n_features))
+    return None, None
+
+
 def _camera(scenario: Scenario, rng: np.random.Generator) -> VirtualCamera:
     s = scenario.platform.sensor
     intr = s.intrinsics if s.intrinsics is not None else CameraIntrinsics.from_fov(s.fov_half_angle)
@@ -297,7 +307,7 @@ def simulate(
     # frame periods plus the latency.
     lost_after = max(pc.lost_after_s, 2.0 / scenario.camera.rate_hz + scenario.camera.latency_s)
     generator = scenario.reference.generator
-    offset = generator.offset if scenario.reference.type is ReferenceType.FOLLOW_FEATURE else None
+    offset, followed = _followed(scenario)
 
     columns = LogColumns(n, P)
     K = scenario.n_steps
@@ -413,6 +423,7 @@ def simulate(
             status=status,
             wall_time_s=wall,
             reference_offset=offset,
+            reference_features=followed,
             extra={
                 "source": scenario.source,
                 "reference_type": scenario.reference.type.value,
