@@ -8,9 +8,11 @@ backend).  Every function takes the log as a dict of column
 arrays (:func:`pnmpc.sim.read_log` or ``SimulationResult.log``).
 
 * :func:`tracking_page` (Fig. 5): position against the reference (dashed),
-  ``c_beta`` with ``cos(alpha)``, the propeller forces with their bounds, and
-  ``u = gamma_dot`` per rotor with its constant bounds and the motor-torque
-  bounds at the current forces (eq. 9, shaded);
+  ``c_beta`` of every feature (one line each, with a legend) with
+  ``cos(alpha)``, the propeller forces with their bounds, ``u = gamma_dot``
+  per rotor with its constant bounds and the motor-torque bounds at the
+  current forces (eq. 9, shaded), and a top view of the feature trajectories
+  with the vehicle's and the reference's tracks;
 * :func:`timing_page` (Fig. 7): position, ``c_beta`` and the solve time
   (trace and histogram);
 * :func:`compare_page` (Fig. 6): position and attitude of run A next to run B.
@@ -25,6 +27,7 @@ from typing import Mapping
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 
 __all__ = ["compare_page", "timing_page", "tracking_page"]
 
@@ -65,16 +68,40 @@ def _position(ax, log, ref: bool = True) -> None:
     ax.grid(alpha=0.3)
 
 
+def _feature_color(j: int) -> str:
+    """The colour of feature j on every panel (``C3`` onwards: clear of the x/y/z colours)."""
+    return f"C{(3 + j) % 10}"
+
+
 def _c_beta(ax, log, cos_alpha: float) -> None:
     t = log["t"]
     P = _count(log, "cb")
     for j in range(P):
-        ax.plot(t, log[f"cb{j + 1}"], label=f"c_beta {j + 1}")
+        ax.plot(t, log[f"cb{j + 1}"], color=_feature_color(j), linewidth=1.0, label=f"c_beta {j + 1}")
     ax.axhline(cos_alpha, color="r", linestyle="--", linewidth=1.0, label=f"cos(alpha) = {cos_alpha:.3f}")
     ax.set_ylabel("c_beta [-]")
     lo = min([cos_alpha - 0.05] + [float(np.nanmin(log[f"cb{j + 1}"])) for j in range(P) if len(t)])
     ax.set_ylim(max(lo - 0.02, -1.0), 1.005)
-    ax.legend(fontsize=7, loc="lower left")
+    ax.legend(fontsize=7, loc="lower left", ncol=min(P + 1, 5))
+    ax.grid(alpha=0.3)
+
+
+def _feature_tracks(ax, log) -> None:
+    """Top view (x-y) of the true feature trajectories, the vehicle's track and the reference's."""
+    P = sum(1 for c in log if c.startswith("feat") and c.endswith("_x") and c[4:-2].isdigit())
+    for j in range(P):
+        x, y = np.asarray(log[f"feat{j + 1}_x"], dtype=float), np.asarray(log[f"feat{j + 1}_y"], dtype=float)
+        ax.plot(x, y, color=_feature_color(j), linewidth=1.0, label=f"feature {j + 1}")
+        if x.size:
+            ax.plot(x[0], y[0], "o", color=_feature_color(j), markersize=4)
+            ax.plot(x[-1], y[-1], "x", color=_feature_color(j), markersize=5)
+    ax.plot(log["px"], log["py"], color="k", linewidth=1.0, label="vehicle")
+    ax.plot(log["ref_px"], log["ref_py"], color="k", linestyle="--", linewidth=0.8, label="reference")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_title("top view: features (o start, x end), vehicle, reference", fontsize=9)
+    ax.legend(fontsize=7, loc="best", ncol=2)
     ax.grid(alpha=0.3)
 
 
@@ -91,15 +118,15 @@ def tracking_page(log: Mapping[str, np.ndarray], platform, path: str | Path, tit
     """
     n = platform.n_rotors
     t = np.asarray(log["t"], dtype=float)
-    fig = _figure(13.0, 9.0)
+    fig = _figure(13.0, 10.0)
     ncol_u = 2
     nrow_u = math.ceil(n / ncol_u)
-    grid = fig.add_gridspec(max(3, nrow_u), 1 + ncol_u, width_ratios=[1.6] + [1.0] * ncol_u)
-    rows = max(3, nrow_u)
-    third = rows // 3
-    ax_p = fig.add_subplot(grid[0:third, 0])
-    ax_c = fig.add_subplot(grid[third : 2 * third, 0], sharex=ax_p)
-    ax_g = fig.add_subplot(grid[2 * third : rows, 0], sharex=ax_p)
+    grid = fig.add_gridspec(1, 2, width_ratios=[1.6, 2.0])
+    left = grid[0, 0].subgridspec(3, 1)
+    right = grid[0, 1].subgridspec(nrow_u + 1, ncol_u, height_ratios=[1.0] * nrow_u + [1.6])
+    ax_p = fig.add_subplot(left[0, 0])
+    ax_c = fig.add_subplot(left[1, 0], sharex=ax_p)
+    ax_g = fig.add_subplot(left[2, 0], sharex=ax_p)
     _position(ax_p, log)
     ax_p.set_title("position and reference (dashed)", fontsize=9)
     _c_beta(ax_c, log, platform.sensor.cos_fov)
@@ -118,8 +145,12 @@ def tracking_page(log: Mapping[str, np.ndarray], platform, path: str | Path, tit
     u = _cols(log, [f"u{i + 1}" for i in range(n)]) if len(t) else np.zeros((0, n))
     share = None
     for i in range(n):
-        ax = fig.add_subplot(grid[i // ncol_u, 1 + i % ncol_u], sharex=ax_p, sharey=share)
+        # Own x axis (same range as the left column's): fewer ticks fit these narrower panels.
+        ax = fig.add_subplot(right[i // ncol_u, i % ncol_u], sharey=share)
         share = share or ax
+        ax.xaxis.set_major_locator(MaxNLocator(nbins=5))
+        if len(t):
+            ax.set_xlim(float(t[0]), float(t[-1]))
         if len(t):
             lo_k, hi_k = platform.gamma_dot_bounds(f)  # state-dependent, eq. 9, (K, n)
             ax.fill_between(t, lo_k[:, i], hi_k[:, i], color="0.88", label="eq. 9 at gamma")
@@ -132,6 +163,8 @@ def tracking_page(log: Mapping[str, np.ndarray], platform, path: str | Path, tit
             ax.legend(fontsize=7, loc="upper left")
         if i >= n - ncol_u:
             ax.set_xlabel("t [s]")
+    if _count(log, "cb"):
+        _feature_tracks(fig.add_subplot(right[nrow_u, :]), log)
     if title:
         fig.suptitle(title, fontsize=10)
     return _save(fig, path)
