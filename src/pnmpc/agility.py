@@ -36,6 +36,7 @@ if TYPE_CHECKING:
 __all__ = [
     "Agility",
     "TILT_ANGLE_RAD",
+    "centroid_demand",
     "check_scenario",
     "scenario_demand",
     "spin_time",
@@ -379,21 +380,33 @@ def scenario_demand(scenario: "Scenario", sample_s: float = DEMAND_SAMPLE_S) -> 
         Peak ``|a_xy|`` per feature, m/s^2 (the vertical part is left out: it
         is compared with a horizontal figure).
     """
+    t = _demand_times(scenario, sample_s)
+    return np.array([_peak_horizontal_acc(np.asarray(m.state(t))[:, 3:6], t) for m in scenario.features])
+
+
+def _demand_times(scenario: "Scenario", sample_s: float) -> np.ndarray:
     n = max(3, int(math.ceil(scenario.duration_s / sample_s)) + 1)
-    t = np.linspace(0.0, scenario.duration_s, n)
-    peaks = []
-    for motion in scenario.features:
-        vel = np.asarray(motion.state(t))[:, 3:6]
-        acc = np.gradient(vel, t, axis=0)
-        peaks.append(float(np.max(np.linalg.norm(acc[:, 0:2], axis=1))))
-    return np.array(peaks)
+    return np.linspace(0.0, scenario.duration_s, n)
+
+
+def _peak_horizontal_acc(vel: np.ndarray, t: np.ndarray) -> float:
+    acc = np.gradient(vel, t, axis=0)
+    return float(np.max(np.linalg.norm(acc[:, 0:2], axis=1)))
+
+
+def centroid_demand(scenario: "Scenario", sample_s: float = DEMAND_SAMPLE_S) -> float:
+    """Peak horizontal acceleration of the centroid of all the features, m/s^2 (as :func:`scenario_demand`)."""
+    t = _demand_times(scenario, sample_s)
+    vel = np.mean([np.asarray(m.state(t))[:, 3:6] for m in scenario.features], axis=0)
+    return _peak_horizontal_acc(vel, t)
 
 
 def check_scenario(scenario: "Scenario", agility: Agility | None = None) -> str | None:
     """A warning when the followed marker asks more than the platform can give.
 
-    Only a ``follow_feature`` reference is checked: its feature's peak
-    horizontal acceleration (:func:`scenario_demand`) against
+    Only a ``follow_feature`` or ``follow_centroid`` reference is checked:
+    the peak horizontal acceleration of its feature (:func:`scenario_demand`)
+    or of the centroid (:func:`centroid_demand`) against
     :attr:`Agility.max_horizontal_acc_tilted_mps2` of the scenario's platform.
 
     Parameters
@@ -406,21 +419,24 @@ def check_scenario(scenario: "Scenario", agility: Agility | None = None) -> str 
     -------
     str or None
         One line without a prefix (the command line adds ``pnmpc: warning:``),
-        or None when the platform can keep up or the reference is not
-        ``follow_feature``.
+        or None when the platform can keep up or the reference follows no
+        feature.
     """
     from .sim.reference import ReferenceType
 
-    if scenario.reference.type is not ReferenceType.FOLLOW_FEATURE:
+    if scenario.reference.type is ReferenceType.FOLLOW_FEATURE:
+        j = scenario.reference.generator.feature
+        demand, what = float(scenario_demand(scenario)[j]), f"the followed feature ({j + 1})"
+    elif scenario.reference.type is ReferenceType.FOLLOW_CENTROID:
+        demand, what = centroid_demand(scenario), "the followed centroid of the features"
+    else:
         return None
-    j = scenario.reference.generator.feature
-    demand = float(scenario_demand(scenario)[j])
     ag = agility if agility is not None else Agility.from_platform(scenario.platform)
     capacity = ag.max_horizontal_acc_tilted_mps2
     if demand <= capacity:
         return None
     return (
-        f"scenario '{scenario.name}': the followed feature ({j + 1}) accelerates up to {demand:.3g} m/s^2 "
+        f"scenario '{scenario.name}': {what} accelerates up to {demand:.3g} m/s^2 "
         f"horizontally, more than the {capacity:.3g} m/s^2 that platform '{ag.platform_name}' "
         f"(thrust-to-weight {ag.thrust_to_weight:.2f}) can sustain at constant altitude; it will fall behind"
     )

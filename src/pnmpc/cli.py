@@ -105,6 +105,10 @@ def summary_text(summary: dict) -> str:
             f"{_fmt(s.get('min_c_beta_after_settle'))}) vs cos(alpha) {_fmt(cos_a)}; "
             f"out of view {_fmt(s.get('time_out_of_view_s'), '.2f', ' s')}"
         )
+        per_cb, per_out = s.get("min_c_beta_per_feature") or [], s.get("time_out_of_view_per_feature_s") or []
+        if len(per_cb) > 1:
+            lines.append(f"features min c_beta {', '.join(_fmt(v) for v in per_cb)}; out of view "
+                         f"{', '.join(_fmt(v, '.2f') for v in per_out)} s (features 1..{len(per_cb)})")
         lines.append(f"marker   peak speed {_fmt(s.get('marker_peak_speed_mps'), '.2f', ' m/s')}")
     if "tracking_rms_3d_m" in s:
         lines.append(
