@@ -118,6 +118,11 @@ def input_scale(platform: Platform, options: NMPCOptions) -> np.ndarray:
     return 2.0 * platform.thrust_coefficients * w_hover / platform.rotor_inertias
 
 
+def partial_condensing_blocks(horizon_steps: int) -> int:
+    """The default partial-condensing horizon: about four shooting intervals a block."""
+    return max(1, round(horizon_steps / 4))
+
+
 def tilt_excess(x_eta: ca.SX, limit: float) -> ca.SX:
     """How far the body's z axis tilts beyond ``limit`` (rad), as ``max(0, cos(limit) - R_WB[2, 2])``.
 
@@ -301,7 +306,7 @@ def formulate_ocp(
         so.sim_method_num_stages = 4
         so.sim_method_num_steps = 1
     if options.qp_solver.value.startswith("PARTIAL"):
-        cond_n = options.qp_solver_cond_n or horizon_steps
+        cond_n = options.qp_solver_cond_n or partial_condensing_blocks(horizon_steps)
         so.qp_solver_cond_N = int(min(max(cond_n, 1), horizon_steps))
     so.qp_solver_iter_max = options.qp_solver_iter_max
     so.hpipm_mode = options.hpipm_mode.value

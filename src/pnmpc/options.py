@@ -246,7 +246,9 @@ class NMPCOptions:
     qp_solver: QPSolver = QPSolver.PARTIAL_CONDENSING_HPIPM
     integrator: Integrator = Integrator.DISCRETE_RK4
     cost_module: CostModule = CostModule.EXTERNAL_GAUSS_NEWTON
-    qp_solver_cond_n: int | None = 5  # partial condensing horizon; None = N
+    # Partial condensing horizon (blocks); None: N / 4 rounded (5 at N = 20), so that
+    # the cost of a step stays linear in N (a fixed 5 blocks made N = 80 cost 6x N = 20).
+    qp_solver_cond_n: int | None = None
     qp_solver_iter_max: int = 50
     hpipm_mode: HPIPMMode = HPIPMMode.SPEED_ABS
     # HPIPM tolerance (SPEED_ABS exits on the duality measure alone): 1e-4 takes
@@ -327,6 +329,9 @@ class NMPCOptions:
                 f"option 'tilt_limit_rad' must be in [0.1, max_abs_attitude_rad = {self.max_abs_attitude_rad}) rad, "
                 f"got {self.tilt_limit_rad!r}"
             )
+        cond = self.qp_solver_cond_n
+        if cond is not None and (isinstance(cond, bool) or not isinstance(cond, int) or not 1 <= cond <= 500):
+            raise ControllerArgumentError(f"option 'qp_solver_cond_n' must be None or an integer in [1, 500], got {cond!r}")
         if self.control_period_s is not None and not self.control_period_s > 0:
             raise ControllerArgumentError(f"option 'control_period_s' must be > 0 s, got {self.control_period_s!r}")
         if self.input_variable is not None and not isinstance(self.input_variable, InputVariable):
