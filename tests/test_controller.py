@@ -794,3 +794,17 @@ def test_commands_from_stopped_rotors_are_finite_and_inside_the_motor_range():
             assert np.all(r.rotor_speed == 0.0)
         # spinning up: the hover command asks the full torque of a stopped rotor
         assert_allclose(results[-1].motor_torque, t_hi)
+
+
+def test_a_qp_at_its_iteration_limit_is_reported_not_a_silent_success(quad):
+    """acados counts an RTI step whose QP stopped at qp_solver_iter_max as a success; pnmpc says
+    QP_ITERATION_LIMIT (and still sends the plan, inside the motor's range)."""
+    ctrl = pnmpc.NMPC(quad, n_features=1, control_period_s=CONTROL_PERIOD, qp_solver_iter_max=2)
+    x, ref, feats = fixed_problem(quad, ctrl)  # 0.37 m off, moving: HPIPM takes more than 2 iterations
+    r = ctrl.step(x, ref, feats)
+    assert r.qp_iterations == 2 and r.status is SolverStatus.QP_ITERATION_LIMIT and r.failure is Failure.NONE
+    t_lo, t_hi = quad.torque_bounds
+    assert np.all((r.motor_torque >= t_lo) & (r.motor_torque <= t_hi))
+    full = pnmpc.NMPC(quad, n_features=1, control_period_s=CONTROL_PERIOD)
+    r = full.step(x, ref, feats)
+    assert 2 < r.qp_iterations < full.options.qp_solver_iter_max and r.status is SolverStatus.SUCCESS

@@ -82,6 +82,9 @@ class SolverStatus(enum.Enum):
 
     SUCCESS = "success"  # the solver's plan is applied
     MAX_ITERATIONS = "max_iterations"  # SQP stopped at its iteration limit; its plan is applied
+    # RTI: the QP stopped at qp_solver_iter_max (acados calls that a success): its plan,
+    # clamped into the motor's range like every command, is applied, and the status says so.
+    QP_ITERATION_LIMIT = "qp_iteration_limit"
     FALLBACK_SHIFTED_PLAN = "fallback_shifted_plan"  # solver failed; previous plan, shifted
     FALLBACK_HOVER = "fallback_hover"  # K failures in a row (or no plan yet): safe hover command
 
@@ -105,6 +108,7 @@ _ACADOS_SUCCESS, _ACADOS_NAN, _ACADOS_MAXITER, _ACADOS_MINSTEP, _ACADOS_QP_FAILU
 
 # Module-level names for the per-step path: a global is cheaper to reach than an Enum member.
 _SUCCESS, _MAX_ITERATIONS, _NO_FAILURE = SolverStatus.SUCCESS, SolverStatus.MAX_ITERATIONS, Failure.NONE
+_QP_ITERATION_LIMIT = SolverStatus.QP_ITERATION_LIMIT
 
 
 @dataclass(eq=False, slots=True)
@@ -339,6 +343,8 @@ class NMPC:
         self._weights_flag = _CMD_WEIGHTS if (self.options.perception and self.n_features) else 0
         # acados's MAXITER is a success of RTI (one iteration by design), a status of full SQP
         self._max_iter_status = _MAX_ITERATIONS if self._full_sqp else _SUCCESS
+        # the RTI step's one QP at its iteration limit (full SQP sums its QPs' iterations: not comparable)
+        self._qp_iteration_limit = math.inf if self._full_sqp else self.options.qp_solver_iter_max
         # Where the lean RTI driver finds acados's feedback step (0: it cannot run here).
         self._rti_feedback_call = _acados.lean_rti_feedback_call()
         self.rti_driver = _resolve_rti_driver(self.options.rti_driver, self.options.nlp_solver, self._rti_feedback_call)
@@ -603,7 +609,8 @@ class NMPC:
         self._steps_since_plan = 0
         return StepResult(
             u, gamma_next, torque, speed, xs, us,
-            _SUCCESS if status == _ACADOS_SUCCESS else self._max_iter_status, _NO_FAILURE,
+            (_SUCCESS if status == _ACADOS_SUCCESS else self._max_iter_status)
+            if qp_iterations < self._qp_iteration_limit else _QP_ITERATION_LIMIT, _NO_FAILURE,
             qp_iterations, prepare_ms + 1e3 * time_tot, 1e3 * time_feedback, 1e3 * (perf_counter() - t0),
             max_slack, 0, excess,
         )  # fmt: skip
