@@ -24,6 +24,7 @@ which gives the same trajectory.  The controller's default discretisation
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -401,8 +402,10 @@ def _advance_features(features: ca.SX, n_features: int, tau: float) -> ca.SX:
     return ca.vertcat(*parts)
 
 
-def discrete_step(model: SymbolicModel, dt: float) -> ca.SX:
+def discrete_step(model: SymbolicModel, dt: float, steps: int = 1) -> ca.SX:
     """One shooting interval as SX: RK4 for body and actuators, exact for ``c_beta``.
+
+    ``steps`` RK4 sub-steps (see :func:`rk4_substeps`).
 
     ``c_beta_j_dot`` is the time derivative of the algebraic ``c_beta_j``
     (pose and feature), so its integral over the interval is a difference:
@@ -411,7 +414,7 @@ def discrete_step(model: SymbolicModel, dt: float) -> ca.SX:
     predicts, and its Jacobian costs half as much as four RK4 stages of the
     perception dynamics.
     """
-    x_next = rk4_step(model, dt)
+    x_next = rk4_step(model, dt, steps)
     if model.n_features == 0:
         return x_next
     layout = model.layout
@@ -419,6 +422,30 @@ def discrete_step(model: SymbolicModel, dt: float) -> ca.SX:
     moved = _advance_features(model.features, model.n_features, dt)
     c_beta_next = model.x[layout.c_beta] + cb(x_next, model.u, moved) - cb(model.x, model.u, model.features)
     return ca.vertcat(x_next[: layout.c_beta.start], c_beta_next)
+
+
+def motor_time_constant(platform: Platform) -> float:
+    """The fastest rotor's time constant at full speed, ``min J_r / (2 c_tau w_max)`` (s).
+
+    Linearised ``J_r w_dot = tau - c_tau w^2``: the rotor speed relaxes at
+    ``2 c_tau w / J_r``, fastest at the top speed.
+    """
+    return float(np.min(platform.rotor_inertias / (2.0 * platform.drag_coefficients * platform.speed_bounds[1])))
+
+
+def rk4_substeps(platform: Platform, dt: float, input_variable: InputVariable) -> int:
+    """RK4 sub-steps per shooting interval: none beyond one unless the motor model is stiff.
+
+    With the motor torque as the input, the rotor dynamics are in the model; a
+    sub-step no longer than the fastest rotor time constant keeps RK4
+    accurate (2 % per step at ``h = tau``) and far from its stability limit
+    (``h = 2.8 tau``).  A tilted hexarotor with light rotors (time constant
+    0.013 s) flipped in the ``flight`` scenario with one 0.05 s step.  The
+    thrust rate as the input has no such pole.
+    """
+    if input_variable is InputVariable.THRUST_RATE:
+        return 1
+    return max(1, math.ceil(dt / motor_time_constant(platform) - 1e-9))
 
 
 def rk4_step(model: SymbolicModel, dt: float, steps: int = 1) -> ca.SX:

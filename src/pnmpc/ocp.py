@@ -31,6 +31,7 @@ from .model import (
     discrete_step,
     holding_torque,
     motor_command_function,
+    rk4_substeps,
     torque_from_thrust_rate,
 )
 from .options import CostModule, FovConstraint, InputBounds, InputVariable, Integrator, NLPSolver, NMPCOptions
@@ -234,7 +235,7 @@ def formulate_ocp(
     am.u = u_solver
     am.p = p
     if options.integrator is Integrator.DISCRETE_RK4:
-        am.disc_dyn_expr = with_params(discrete_step(model, dt))
+        am.disc_dyn_expr = with_params(discrete_step(model, dt, rk4_substeps(platform, dt, options.decision_variable)))
     else:
         am.f_expl_expr = with_params(model.x_dot)
         am.xdot = ca.SX.sym("xdot", layout.nx)
@@ -304,7 +305,7 @@ def formulate_ocp(
     else:
         so.integrator_type = "ERK"
         so.sim_method_num_stages = 4
-        so.sim_method_num_steps = 1
+        so.sim_method_num_steps = rk4_substeps(platform, dt, options.decision_variable)
     if options.qp_solver.value.startswith("PARTIAL"):
         cond_n = options.qp_solver_cond_n or partial_condensing_blocks(horizon_steps)
         so.qp_solver_cond_N = int(min(max(cond_n, 1), horizon_steps))
