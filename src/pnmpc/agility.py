@@ -165,7 +165,7 @@ class Agility:
             thrust_to_weight=platform.thrust_to_weight(),
             gamma_dot_min_nps=_readonly(u_lo),
             gamma_dot_max_nps=_readonly(u_hi),
-            motor_time_constant_s=_readonly(j_r / (2.0 * c_tau * w_hover)),
+            motor_time_constant_s=_readonly(platform.motor_time_constants(platform.hover_thrusts())),
             ramp_to_max_thrust_s=_readonly(ramp),
             angular_acc_radps2=_readonly(acc),
             tilt_time_s=_tilt_time(platform, acc[0], roll_forces, TILT_ANGLE_RAD),

@@ -424,20 +424,12 @@ def discrete_step(model: SymbolicModel, dt: float, steps: int = 1) -> ca.SX:
     return ca.vertcat(x_next[: layout.c_beta.start], c_beta_next)
 
 
-def motor_time_constant(platform: Platform) -> float:
-    """The fastest rotor's time constant at full speed, ``min J_r / (2 c_tau w_max)`` (s).
-
-    Linearised ``J_r w_dot = tau - c_tau w^2``: the rotor speed relaxes at
-    ``2 c_tau w / J_r``, fastest at the top speed.
-    """
-    return float(np.min(platform.rotor_inertias / (2.0 * platform.drag_coefficients * platform.speed_bounds[1])))
-
-
 def rk4_substeps(platform: Platform, dt: float, input_variable: InputVariable) -> int:
     """RK4 sub-steps per shooting interval: none beyond one unless the motor model is stiff.
 
     With the motor torque as the input, the rotor dynamics are in the model; a
-    sub-step no longer than the fastest rotor time constant keeps RK4
+    sub-step no longer than the fastest rotor time constant
+    (:meth:`Platform.motor_time_constants` at the top thrust) keeps RK4
     accurate (2 % per step at ``h = tau``) and far from its stability limit
     (``h = 2.8 tau``).  A tilted hexarotor with light rotors (time constant
     0.013 s) flipped in the ``flight`` scenario with one 0.05 s step.  The
@@ -445,7 +437,8 @@ def rk4_substeps(platform: Platform, dt: float, input_variable: InputVariable) -
     """
     if input_variable is InputVariable.THRUST_RATE:
         return 1
-    return max(1, math.ceil(dt / motor_time_constant(platform) - 1e-9))
+    fastest = float(np.min(platform.motor_time_constants(platform.thrust_bounds[1])))
+    return max(1, math.ceil(dt / fastest - 1e-9))
 
 
 def rk4_step(model: SymbolicModel, dt: float, steps: int = 1) -> ca.SX:

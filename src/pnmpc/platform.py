@@ -399,6 +399,14 @@ class Platform:
         """Rotor speeds ``w = sqrt(f / c_f)``, rad/s, shape (n,)."""
         return np.sqrt(np.maximum(np.asarray(gamma, float), 0.0) / self.thrust_coefficients)
 
+    def motor_time_constants(self, gamma: np.ndarray) -> np.ndarray:
+        """Time constants of the rotor speeds at forces ``gamma``, s, shape (n,).
+
+        ``J_r / (2 c_tau w)``: ``J_r w_dot = tau - c_tau w^2`` linearised at
+        ``w``, torque held.  Slowest at low speed, fastest at ``speed_max``.
+        """
+        return self.rotor_inertias / (2.0 * self.drag_coefficients * self.speed_from_thrust(gamma))
+
     def thrust_from_speed(self, w: np.ndarray) -> np.ndarray:
         """Propeller forces ``f = c_f w^2``, N, shape (n,)."""
         return self.thrust_coefficients * np.asarray(w, float) ** 2

@@ -23,6 +23,7 @@ Keys (optional ones with their defaults)::
     controller:
       horizon_steps: 20
       horizon_s: 1.0
+      horizon_motor_factor: 1.0       # the horizon is at least this many rotor time constants at hover (0: off)
       perception: true                # false: the --no-perception ablation
       input_bounds: motor_torque      # the default (eq. 9); or constant (eq. 14f)
       input_variable: motor_torque    # the decision variable; or thrust_rate (u = gamma_dot)
@@ -152,6 +153,7 @@ class PredictorConfig:
 # marker runs away, and a light terminal cost, because the terminal node sits
 # on the least reliable part of the marker's prediction.  The NMPC keeps the
 # softer slack (fewer IPM iterations) for callers that build it directly.
+MAX_HORIZON_S = 60.0  # NMPC's own upper bound on horizon_s
 SCENARIO_SLACK_L1 = 5000.0
 SCENARIO_SLACK_L2 = 100.0
 SCENARIO_TERMINAL_SCALE = 0.5
@@ -167,6 +169,11 @@ class ControllerConfig:
 
     horizon_steps: int = 20
     horizon_s: float = 1.0
+    # The horizon is at least this many rotor time constants at hover (N fixed; 0: as
+    # given): a plan shorter than the motors' response cannot see the thrust change it
+    # commands, and a slow-motor quadrotor flipped in increasing-speed with 0.5 s
+    # against its 1 s motors (docs/design.md).
+    horizon_motor_factor: float = 1.0
     perception: bool = True
     input_bounds: InputBounds = InputBounds.MOTOR_TORQUE
     input_variable: InputVariable | None = None  # None: the natural one for input_bounds
@@ -178,11 +185,19 @@ class ControllerConfig:
     weights: CostWeights | None = CostWeights(terminal_scale=SCENARIO_TERMINAL_SCALE)
     c_beta_weight: CBetaWeightLaw | None = None
 
-    def nmpc_kwargs(self, control_period_s: float) -> dict[str, Any]:
-        """Keyword arguments of ``pnmpc.NMPC(platform, n_features=P, **kwargs)``."""
+    def horizon_for(self, platform) -> float:
+        """``horizon_s``, lengthened to ``horizon_motor_factor`` rotor time constants at hover, s."""
+        slowest = float(np.max(platform.motor_time_constants(platform.hover_thrusts())))
+        return max(self.horizon_s, min(self.horizon_motor_factor * slowest, MAX_HORIZON_S))
+
+    def nmpc_kwargs(self, control_period_s: float, platform=None) -> dict[str, Any]:
+        """Keyword arguments of ``pnmpc.NMPC(platform, n_features=P, **kwargs)``.
+
+        With ``platform``, the horizon is :meth:`horizon_for` it; without, ``horizon_s``.
+        """
         kw: dict[str, Any] = {
             "horizon_steps": self.horizon_steps,
-            "horizon_s": self.horizon_s,
+            "horizon_s": self.horizon_s if platform is None else self.horizon_for(platform),
             "control_period_s": control_period_s,
             "perception": self.perception,
             "input_bounds": self.input_bounds,
@@ -479,7 +494,7 @@ _TOP_KEYS = {
 _REQUIRED_TOP = {"name", "platform", "duration_s", "control_rate_hz", "features", "reference"}
 _CAMERA_KEYS = {"rate_hz", "latency_s", "pixel_noise", "dropout", "tag_size_m"}
 _CONTROLLER_KEYS = {
-    "horizon_steps", "horizon_s", "perception", "input_bounds", "input_variable", "fov_constraint",
+    "horizon_steps", "horizon_s", "horizon_motor_factor", "perception", "input_bounds", "input_variable", "fov_constraint",
     "qp_solver", "nlp_solver",
     "slack_l1", "slack_l2", "weights", "c_beta_weight",
 }
@@ -651,6 +666,10 @@ class _ScenarioParser(KeyedParser):
         kw: dict[str, Any] = {
             "horizon_steps": steps,
             "horizon_s": horizon,
+            "horizon_motor_factor": self.number(
+                raw.get("horizon_motor_factor", d.horizon_motor_factor), "controller.horizon_motor_factor",
+                "motor time constants", nonneg=True, below=10.0,
+            ),
             "perception": self.boolean(raw.get("perception", True), "controller.perception"),
         }
         if "input_bounds" in raw:

@@ -287,7 +287,7 @@ def simulate(
     n, P = platform.n_rotors, scenario.n_features
     Tc = scenario.control_period_s
     cam_seq, plant_seq = np.random.SeedSequence(seed).spawn(2)
-    ctrl = NMPC(platform, n_features=P, **scenario.controller.nmpc_kwargs(Tc))
+    ctrl = NMPC(platform, n_features=P, **scenario.controller.nmpc_kwargs(Tc, platform))
     plant = Plant(
         platform,
         Tc,
