@@ -19,8 +19,9 @@ $(STAMP): pyproject.toml requirements.lock
 demo: $(STAMP)
 	$(BIN)/pnmpc simulate increasing-speed --out runs/demo
 
+# Two workers (the machine's cores); a platform's family runs stay on one worker (xdist_group).
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2 --dist loadgroup
 
 bench: $(STAMP)
 	$(BIN)/pnmpc bench --json runs/bench.json
