@@ -1,14 +1,24 @@
 """The shared core of pnmpc's YAML validators (platform and scenario files).
 
-Every error names the file and the dotted key, and says what is allowed.
+Every error names the file and the dotted key, and says what is allowed.  A
+value from the file is shown only through :func:`pnmpc.errors.short_repr`, and
+every physical number is checked against its range in :mod:`pnmpc._bounds`.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
-from .errors import PnmpcError
+from ._bounds import BOUNDS, Bound, check_number
+from .errors import PnmpcError, short_repr
+
+
+def key_text(key: Any) -> str:
+    """A key written by the user, as shown in a message (bounded)."""
+    if isinstance(key, str):
+        return key if len(key) <= 60 else key[:57] + "..."
+    return short_repr(key, 40)
 
 
 class KeyedParser:
@@ -25,7 +35,7 @@ class KeyedParser:
     def mapping(self, value: Any, key: str, allowed: set[str], required: set[str] = frozenset()) -> Mapping:
         if not isinstance(value, Mapping):
             raise self.fail(key, f"must be a mapping, got {type(value).__name__}")
-        unknown = sorted(set(map(str, value)) - allowed)
+        unknown = sorted(key_text(k) for k in value if not (isinstance(k, str) and k in allowed))
         if unknown:
             where = f"{key}.{unknown[0]}" if key else unknown[0]
             raise self.fail(where, f"unknown key; allowed keys: {', '.join(sorted(allowed))}")
@@ -39,16 +49,56 @@ class KeyedParser:
         self, value: Any, key: str, unit: str = "", *, positive: bool = False, nonneg: bool = False,
         below: float | None = None,
     ) -> float:
+        """A finite number, optionally > 0, >= 0 or < ``below`` (prefer :meth:`quantity`)."""
         u = f" {unit}" if unit else ""
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise self.fail(key, f"must be a number{u}, got {value!r}")
+            raise self.fail(key, f"must be a number{u}, got {short_repr(value)}")
+        if isinstance(value, int) and not -1e300 < value < 1e300:
+            raise self.fail(key, f"must be a finite number{u}, got {short_repr(value)}")
         x = float(value)
         if not math.isfinite(x):
-            raise self.fail(key, f"must be finite, got {value!r}")
+            raise self.fail(key, f"must be finite, got {short_repr(value)}")
         if positive and x <= 0:
-            raise self.fail(key, f"must be > 0{u}, got {value!r}")
+            raise self.fail(key, f"must be > 0{u}, got {short_repr(value)}")
         if nonneg and x < 0:
-            raise self.fail(key, f"must be >= 0{u}, got {value!r}")
+            raise self.fail(key, f"must be >= 0{u}, got {short_repr(value)}")
         if below is not None and x >= below:
-            raise self.fail(key, f"must be < {below:g}{u}, got {value!r}")
+            raise self.fail(key, f"must be < {below:g}{u}, got {short_repr(value)}")
         return x
+
+    def quantity(self, value: Any, key: str, name: str | Bound | None = None) -> float:
+        """A number inside its physical range (:data:`pnmpc._bounds.BOUNDS`).
+
+        Parameters
+        ----------
+        value : object
+            The raw value from the file.
+        key : str
+            Its dotted key, for the message.
+        name : str or Bound, optional
+            The entry of the bounds table; ``key`` if None.
+
+        Raises
+        ------
+        PnmpcError
+            The parser's :attr:`error`, e.g. ``key 'mass': must be in
+            [0.001, 1000] kg, got 1e+308``.
+        """
+        b = name if isinstance(name, Bound) else BOUNDS[key if name is None else name]
+        x, reason = check_number(value, b)
+        if reason is not None:
+            raise self.fail(key, f"{reason}, got {short_repr(value)}")
+        return x  # type: ignore[return-value]
+
+    def integer_in(self, value: Any, key: str, name: str | Bound | None = None) -> int:
+        """An integer inside its range (a bound with ``integer=True``)."""
+        b = name if isinstance(name, Bound) else BOUNDS[key if name is None else name]
+        self.quantity(value, key, b)
+        return int(value)
+
+    def quantities(self, value: Any, key: str, name: str | Bound | None = None, length: int = 3) -> list[float]:
+        """A list of ``length`` numbers, each inside the range of ``name``."""
+        b = name if isinstance(name, Bound) else BOUNDS[key if name is None else name]
+        if not isinstance(value, Sequence) or isinstance(value, (str, bytes)) or len(value) != length:
+            raise self.fail(key, f"must be a list of {length} numbers in {b.text()}, got {short_repr(value)}")
+        return [self.quantity(v, f"{key}[{i}]", b) for i, v in enumerate(value)]
