@@ -16,9 +16,9 @@ from .errors import PnmpcError, short_repr
 
 def key_text(key: Any) -> str:
     """A key written by the user, as shown in a message (bounded)."""
-    if isinstance(key, str):
+    if isinstance(key, str) and key.isprintable():
         return key if len(key) <= 60 else key[:57] + "..."
-    return short_repr(key, 40)
+    return short_repr(key, 40)  # quoted, with escapes: a newline in a key never splits the message
 
 
 class KeyedParser:

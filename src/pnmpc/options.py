@@ -14,6 +14,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from ._bounds import checked_field
 from .errors import ControllerArgumentError
 
 __all__ = [
@@ -155,6 +156,19 @@ class CostWeights:
     input_rate: float = 1e-4  # (s/N)^2, on gamma_dot
     terminal_scale: float = 2.0  # terminal weights = terminal_scale * stage weights
 
+    def __post_init__(self) -> None:
+        """Check every field against its range (``pnmpc._bounds``) and normalise it to float.
+
+        Raises
+        ------
+        ControllerArgumentError
+            Naming the field, e.g. ``CostWeights.position[1]: must be in [0, 1e+09] 1/m^2, got nan``.
+        """
+        for name in ("position", "velocity", "attitude", "angular_rate", "acceleration", "angular_acceleration"):
+            object.__setattr__(self, name, checked_field("CostWeights", name, getattr(self, name), f"weights.{name}", 3))
+        for name in ("input_rate", "terminal_scale"):
+            object.__setattr__(self, name, checked_field("CostWeights", name, getattr(self, name), f"weights.{name}"))
+
     def reference_diagonal(self) -> np.ndarray:
         """The 18 weights of ``[p, v, eta, omega, acc, omega_dot]``."""
         return np.concatenate(
@@ -183,6 +197,28 @@ class CBetaWeightLaw:
     high: float = 400.0  # weight near the border of the FoV
     high_until_fraction: float = 0.3  # c_high
     low_from_fraction: float = 0.8  # c_low
+
+    def __post_init__(self) -> None:
+        """Check the fields (ranges in ``pnmpc._bounds``; ``low <= high``; ordered breakpoints).
+
+        Raises
+        ------
+        ControllerArgumentError
+            Naming the field.
+        """
+        for name in ("low", "high", "high_until_fraction", "low_from_fraction"):
+            object.__setattr__(self, name, checked_field("CBetaWeightLaw", name, getattr(self, name), f"c_beta_weight.{name}"))
+        if not self.low <= self.high:
+            reason = f"must be <= high ({self.high:g}), got {self.low:g}"
+            raise ControllerArgumentError(f"CBetaWeightLaw.low: {reason}", field="low", reason=reason)
+        if not self.high_until_fraction < self.low_from_fraction:
+            reason = (
+                "need 0 <= high_until_fraction < low_from_fraction <= 1, got "
+                f"{self.high_until_fraction:g} and {self.low_from_fraction:g}"
+            )
+            raise ControllerArgumentError(
+                f"CBetaWeightLaw.high_until_fraction: {reason}", field="high_until_fraction", reason=reason
+            )
 
     def breakpoints(self, cos_alpha: float) -> tuple[float, float]:
         span = 1.0 - cos_alpha

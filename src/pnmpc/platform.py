@@ -23,10 +23,11 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
-import yaml
 
+from ._bounds import bound as _bound
 from ._keyed_parser import KeyedParser
-from .errors import CameraConfigError, PlatformError
+from ._yaml_io import is_file, load_yaml, parse_yaml, read_text_file
+from .errors import CameraConfigError, PlatformError, short_repr
 
 __all__ = [
     "CameraIntrinsics",
@@ -57,6 +58,16 @@ def rotation_zyx(roll: float, pitch: float, yaw: float) -> np.ndarray:
             [-sp, cp * sr, cp * cr],
         ]
     )
+
+
+def _float_or_nan(value: Any) -> float:
+    """``float(value)`` for a real number, NaN for anything else (refused by the caller's check)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        return math.nan
+    try:
+        return float(value)
+    except OverflowError:
+        return math.nan
 
 
 def _readonly(a: Any, shape: tuple[int, ...] | None = None) -> np.ndarray:
@@ -148,17 +159,19 @@ class CameraIntrinsics:
         for name in ("width", "height"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value <= 0:
-                raise CameraConfigError(f"{name} must be an integer > 0 pixels, got {value!r}")
+                raise CameraConfigError(f"{name} must be an integer > 0 pixels, got {short_repr(value)}")
             object.__setattr__(self, name, int(value))
         for name in ("fx", "fy"):
-            value = float(getattr(self, name))
+            raw = getattr(self, name)
+            value = _float_or_nan(raw)
             if not (math.isfinite(value) and value > 0.0):
-                raise CameraConfigError(f"{name} must be a finite number > 0 pixels, got {value!r}")
+                raise CameraConfigError(f"{name} must be a finite number > 0 pixels, got {short_repr(raw)}")
             object.__setattr__(self, name, value)
         for name in ("cx", "cy"):
-            value = float(getattr(self, name))
+            raw = getattr(self, name)
+            value = _float_or_nan(raw)
             if not math.isfinite(value):
-                raise CameraConfigError(f"{name} must be finite, got {value!r}")
+                raise CameraConfigError(f"{name} must be finite, got {short_repr(raw)}")
             object.__setattr__(self, name, value)
 
     @classmethod
@@ -184,15 +197,15 @@ class CameraIntrinsics:
         CameraIntrinsics
             With ``fx = fy = f`` and the principal point at the image centre.
         """
-        alpha = float(fov_half_angle_rad)
+        alpha = _float_or_nan(fov_half_angle_rad)
         if not (0.0 < alpha < math.pi / 2):
             raise CameraConfigError(
-                f"fov_half_angle_rad must be in (0, pi/2) rad, got {fov_half_angle_rad!r}"
+                f"fov_half_angle_rad must be in (0, pi/2) rad, got {short_repr(fov_half_angle_rad)}"
             )
         if isinstance(width, bool) or not isinstance(width, (int, np.integer)) or width <= 0:
-            raise CameraConfigError(f"width must be an integer > 0 pixels, got {width!r}")
+            raise CameraConfigError(f"width must be an integer > 0 pixels, got {short_repr(width)}")
         if isinstance(height, bool) or not isinstance(height, (int, np.integer)) or height <= 0:
-            raise CameraConfigError(f"height must be an integer > 0 pixels, got {height!r}")
+            raise CameraConfigError(f"height must be an integer > 0 pixels, got {short_repr(height)}")
         f = (min(width, height) / 2.0) / math.tan(alpha)
         return cls(int(width), int(height), f, f, width / 2.0, height / 2.0)
 
@@ -250,33 +263,34 @@ class Platform:
     def preset(cls, name: str | PlatformPreset) -> "Platform":
         """Load a shipped preset, e.g. ``"quad_x"`` or ``"hex_tilted"``."""
         try:
+            if not isinstance(name, (PlatformPreset, str)):  # Enum's own error would repr the whole value
+                raise ValueError
             preset = PlatformPreset(name.value if isinstance(name, PlatformPreset) else name)
         except ValueError:
             allowed = ", ".join(p.value for p in PlatformPreset)
-            raise PlatformError(f"unknown platform preset {name!r}; allowed: {allowed}") from None
+            raise PlatformError(f"unknown platform preset {short_repr(name)}; allowed: {allowed}") from None
         ref = resources.files("pnmpc") / "presets" / f"{preset.value}.yaml"
         return cls.from_yaml_text(ref.read_text(), source=f"preset:{preset.value}")
 
     @classmethod
     def from_yaml(cls, path: str | Path) -> "Platform":
-        """Load and validate a platform file (format in ``CONVENTIONS.md``)."""
+        """Load and validate a platform file (format in ``CONVENTIONS.md``).
+
+        The file must be a regular file of at most 1 MiB of UTF-8 text
+        (:func:`pnmpc._yaml_io.read_text_file`); anything else raises
+        :class:`PlatformError`.
+        """
         path = Path(path)
-        try:
-            text = path.read_text()
-        except OSError as exc:
-            raise PlatformError(f"{path}: cannot read platform file ({exc.strerror})") from None
+        text = read_text_file(path, PlatformError, "platform file")
         return cls.from_yaml_text(text, source=str(path))
 
     @classmethod
-    def from_yaml_text(cls, text: str, source: str = "<string>") -> "Platform":
-        """Parse YAML text (safe loader only) and validate it."""
-        try:
-            data = load_yaml(text)
-        except yaml.YAMLError as exc:
-            mark = getattr(exc, "problem_mark", None)
-            where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-            problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-            raise PlatformError(f"{source}: malformed YAML{where}: {problem}") from None
+    def from_yaml_text(cls, text: str | bytes, source: str = "<string>") -> "Platform":
+        """Parse YAML text (safe loader, bounded: :func:`pnmpc._yaml_io.load_yaml`) and validate it.
+
+        ``text`` may also be UTF-8 ``bytes``.  Every failure is a :class:`PlatformError`.
+        """
+        data = parse_yaml(text, source, PlatformError)
         return cls.from_dict(data, source=source)
 
     @classmethod
@@ -294,10 +308,10 @@ class Platform:
         text = str(spec)
         if text in {p.value for p in PlatformPreset}:
             return cls.preset(text)
-        if not Path(text).exists():
+        if not is_file(text) and not _exists(text):
             allowed = ", ".join(p.value for p in PlatformPreset)
             raise PlatformError(
-                f"{text}: no such platform file, and not a preset (presets: {allowed})"
+                f"{_path_text(text)}: no such platform file, and not a preset (presets: {allowed})"
             )
         return cls.from_yaml(text)
 
@@ -481,28 +495,19 @@ class Platform:
 # --------------------------------------------------------------------------- YAML
 
 
-class _StrictSafeLoader(yaml.SafeLoader):
-    """``yaml.SafeLoader`` that refuses a key given twice in one mapping."""
+# The loader (yaml.SafeLoader with limits, refusing duplicate keys) lives in
+# pnmpc._yaml_io; `load_yaml` stays importable from here.
 
 
-def _construct_mapping(loader: _StrictSafeLoader, node: yaml.MappingNode, deep: bool = False):
-    seen = set()
-    for key_node, _ in node.value:
-        key = loader.construct_object(key_node, deep=deep)
-        if key in seen:
-            raise yaml.constructor.ConstructorError(
-                None, None, f"duplicate key {key!r}", key_node.start_mark
-            )
-        seen.add(key)
-    return loader.construct_mapping(node, deep)
+def _exists(text: str) -> bool:
+    try:
+        return Path(text).exists()
+    except (OSError, ValueError):  # a NUL character, or a name too long
+        return False
 
 
-_StrictSafeLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
-
-
-def load_yaml(text: str) -> Any:
-    """Parse YAML with the safe loader, refusing duplicate keys."""
-    return yaml.load(text, Loader=_StrictSafeLoader)  # noqa: S506 - a SafeLoader subclass
+def _path_text(text: str) -> str:
+    return text if len(text) <= 200 else text[:100] + "..." + text[-60:]
 
 
 # --------------------------------------------------------------------------- hover
@@ -576,6 +581,8 @@ _PROPELLER_KEYS = {f.name for f in fields(Propeller)}
 _ROTOR_KEYS = {"position", "axis", "spin"} | _PROPELLER_KEYS
 _SENSOR_KEYS = {"position", "rotation_rpy_deg", "fov_half_angle_deg", "intrinsics"}
 _INTRINSICS_KEYS = {f.name for f in fields(CameraIntrinsics)}
+_INTRINSICS_BOUNDS = {"width": "image_size", "height": "image_size", "fx": "focal_length", "fy": "focal_length",
+                      "cx": "principal_point", "cy": "principal_point"}
 
 
 class _PlatformParser(KeyedParser):
@@ -583,27 +590,30 @@ class _PlatformParser(KeyedParser):
 
     error = PlatformError
 
-    def vector(self, value: Any, key: str, length: int = 3) -> np.ndarray:
-        if not isinstance(value, Sequence) or isinstance(value, str) or len(value) != length:
-            raise self.fail(key, f"must be a list of {length} numbers, got {value!r}")
-        return np.array([self.number(v, f"{key}[{i}]") for i, v in enumerate(value)])
+    def vector(self, value: Any, key: str, name: str, length: int = 3) -> np.ndarray:
+        """``length`` numbers, each in the range ``name`` of :data:`pnmpc._bounds.BOUNDS`."""
+        return np.array(self.quantities(value, key, name, length))
 
     def parse(self, data: Any) -> Platform:
         if data is None:
             raise self.fail("name", "the platform file is empty")
         top = self.mapping(data, "", _TOP_KEYS, _REQUIRED_TOP)
         name = top["name"]
-        if not isinstance(name, str) or not _NAME_RE.match(name):
-            raise self.fail("name", f"must use letters, digits, '_' and '-' only, got {name!r}")
-        mass = self.number(top["mass"], "mass", positive=True)
+        if not isinstance(name, str) or not _NAME_RE.match(name) or len(name) > 64:
+            raise self.fail(
+                "name", f"must be 1 to 64 letters, digits, '_' and '-' only, got {short_repr(name)}"
+            )
+        mass = self.quantity(top["mass"], "mass")
         inertia = self.inertia(top["inertia"])
-        gravity = self.number(top.get("gravity", DEFAULT_GRAVITY), "gravity", positive=True)
+        gravity = self.quantity(top.get("gravity", DEFAULT_GRAVITY), "gravity")
         defaults = self.mapping(top["propeller"], "propeller", _PROPELLER_KEYS, set())
         rotors_raw = top["rotors"]
-        if not isinstance(rotors_raw, Sequence) or isinstance(rotors_raw, str):
+        if not isinstance(rotors_raw, Sequence) or isinstance(rotors_raw, (str, bytes)):
             raise self.fail("rotors", "must be a list of rotors")
         if len(rotors_raw) < 4:
             raise self.fail("rotors", f"needs at least 4 rotors, got {len(rotors_raw)}")
+        if len(rotors_raw) > 64:
+            raise self.fail("rotors", f"at most 64 rotors, got {len(rotors_raw)}")
         rotors = tuple(self.rotor(r, i, defaults) for i, r in enumerate(rotors_raw))
         sensor = self.sensor(top["sensor"])
         platform = Platform(
@@ -620,31 +630,36 @@ class _PlatformParser(KeyedParser):
 
     def inertia(self, value: Any) -> np.ndarray:
         key = "inertia"
-        if isinstance(value, Sequence) and len(value) == 3 and all(
+        is_list = isinstance(value, Sequence) and not isinstance(value, (str, bytes))
+        if is_list and len(value) == 3 and all(
             isinstance(v, (int, float)) and not isinstance(v, bool) for v in value
         ):
-            J = np.diag(self.vector(value, key))
-        elif isinstance(value, Sequence) and len(value) == 3:
-            J = np.array([self.vector(row, f"{key}[{i}]") for i, row in enumerate(value)])
+            J = np.diag(self.vector(value, key, "inertia"))
+        elif is_list and len(value) == 3:
+            J = np.array([self.vector(row, f"{key}[{i}]", "inertia") for i, row in enumerate(value)])
         else:
             raise self.fail(key, "must be 3 diagonal values or a 3x3 list of lists, kg m^2")
         if not np.allclose(J, J.T, rtol=1e-9, atol=1e-12):
             raise self.fail(key, "must be symmetric")
-        if np.min(np.linalg.eigvalsh(J)) <= 0:
+        smallest = float(np.min(np.linalg.eigvalsh(J)))
+        if smallest <= 0:
             raise self.fail(key, "must be positive definite")
+        low = _bound("inertia_eigenvalue")
+        if not low.contains(smallest):
+            raise self.fail(key, f"its smallest principal moment must be in {low.text()}, got {smallest:.3g}")
         return _readonly(J)
 
     def rotor(self, value: Any, index: int, defaults: Mapping) -> Rotor:
         key = f"rotors[{index}]"
         raw = self.mapping(value, key, _ROTOR_KEYS, {"position", "axis", "spin"})
-        position = self.vector(raw["position"], f"{key}.position")
-        axis = self.vector(raw["axis"], f"{key}.axis")
+        position = self.vector(raw["position"], f"{key}.position", "rotor_position")
+        axis = self.vector(raw["axis"], f"{key}.axis", "rotor_axis")
         norm = float(np.linalg.norm(axis))
         if norm < 1e-9:
             raise self.fail(f"{key}.axis", "must be a non-zero vector")
         spin = raw["spin"]
-        if isinstance(spin, bool) or spin not in (1, -1):
-            raise self.fail(f"{key}.spin", f"must be +1 or -1, got {spin!r}")
+        if isinstance(spin, bool) or not isinstance(spin, (int, float)) or spin not in (1, -1):
+            raise self.fail(f"{key}.spin", f"must be +1 or -1, got {short_repr(spin)}")
         values, origin = {}, {}
         for name in sorted(_PROPELLER_KEYS):
             if name in raw:
@@ -653,8 +668,7 @@ class _PlatformParser(KeyedParser):
                 where, v = f"propeller.{name}", defaults[name]
             else:
                 raise self.fail(f"propeller.{name}", f"missing (not in 'propeller' nor in {key})")
-            positive = name in {"thrust_coefficient", "drag_coefficient", "rotor_inertia", "speed_max"}
-            values[name] = self.number(v, where, positive=positive, nonneg=name == "speed_min")
+            values[name] = self.quantity(v, where, name)
             origin[name] = where
         if values["speed_min"] >= values["speed_max"]:
             raise self.fail(
@@ -682,15 +696,13 @@ class _PlatformParser(KeyedParser):
 
     def sensor(self, value: Any) -> Sensor:
         raw = self.mapping(value, "sensor", _SENSOR_KEYS, {"position", "rotation_rpy_deg", "fov_half_angle_deg"})
-        position = self.vector(raw["position"], "sensor.position")
-        rpy = np.radians(self.vector(raw["rotation_rpy_deg"], "sensor.rotation_rpy_deg"))
-        alpha_deg = self.number(raw["fov_half_angle_deg"], "sensor.fov_half_angle_deg")
-        if not 0.0 < alpha_deg < 90.0:
-            raise self.fail("sensor.fov_half_angle_deg", f"must be in (0, 90) degrees, got {alpha_deg}")
+        position = self.vector(raw["position"], "sensor.position", "sensor_position")
+        rpy = np.radians(self.vector(raw["rotation_rpy_deg"], "sensor.rotation_rpy_deg", "sensor_rotation_deg"))
+        alpha_deg = self.quantity(raw["fov_half_angle_deg"], "sensor.fov_half_angle_deg", "fov_half_angle_deg")
         intrinsics = None
         if raw.get("intrinsics") is not None:
             k = self.mapping(raw["intrinsics"], "sensor.intrinsics", _INTRINSICS_KEYS, _INTRINSICS_KEYS)
-            vals = {n: self.number(k[n], f"sensor.intrinsics.{n}", positive=n not in {"cx", "cy"}) for n in _INTRINSICS_KEYS}
+            vals = {n: self.quantity(k[n], f"sensor.intrinsics.{n}", _INTRINSICS_BOUNDS[n]) for n in _INTRINSICS_KEYS}
             for n in ("width", "height"):
                 if vals[n] != int(vals[n]):
                     raise self.fail(f"sensor.intrinsics.{n}", f"must be a whole number of pixels, got {vals[n]}")

@@ -18,7 +18,7 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from pnmpc.errors import PnmpcError, ScenarioError
+from pnmpc.errors import PnmpcError, ScenarioError, short_repr
 
 __all__ = [
     "MotionType",
@@ -53,7 +53,7 @@ Vec3 = tuple[float, float, float]
 
 
 def _vec3(name: str, value: Any) -> Vec3:
-    shape_msg = f"'{name}' must be a list of 3 numbers [x, y, z] in m, got {value!r}"
+    shape_msg = f"'{name}' must be a list of 3 numbers [x, y, z] in m, got {short_repr(value)}"
     if (
         not isinstance(value, (list, tuple, np.ndarray))
         or (isinstance(value, np.ndarray) and value.ndim != 1)
@@ -65,7 +65,7 @@ def _vec3(name: str, value: Any) -> Vec3:
         if isinstance(item, bool) or not isinstance(item, (int, float, np.integer, np.floating)):
             raise MotionConfigError(shape_msg)
         if not math.isfinite(float(item)):
-            raise MotionConfigError(f"'{name}' must contain finite numbers, got {value!r}")
+            raise MotionConfigError(f"'{name}' must contain finite numbers, got {short_repr(value)}")
         out.append(float(item))
     return (out[0], out[1], out[2])
 
@@ -75,13 +75,13 @@ def _number(
 ) -> float:
     unit_txt = f" {unit}" if unit else ""
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise MotionConfigError(f"'{name}' must be a number{unit_txt}, got {value!r}")
+        raise MotionConfigError(f"'{name}' must be a number{unit_txt}, got {short_repr(value)}")
     x = float(value)
     if not math.isfinite(x):
-        raise MotionConfigError(f"'{name}' must be finite, got {value!r}")
+        raise MotionConfigError(f"'{name}' must be finite, got {short_repr(value)}")
     if minimum is not None and (x <= minimum if strict else x < minimum):
         op = ">" if strict else ">="
-        raise MotionConfigError(f"'{name}' must be {op} {minimum:g}{unit_txt}, got {value!r}")
+        raise MotionConfigError(f"'{name}' must be {op} {minimum:g}{unit_txt}, got {short_repr(value)}")
     return x
 
 
@@ -385,29 +385,31 @@ def motion_from_spec(spec: Mapping[str, Any], where: str) -> Motion:
     allowed_types = ", ".join(m.value for m in MotionType)
     if not isinstance(spec, Mapping):
         raise ScenarioError(
-            f"{where}: a feature motion must be a mapping with a 'motion' key, got {spec!r}"
+            f"{where}: a feature motion must be a mapping with a 'motion' key, got {short_repr(spec)}"
         )
     if "motion" not in spec:
         raise ScenarioError(f"{where}: missing key 'motion' (allowed: {allowed_types})")
     raw = spec["motion"]
     try:
+        if not isinstance(raw, (MotionType, str)):  # Enum's own error would repr the whole value
+            raise ValueError
         kind = raw if isinstance(raw, MotionType) else MotionType(raw)
     except ValueError:
         raise ScenarioError(
-            f"{where}: unknown motion type {raw!r} for key 'motion' (allowed: {allowed_types})"
+            f"{where}: unknown motion type {short_repr(raw)} for key 'motion' (allowed: {allowed_types})"
         ) from None
     required, optional = _SPEC_KEYS[kind]
     allowed_keys = ("motion", *required, *optional)
     unknown = [k for k in spec if k not in allowed_keys]
     if unknown:
         raise ScenarioError(
-            f"{where}: unknown key {unknown[0]!r} for motion '{kind.value}' "
+            f"{where}: unknown key {short_repr(unknown[0])} for motion '{kind.value}' "
             f"(allowed: {', '.join(allowed_keys)})"
         )
     missing = [k for k in required if k not in spec]
     if missing:
         raise ScenarioError(
-            f"{where}: missing key {missing[0]!r} for motion '{kind.value}' "
+            f"{where}: missing key {short_repr(missing[0])} for motion '{kind.value}' "
             f"(required: {', '.join(required)})"
         )
     try:

@@ -47,7 +47,7 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
-from ..errors import ScenarioError
+from ..errors import ScenarioError, short_repr
 
 from ..model import StateLayout, build_model, c_beta_from_pose, rotation_wb
 from ..platform import Platform
@@ -69,7 +69,7 @@ Vec3 = tuple[float, float, float]
 def _vec3(value: float | Sequence[float], name: str) -> Vec3:
     arr = np.broadcast_to(np.asarray(value, dtype=float), (3,))
     if not np.all(np.isfinite(arr)):
-        raise ScenarioError(f"{name} must be finite, got {value!r}")
+        raise ScenarioError(f"{name} must be finite, got {short_repr(value)}")
     return (float(arr[0]), float(arr[1]), float(arr[2]))
 
 
@@ -94,9 +94,9 @@ class Gust:
     def __post_init__(self) -> None:
         object.__setattr__(self, "force_n", _vec3(self.force_n, "gust force_n"))
         if not (math.isfinite(self.start_s) and self.start_s >= 0.0):
-            raise ScenarioError(f"gust start_s must be >= 0 s, got {self.start_s!r}")
+            raise ScenarioError(f"gust start_s must be >= 0 s, got {short_repr(self.start_s)}")
         if not (math.isfinite(self.duration_s) and self.duration_s > 0.0):
-            raise ScenarioError(f"gust duration_s must be > 0 s, got {self.duration_s!r}")
+            raise ScenarioError(f"gust duration_s must be > 0 s, got {short_repr(self.duration_s)}")
 
     def force_at(self, t: np.ndarray) -> np.ndarray:
         """Force at times ``t`` (K,), shape (K, 3), N."""
@@ -137,7 +137,7 @@ class EstimateNoise:
                 raise ScenarioError(f"estimate noise {name} must be >= 0, got {v}")
             object.__setattr__(self, name, v)
         if not (math.isfinite(self.thrust) and self.thrust >= 0.0):
-            raise ScenarioError(f"estimate noise thrust must be >= 0 N, got {self.thrust!r}")
+            raise ScenarioError(f"estimate noise thrust must be >= 0 N, got {short_repr(self.thrust)}")
 
     @property
     def body_std(self) -> np.ndarray:
@@ -178,7 +178,7 @@ class PlantDisturbances:
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.mass_scale) and self.mass_scale > 0.0):
-            raise ScenarioError(f"mass_scale must be > 0, got {self.mass_scale!r}")
+            raise ScenarioError(f"mass_scale must be > 0, got {short_repr(self.mass_scale)}")
         scale = _vec3(self.inertia_scale, "inertia_scale")
         if min(scale) <= 0.0:
             raise ScenarioError(f"inertia_scale must be > 0, got {scale}")
@@ -338,9 +338,9 @@ class Plant:
         rng: np.random.Generator | int | None = None,
     ) -> None:
         if not (isinstance(control_period_s, (int, float)) and math.isfinite(control_period_s) and control_period_s > 0):
-            raise ScenarioError(f"control_period_s must be > 0 s, got {control_period_s!r}")
+            raise ScenarioError(f"control_period_s must be > 0 s, got {short_repr(control_period_s)}")
         if not (isinstance(substep_s, (int, float)) and math.isfinite(substep_s) and substep_s > 0):
-            raise ScenarioError(f"substep_s must be > 0 s, got {substep_s!r}")
+            raise ScenarioError(f"substep_s must be > 0 s, got {short_repr(substep_s)}")
         self.platform = platform
         self.disturbances = disturbances if disturbances is not None else PlantDisturbances()
         self.control_period_s = float(control_period_s)
@@ -506,7 +506,7 @@ class Plant:
         """
         torque = np.asarray(torque, dtype=float)
         if torque.shape != (self.platform.n_rotors,) or not np.all(np.isfinite(torque)):
-            raise ScenarioError(f"torque must be {self.platform.n_rotors} finite values (N m), got {torque!r}")
+            raise ScenarioError(f"torque must be {self.platform.n_rotors} finite values (N m), got {short_repr(torque)}")
         tau = self.saturate(torque)
         saturated = (torque < self._tau_lo) | (torque > self._tau_hi)
         s1, acc0 = self._fun(self._s, tau, self._external_force(self.t))

@@ -15,7 +15,7 @@ from typing import Protocol, Sequence
 
 import numpy as np
 
-from ..errors import ScenarioError
+from ..errors import ScenarioError, short_repr
 
 from ..model import FEATURE_DIM, REFERENCE_DIM
 
@@ -37,7 +37,7 @@ class ReferenceType(enum.Enum):
 def _vec3(value: Sequence[float], name: str) -> tuple[float, float, float]:
     arr = np.asarray(value, dtype=float)
     if arr.shape != (3,) or not np.all(np.isfinite(arr)):
-        raise ScenarioError(f"{name} must be 3 finite numbers, got {value!r}")
+        raise ScenarioError(f"{name} must be 3 finite numbers, got {short_repr(value)}")
     return (float(arr[0]), float(arr[1]), float(arr[2]))
 
 
@@ -96,9 +96,9 @@ class FollowFeatureReference:
     def __post_init__(self) -> None:
         object.__setattr__(self, "offset", _vec3(self.offset, "offset"))
         if not math.isfinite(self.yaw):
-            raise ScenarioError(f"yaw must be finite, got {self.yaw!r}")
+            raise ScenarioError(f"yaw must be finite, got {short_repr(self.yaw)}")
         if isinstance(self.feature, bool) or not isinstance(self.feature, int) or self.feature < 0:
-            raise ScenarioError(f"feature must be an index >= 0, got {self.feature!r}")
+            raise ScenarioError(f"feature must be an index >= 0, got {short_repr(self.feature)}")
 
     def __call__(self, t_nodes: np.ndarray, features: np.ndarray) -> np.ndarray:
         feats = np.asarray(features, dtype=float)
@@ -135,7 +135,7 @@ class HoverReference:
     def __post_init__(self) -> None:
         object.__setattr__(self, "position", _vec3(self.position, "position"))
         if not math.isfinite(self.yaw):
-            raise ScenarioError(f"yaw must be finite, got {self.yaw!r}")
+            raise ScenarioError(f"yaw must be finite, got {short_repr(self.yaw)}")
 
     def __call__(self, t_nodes: np.ndarray, features: np.ndarray) -> np.ndarray:
         ref = _empty(len(np.atleast_1d(t_nodes)), self.yaw)

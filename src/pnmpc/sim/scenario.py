@@ -4,15 +4,16 @@ A scenario is a YAML file (``CONVENTIONS.md``, "Scenario file") loaded with
 ``yaml.safe_load`` into a frozen :class:`Scenario`.  Every key is checked:
 unknown keys, wrong types and values out of range raise
 :class:`pnmpc.ScenarioError` with a message that names the file, the key and
-what is allowed.  Built-in scenarios ship in ``pnmpc/scenarios/*.yaml``.
+what is allowed.  Every number has a physical range with its unit, declared in
+:mod:`pnmpc._bounds`.  Built-in scenarios ship in ``pnmpc/scenarios/*.yaml``.
 
 Keys (optional ones with their defaults)::
 
     name: my_run                      # letters, digits, '_' and '-'
     description: one line             # optional, shown by `pnmpc scenarios`
     platform: quad_x                  # preset name, or platform file (relative to this file)
-    duration_s: 20.0                  # > 0
-    control_rate_hz: 200              # > 0
+    duration_s: 20.0                  # (0, 3600] s, and duration_s * control_rate_hz <= 1e6 steps
+    control_rate_hz: 200              # [10, 2000] Hz
     seed: 0                           # optional integer >= 0
     camera: {rate_hz: 60, latency_s: 0.0, pixel_noise: 0.5, dropout: 0.0, tag_size_m: 0.1}
     features:                         # one or more motion specs (pnmpc.sim.motions)
@@ -60,12 +61,14 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import yaml
 
+from .._bounds import BOUNDS, MAX_RUN_STEPS, check_number
 from .._keyed_parser import KeyedParser
-from ..errors import ScenarioError
+from .._yaml_io import is_file, parse_yaml, read_text_file
+from ..errors import ControllerArgumentError, ScenarioError, short_repr
 from ..model import c_beta_from_pose
 from ..options import CBetaWeightLaw, CostWeights, InputBounds, NLPSolver, QPSolver
 from ..perception import MotionModel
-from ..platform import Platform, PlatformPreset, load_yaml
+from ..platform import Platform, PlatformPreset
 from .motions import Motion, motion_from_spec
 from .plant import DEFAULT_SUBSTEP_S, EstimateNoise, Gust, PlantDisturbances
 from .reference import FollowFeatureReference, HoverReference, ReferenceType
@@ -281,35 +284,28 @@ class Scenario:
         """
         text = str(name_or_path)
         builtins = builtin_scenarios()
-        if text in builtins and not Path(text).is_file():
+        if text in builtins and not is_file(text):
             ref = resources.files("pnmpc") / "scenarios" / f"{text}.yaml"
             return cls.from_yaml_text(ref.read_text(), source=f"builtin:{text}", base_dir=None)
         path = Path(text)
-        if not path.exists():
+        if not _exists(path):
+            shown = text if len(text) <= 200 else text[:100] + "..." + text[-60:]
             raise ScenarioError(
-                f"{text}: no such scenario file, and not a built-in scenario "
+                f"{shown}: no such scenario file, and not a built-in scenario "
                 f"(built-ins: {', '.join(sorted(builtins))})"
             )
-        try:
-            content = path.read_text()
-        except OSError as exc:
-            raise ScenarioError(f"{path}: cannot read scenario file ({exc.strerror})") from None
+        content = read_text_file(path, ScenarioError, "scenario file")  # regular file, <= 1 MiB, UTF-8
         return cls.from_yaml_text(content, source=str(path), base_dir=path.resolve().parent)
 
     @classmethod
-    def from_yaml_text(cls, text: str, source: str = "<string>", base_dir: Path | None = None) -> "Scenario":
-        """Parse YAML text (safe loader) and validate it.
+    def from_yaml_text(cls, text: str | bytes, source: str = "<string>", base_dir: Path | None = None) -> "Scenario":
+        """Parse YAML text (safe loader, bounded: :func:`pnmpc._yaml_io.load_yaml`) and validate it.
 
-        ``base_dir`` is where relative platform paths resolve (the scenario
-        file's folder); None means the current directory.
+        ``text`` may also be UTF-8 ``bytes``.  ``base_dir`` is where relative
+        platform paths resolve (the scenario file's folder); None means the
+        current directory.
         """
-        try:
-            data = load_yaml(text)  # the safe loader, refusing duplicate keys
-        except yaml.YAMLError as exc:
-            mark = getattr(exc, "problem_mark", None)
-            where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-            problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-            raise ScenarioError(f"{source}: malformed YAML{where}: {problem}") from None
+        data = parse_yaml(text, source, ScenarioError)  # the safe loader, refusing duplicate keys
         return cls.from_dict(data, source=source, base_dir=base_dir)
 
     @classmethod
@@ -387,14 +383,17 @@ class Scenario:
         if platform is not None:
             changes["platform"] = Platform.from_spec(platform)  # PlatformError names a bad file
         if duration is not None:
-            if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not (
-                math.isfinite(duration) and duration > 0
-            ):
-                raise ScenarioError(f"{self.source}: override 'duration' (--duration): must be > 0 s, got {duration!r}")
-            changes["duration_s"] = float(duration)
+            value, reason = check_number(duration, BOUNDS["duration_s"])
+            if reason is not None:
+                raise ScenarioError(f"{self.source}: override 'duration' (--duration): {reason}, got {short_repr(duration)}")
+            problem = _steps_problem(value, self.control_rate_hz)
+            if problem:
+                raise ScenarioError(f"{self.source}: override 'duration' (--duration): {problem}")
+            changes["duration_s"] = value
         if seed is not None:
-            if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-                raise ScenarioError(f"{self.source}: override 'seed' (--seed): must be an integer >= 0, got {seed!r}")
+            value, reason = check_number(seed, BOUNDS["seed"])
+            if reason is not None:
+                raise ScenarioError(f"{self.source}: override 'seed' (--seed): {reason}, got {short_repr(seed)}")
             changes["seed"] = int(seed)
         if perception is not None:
             changes["controller"] = replace(self.controller, perception=bool(perception))
@@ -430,24 +429,48 @@ def builtin_scenarios() -> dict[str, str]:
     return out
 
 
+def _exists(path: Path) -> bool:
+    try:
+        return path.exists()
+    except (OSError, ValueError):  # a NUL character, or a name too long
+        return False
+
+
+def _steps_problem(duration_s: float, rate_hz: float) -> str | None:
+    """Why ``duration_s`` at ``rate_hz`` is too long a run, or None."""
+    steps = duration_s * rate_hz
+    if steps > MAX_RUN_STEPS:
+        return (
+            f"duration_s * control_rate_hz = {duration_s:g} s * {rate_hz:g} Hz = {steps:.4g} control steps; "
+            f"at most {MAX_RUN_STEPS} (e.g. {MAX_RUN_STEPS / rate_hz:g} s at {rate_hz:g} Hz)"
+        )
+    return None
+
+
 def _resolve_platform(spec: Any, key: str, base_dir: Path | None, source: str) -> Platform:
     if isinstance(spec, Platform):
         return spec
     if isinstance(spec, PlatformPreset):
         return Platform.preset(spec)
     if not isinstance(spec, (str, Path)) or not str(spec).strip():
-        raise ScenarioError(f"{source}: key '{key}': must be a preset name or a platform file path, got {spec!r}")
+        raise ScenarioError(
+            f"{source}: key '{key}': must be a preset name or a platform file path, got {short_repr(spec)}"
+        )
     text = str(spec)
     presets = [p.value for p in PlatformPreset]
     if text in presets:
         return Platform.preset(text)
-    path = Path(text).expanduser()
+    try:
+        path = Path(text).expanduser()
+    except (RuntimeError, OSError, ValueError):  # ~user of no such user
+        path = Path(text)
     if not path.is_absolute() and base_dir is not None:
         path = base_dir / path
-    if not path.is_file():
+    if not is_file(path):
+        looked = str(path) if len(str(path)) <= 200 else short_repr(str(path), 200)
         raise ScenarioError(
-            f"{source}: key '{key}': no such platform file {text!r}"
-            + (f" (looked for {path})" if str(path) != text else "")
+            f"{source}: key '{key}': no such platform file {short_repr(text)}"
+            + (f" (looked for {looked})" if str(path) != text else "")
             + f", and not a preset (presets: {', '.join(presets)})"
         )
     return Platform.from_yaml(path)
@@ -500,23 +523,24 @@ class _ScenarioParser(KeyedParser):
     # ------------------------------------------------------------ primitives
     def integer(self, value: Any, key: str, minimum: int) -> int:
         if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-            raise self.fail(key, f"must be an integer >= {minimum}, got {value!r}")
+            raise self.fail(key, f"must be an integer >= {minimum}, got {short_repr(value)}")
         return int(value)
 
     def boolean(self, value: Any, key: str) -> bool:
         if not isinstance(value, bool):
-            raise self.fail(key, f"must be true or false, got {value!r}")
+            raise self.fail(key, f"must be true or false, got {short_repr(value)}")
         return value
 
-    def vector(self, value: Any, key: str, unit: str = "", *, nonneg: bool = False, positive: bool = False,
-               scalar_ok: bool = False) -> tuple[float, float, float]:
+    def vector(self, value: Any, key: str, name: str | None = None, *, scalar_ok: bool = False) -> tuple[float, float, float]:
+        """3 numbers in the range ``name`` (default ``key``) of ``pnmpc._bounds.BOUNDS``; or one, if ``scalar_ok``."""
+        b = BOUNDS[key if name is None else name]
         if scalar_ok and isinstance(value, (int, float)) and not isinstance(value, bool):
-            x = self.number(value, key, unit, nonneg=nonneg, positive=positive)
+            x = self.quantity(value, key, b)
             return (x, x, x)
-        if not isinstance(value, Sequence) or isinstance(value, str) or len(value) != 3:
+        if not isinstance(value, Sequence) or isinstance(value, (str, bytes)) or len(value) != 3:
             what = "a number or a list of 3 numbers" if scalar_ok else "a list of 3 numbers"
-            raise self.fail(key, f"must be {what}{' in ' + unit if unit else ''}, got {value!r}")
-        vals = [self.number(v, f"{key}[{i}]", unit, nonneg=nonneg, positive=positive) for i, v in enumerate(value)]
+            raise self.fail(key, f"must be {what} in {b.text()}, got {short_repr(value)}")
+        vals = [self.quantity(v, f"{key}[{i}]", b) for i, v in enumerate(value)]
         return (vals[0], vals[1], vals[2])
 
     def choice(self, value: Any, key: str, enum_cls, by: str = "value"):
@@ -524,14 +548,14 @@ class _ScenarioParser(KeyedParser):
         lowered = {str(k).lower(): m for k, m in options.items()}
         if isinstance(value, str) and value.lower() in lowered:
             return lowered[value.lower()]
-        raise self.fail(key, f"must be one of {', '.join(map(str, options))}, got {value!r}")
+        raise self.fail(key, f"must be one of {', '.join(map(str, options))}, got {short_repr(value)}")
 
     def yaw(self, raw: Mapping, key: str) -> float:
         if "yaw" in raw and "yaw_deg" in raw:
             raise self.fail(f"{key}.yaw_deg", "give 'yaw' (rad) or 'yaw_deg', not both")
         if "yaw_deg" in raw:
-            return math.radians(self.number(raw["yaw_deg"], f"{key}.yaw_deg", "deg"))
-        return self.number(raw.get("yaw", 0.0), f"{key}.yaw", "rad")
+            return math.radians(self.quantity(raw["yaw_deg"], f"{key}.yaw_deg", "reference.yaw_deg"))
+        return self.quantity(raw.get("yaw", 0.0), f"{key}.yaw", "reference.yaw")
 
     # ------------------------------------------------------------ sections
     def parse(self, data: Any) -> Scenario:
@@ -543,20 +567,23 @@ class _ScenarioParser(KeyedParser):
             hint = " (a preset such as quad_x, or a platform file)" if missing[0] == "platform" else ""
             raise self.fail(missing[0], f"missing required key{hint}")
         name = top["name"]
-        if not isinstance(name, str) or not _NAME_RE.match(name):
-            raise self.fail("name", f"must use letters, digits, '_' and '-' only, got {name!r}")
+        if not isinstance(name, str) or not _NAME_RE.match(name) or len(name) > 64:
+            raise self.fail("name", f"must be 1 to 64 letters, digits, '_' and '-' only, got {short_repr(name)}")
         description = top.get("description", "")
-        if not isinstance(description, str):
-            raise self.fail("description", f"must be a string, got {description!r}")
+        if not isinstance(description, str) or len(description) > 500:
+            raise self.fail("description", f"must be a string of at most 500 characters, got {short_repr(description)}")
         if top["platform"] is None:
             raise self.fail("platform", "missing value (a preset such as quad_x, or a platform file)")
         platform = _resolve_platform(top["platform"], "platform", self.base_dir, self.source)
-        duration = self.number(top["duration_s"], "duration_s", "s", positive=True)
-        rate = self.number(top["control_rate_hz"], "control_rate_hz", "Hz", positive=True)
-        seed = self.integer(top.get("seed", 0), "seed", 0)
+        duration = self.quantity(top["duration_s"], "duration_s")
+        rate = self.quantity(top["control_rate_hz"], "control_rate_hz")
+        problem = _steps_problem(duration, rate)
+        if problem:
+            raise self.fail("duration_s", problem)
+        seed = self.integer_in(top.get("seed", 0), "seed")
         camera = self.camera(top.get("camera", {}))
         specs, motions = self.features(top["features"])
-        reference = self.reference(top["reference"])
+        reference = self.reference(top["reference"], len(motions))
         controller = self.controller(top.get("controller", {}))
         if controller.horizon_s / controller.horizon_steps < 1.0 / rate - 1e-12:
             raise self.fail(
@@ -591,45 +618,66 @@ class _ScenarioParser(KeyedParser):
         raw = self.mapping(value, "camera", _CAMERA_KEYS)
         d = CameraConfig()
         return CameraConfig(
-            rate_hz=self.number(raw.get("rate_hz", d.rate_hz), "camera.rate_hz", "Hz", positive=True),
-            latency_s=self.number(raw.get("latency_s", d.latency_s), "camera.latency_s", "s", nonneg=True),
-            pixel_noise=self.number(raw.get("pixel_noise", d.pixel_noise), "camera.pixel_noise", "px", nonneg=True),
-            dropout=self.number(raw.get("dropout", d.dropout), "camera.dropout", nonneg=True, below=1.0),
-            tag_size_m=self.number(raw.get("tag_size_m", d.tag_size_m), "camera.tag_size_m", "m", positive=True),
+            rate_hz=self.quantity(raw.get("rate_hz", d.rate_hz), "camera.rate_hz"),
+            latency_s=self.quantity(raw.get("latency_s", d.latency_s), "camera.latency_s"),
+            pixel_noise=self.quantity(raw.get("pixel_noise", d.pixel_noise), "camera.pixel_noise"),
+            dropout=self.quantity(raw.get("dropout", d.dropout), "camera.dropout"),
+            tag_size_m=self.quantity(raw.get("tag_size_m", d.tag_size_m), "camera.tag_size_m"),
         )
 
     def features(self, value: Any) -> tuple[tuple[Mapping, ...], tuple[Motion, ...]]:
-        if not isinstance(value, Sequence) or isinstance(value, str) or len(value) == 0:
-            raise self.fail("features", f"must be a list of one or more motion specs, got {value!r}")
+        if not isinstance(value, Sequence) or isinstance(value, (str, bytes)) or len(value) == 0:
+            raise self.fail("features", f"must be a list of one or more motion specs, got {short_repr(value)}")
         if len(value) > 16:
             raise self.fail("features", f"at most 16 features, got {len(value)}")
+        for i, spec in enumerate(value):
+            self.motion_numbers(spec, f"features[{i}]")
         motions = tuple(motion_from_spec(spec, where=f"{self.source}: features[{i}]") for i, spec in enumerate(value))
         return tuple(MappingProxyType(dict(s)) for s in value), motions
 
-    def reference(self, value: Any) -> ReferenceConfig:
+    def motion_numbers(self, spec: Any, key: str) -> None:
+        """Range checks of a motion entry's numbers (``features.<name>`` in ``pnmpc._bounds``).
+
+        The rest (motion type, required and unknown keys) is
+        :func:`pnmpc.sim.motions.motion_from_spec`'s.
+        """
+        if not isinstance(spec, Mapping):
+            return
+        for name, value in spec.items():
+            bound_name = f"features.{name}" if isinstance(name, str) else ""
+            if bound_name not in BOUNDS or value is None:  # None: the motion's default, or its own error
+                continue
+            if name in ("position", "start", "end", "center"):
+                self.vector(value, f"{key}.{name}", bound_name)
+            else:
+                self.quantity(value, f"{key}.{name}", bound_name)
+
+    def reference(self, value: Any, n_features: int) -> ReferenceConfig:
         if not isinstance(value, Mapping) or "type" not in value:
             raise self.fail("reference.type", "missing (follow_feature or hover)")
         kind = self.choice(value["type"], "reference.type", ReferenceType)
         if kind is ReferenceType.FOLLOW_FEATURE:
             raw = self.mapping(value, "reference", {"type", "offset", "yaw", "yaw_deg", "feature"}, {"offset"})
-            offset = self.vector(raw["offset"], "reference.offset", "m")
-            feature = self.integer(raw.get("feature", 0), "reference.feature", 0)
-            gen = FollowFeatureReference(offset=offset, yaw=self.yaw(raw, "reference"), feature=feature)
+            offset = self.vector(raw["offset"], "reference.offset")
+            feature = raw.get("feature", 0)
+            if isinstance(feature, bool) or not isinstance(feature, int) or not 0 <= feature < n_features:
+                raise self.fail(
+                    "reference.feature",
+                    f"must be an integer in [0, {n_features - 1}] (the index of one of the {n_features} "
+                    f"feature(s)), got {short_repr(feature)}",
+                )
+            gen = FollowFeatureReference(offset=offset, yaw=self.yaw(raw, "reference"), feature=int(feature))
         else:
             raw = self.mapping(value, "reference", {"type", "position", "yaw", "yaw_deg"}, {"position"})
-            gen = HoverReference(position=self.vector(raw["position"], "reference.position", "m"),
+            gen = HoverReference(position=self.vector(raw["position"], "reference.position"),
                                  yaw=self.yaw(raw, "reference"))
         return ReferenceConfig(type=kind, generator=gen)
 
     def controller(self, value: Any) -> ControllerConfig:
         raw = self.mapping(value, "controller", _CONTROLLER_KEYS)
         d = ControllerConfig()
-        steps = raw.get("horizon_steps", d.horizon_steps)
-        if isinstance(steps, bool) or not isinstance(steps, int) or not 2 <= steps <= 500:
-            raise self.fail("controller.horizon_steps", f"must be an integer in [2, 500], got {steps!r}")
-        horizon = self.number(raw.get("horizon_s", d.horizon_s), "controller.horizon_s", "s", positive=True)
-        if horizon > 60:
-            raise self.fail("controller.horizon_s", f"must be in (0, 60] s, got {horizon!r}")
+        steps = self.integer_in(raw.get("horizon_steps", d.horizon_steps), "controller.horizon_steps")
+        horizon = self.quantity(raw.get("horizon_s", d.horizon_s), "controller.horizon_s")
         kw: dict[str, Any] = {
             "horizon_steps": steps,
             "horizon_s": horizon,
@@ -643,7 +691,7 @@ class _ScenarioParser(KeyedParser):
             kw["nlp_solver"] = self.choice(raw["nlp_solver"], "controller.nlp_solver", NLPSolver, by="name")
         for name in ("slack_l1", "slack_l2"):
             if name in raw:
-                kw[name] = self.number(raw[name], f"controller.{name}", positive=True)
+                kw[name] = self.quantity(raw[name], f"controller.{name}")
         if "weights" in raw:
             kw["weights"] = self.weights(raw["weights"])
         if "c_beta_weight" in raw:
@@ -651,32 +699,20 @@ class _ScenarioParser(KeyedParser):
         return ControllerConfig(**kw)
 
     def weights(self, value: Any) -> CostWeights:
+        # The record checks its own fields (ranges in pnmpc._bounds); its error names the field.
         raw = self.mapping(value, "controller.weights", _WEIGHT_KEYS)
-        kw: dict[str, Any] = {}
-        for name in _WEIGHT_VECTORS:
-            if name in raw:
-                kw[name] = self.vector(raw[name], f"controller.weights.{name}", nonneg=True)
-        if "input_rate" in raw:
-            kw["input_rate"] = self.number(raw["input_rate"], "controller.weights.input_rate", positive=True)
-        kw["terminal_scale"] = SCENARIO_TERMINAL_SCALE
-        if "terminal_scale" in raw:
-            kw["terminal_scale"] = self.number(raw["terminal_scale"], "controller.weights.terminal_scale", nonneg=True)
-        return CostWeights(**kw)
+        kw: dict[str, Any] = {"terminal_scale": SCENARIO_TERMINAL_SCALE, **raw}
+        try:
+            return CostWeights(**kw)
+        except ControllerArgumentError as exc:
+            raise self.fail(f"controller.weights.{exc.field}", exc.reason) from None
 
     def c_beta_weight(self, value: Any) -> CBetaWeightLaw:
         raw = self.mapping(value, "controller.c_beta_weight", _CB_WEIGHT_KEYS)
-        d = CBetaWeightLaw()
-        kw = {n: self.number(raw.get(n, getattr(d, n)), f"controller.c_beta_weight.{n}", nonneg=True)
-              for n in _CB_WEIGHT_KEYS}
-        if not kw["low"] <= kw["high"]:
-            raise self.fail("controller.c_beta_weight.low", f"must be <= high ({kw['high']}), got {kw['low']}")
-        if not 0.0 <= kw["high_until_fraction"] < kw["low_from_fraction"] <= 1.0:
-            raise self.fail(
-                "controller.c_beta_weight.high_until_fraction",
-                "need 0 <= high_until_fraction < low_from_fraction <= 1, got "
-                f"{kw['high_until_fraction']} and {kw['low_from_fraction']}",
-            )
-        return CBetaWeightLaw(**kw)
+        try:
+            return CBetaWeightLaw(**raw)
+        except ControllerArgumentError as exc:
+            raise self.fail(f"controller.c_beta_weight.{exc.field}", exc.reason) from None
 
     def initial(self, value: Any) -> InitialState:
         raw = self.mapping(value, "initial", _INITIAL_KEYS)
@@ -684,14 +720,14 @@ class _ScenarioParser(KeyedParser):
             raise self.fail("initial.attitude_deg", "give 'attitude' (rad) or 'attitude_deg', not both")
         attitude = None
         if "attitude" in raw:
-            attitude = self.vector(raw["attitude"], "initial.attitude", "rad")
+            attitude = self.vector(raw["attitude"], "initial.attitude")
         elif "attitude_deg" in raw:
-            attitude = tuple(math.radians(a) for a in self.vector(raw["attitude_deg"], "initial.attitude_deg", "deg"))
+            attitude = tuple(math.radians(a) for a in self.vector(raw["attitude_deg"], "initial.attitude_deg"))
         if attitude is not None and max(abs(attitude[0]), abs(attitude[1])) >= math.radians(80):
             raise self.fail("initial.attitude", "roll and pitch must be within (-80, 80) deg")
         return InitialState(
-            position=self.vector(raw["position"], "initial.position", "m") if "position" in raw else None,
-            velocity=self.vector(raw.get("velocity", (0.0, 0.0, 0.0)), "initial.velocity", "m/s"),
+            position=self.vector(raw["position"], "initial.position") if "position" in raw else None,
+            velocity=self.vector(raw.get("velocity", (0.0, 0.0, 0.0)), "initial.velocity"),
             attitude=attitude,  # type: ignore[arg-type]
         )
 
@@ -701,43 +737,37 @@ class _ScenarioParser(KeyedParser):
         model = self.choice(raw["model"], "predictor.model", MotionModel) if "model" in raw else d.model
         return PredictorConfig(
             model=model,
-            process_noise=self.number(raw.get("process_noise", d.process_noise), "predictor.process_noise",
-                                      positive=True),
-            initial_position_std_m=self.number(raw.get("initial_position_std_m", d.initial_position_std_m),
-                                               "predictor.initial_position_std_m", "m", positive=True),
-            lost_after_s=self.number(raw.get("lost_after_s", d.lost_after_s), "predictor.lost_after_s", "s",
-                                     positive=True),
-            preview_s=self.number(raw.get("preview_s", d.preview_s), "predictor.preview_s", "s", positive=True),
+            process_noise=self.quantity(raw.get("process_noise", d.process_noise), "predictor.process_noise"),
+            initial_position_std_m=self.quantity(raw.get("initial_position_std_m", d.initial_position_std_m),
+                                                 "predictor.initial_position_std_m"),
+            lost_after_s=self.quantity(raw.get("lost_after_s", d.lost_after_s), "predictor.lost_after_s"),
+            preview_s=self.quantity(raw.get("preview_s", d.preview_s), "predictor.preview_s"),
         )
 
     def plant(self, value: Any) -> PlantConfig:
         raw = self.mapping(value, "plant", _PLANT_KEYS)
-        substep = self.number(raw.get("substep_s", DEFAULT_SUBSTEP_S), "plant.substep_s", "s", positive=True)
-        if substep > DEFAULT_SUBSTEP_S:
-            raise self.fail("plant.substep_s", f"must be <= {DEFAULT_SUBSTEP_S:g} s (>= 1 kHz), got {substep!r}")
+        substep = self.quantity(raw.get("substep_s", DEFAULT_SUBSTEP_S), "plant.substep_s")  # <= 1 ms: >= 1 kHz
         gust = None
         if raw.get("gust") is not None:
             g = self.mapping(raw["gust"], "plant.gust", _GUST_KEYS, _GUST_KEYS)
             gust = Gust(
-                start_s=self.number(g["start_s"], "plant.gust.start_s", "s", nonneg=True),
-                duration_s=self.number(g["duration_s"], "plant.gust.duration_s", "s", positive=True),
-                force_n=self.vector(g["force"], "plant.gust.force", "N"),
+                start_s=self.quantity(g["start_s"], "plant.gust.start_s"),
+                duration_s=self.quantity(g["duration_s"], "plant.gust.duration_s"),
+                force_n=self.vector(g["force"], "plant.gust.force"),
             )
         noise = EstimateNoise()
         if raw.get("estimate_noise") is not None:
             n = self.mapping(raw["estimate_noise"], "plant.estimate_noise", _NOISE_KEYS)
             noise = EstimateNoise(
-                **{k: self.vector(n[k], f"plant.estimate_noise.{k}", nonneg=True, scalar_ok=True)
+                **{k: self.vector(n[k], f"plant.estimate_noise.{k}", scalar_ok=True)
                    for k in ("position", "velocity", "attitude", "angular_rate") if k in n},
-                **({"thrust": self.number(n["thrust"], "plant.estimate_noise.thrust", "N", nonneg=True)}
+                **({"thrust": self.quantity(n["thrust"], "plant.estimate_noise.thrust")}
                    if "thrust" in n else {}),
             )
         dist = PlantDisturbances(
-            mass_scale=self.number(raw.get("mass_scale", 1.0), "plant.mass_scale", positive=True),
-            inertia_scale=self.vector(raw.get("inertia_scale", 1.0), "plant.inertia_scale", positive=True,
-                                      scalar_ok=True),
-            linear_drag=self.vector(raw.get("linear_drag", 0.0), "plant.linear_drag", "N s/m", nonneg=True,
-                                    scalar_ok=True),
+            mass_scale=self.quantity(raw.get("mass_scale", 1.0), "plant.mass_scale"),
+            inertia_scale=self.vector(raw.get("inertia_scale", 1.0), "plant.inertia_scale", scalar_ok=True),
+            linear_drag=self.vector(raw.get("linear_drag", 0.0), "plant.linear_drag", scalar_ok=True),
             rotor_inertia_effects=self.boolean(raw.get("rotor_inertia_effects", False),
                                                "plant.rotor_inertia_effects"),
             gust=gust,
