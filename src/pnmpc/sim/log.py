@@ -42,7 +42,17 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from .._yaml_io import read_text_file
+from ..errors import LogFormatError
+
 __all__ = ["LogColumns", "LogWriter", "RunLog", "read_log", "summarize", "write_summary"]
+
+#: Rows per block of :class:`RunLog`'s in-memory buffer (it grows one block at a time).
+LOG_CHUNK_ROWS = 4096
+#: Largest ``log.csv`` that :func:`read_log` reads, in bytes (about 200 000 rows of a quadrotor run).
+MAX_LOG_BYTES = 256 << 20
+#: Longest line of ``log.csv`` that :func:`read_log` accepts, in bytes.
+MAX_LOG_LINE_BYTES = 1 << 20
 
 STATUS_COLUMN = "status"
 _TEXT_COLUMNS = ("status", "fallback")
@@ -149,18 +159,26 @@ class LogWriter:
 class RunLog:
     """The log of one run in memory, optionally mirrored to ``log.csv`` as it grows.
 
+    The numeric rows live in blocks of at most :data:`LOG_CHUNK_ROWS` rows,
+    allocated as the rows arrive: the memory follows the rows actually
+    logged, never the expected length of the run.
+
     Parameters
     ----------
     columns : LogColumns
     capacity : int
-        Expected number of rows (the buffer grows if needed).
+        Expected number of rows; only sizes the first block (at most
+        :data:`LOG_CHUNK_ROWS` rows).
     path : Path, optional
         Where to write ``log.csv``; None keeps it in memory only.
     """
 
     def __init__(self, columns: LogColumns, capacity: int, path: Path | None = None):
         self.columns = columns
-        self._data = np.full((max(1, capacity), len(columns.numeric)), np.nan)
+        width = len(columns.numeric)
+        first = int(min(max(1, capacity), LOG_CHUNK_ROWS)) if isinstance(capacity, (int, np.integer)) else 1
+        self._blocks: list[np.ndarray] = [np.full((first, width), np.nan)]
+        self._filled = 0  # rows used in the last block
         self._text: dict[str, list[str]] = {c: [] for c in _TEXT_COLUMNS}
         self.n_rows = 0
         self.writer = LogWriter(path, columns) if path is not None else None
@@ -171,9 +189,13 @@ class RunLog:
 
     def append(self, numeric: np.ndarray, status: str, fallback: str) -> None:
         """Store one row and write it to the file (if any)."""
-        if self.n_rows == self._data.shape[0]:
-            self._data = np.vstack([self._data, np.full_like(self._data, np.nan)])
-        self._data[self.n_rows] = numeric
+        block = self._blocks[-1]
+        if self._filled == block.shape[0]:
+            block = np.full((LOG_CHUNK_ROWS, block.shape[1]), np.nan)
+            self._blocks.append(block)
+            self._filled = 0
+        block[self._filled] = numeric
+        self._filled += 1
         text = {"status": status, "fallback": fallback}
         for k, v in text.items():
             self._text[k].append(v)
@@ -187,7 +209,8 @@ class RunLog:
 
     def arrays(self) -> dict[str, np.ndarray]:
         """Every column as an array of length ``n_rows`` (text columns as str arrays)."""
-        data = self._data[: self.n_rows]
+        blocks = self._blocks[:-1] + [self._blocks[-1][: self._filled]]
+        data = np.concatenate(blocks, axis=0) if len(blocks) > 1 else blocks[0]
         out = {c: data[:, i].copy() for c, i in self.columns.index.items()}
         for c in _TEXT_COLUMNS:
             out[c] = np.array(self._text[c], dtype=str)
@@ -198,23 +221,38 @@ def read_log(path: str | Path) -> dict[str, np.ndarray]:
     """Read a ``log.csv`` into a dict of column arrays.
 
     Text columns (``status``, ``fallback``) come back as str arrays, all others
-    as float.  A last line cut short by a crash is skipped.
+    as float.  A last line cut short by a crash is skipped.  The file must be a
+    regular file of at most :data:`MAX_LOG_BYTES` bytes of UTF-8 text, with
+    lines of at most :data:`MAX_LOG_LINE_BYTES` bytes.
 
     Raises
     ------
     FileNotFoundError
         If the file does not exist.
-    ValueError
-        If it has no header.
+    LogFormatError
+        (a ``ValueError``) If it has no header, is not a regular file, is too
+        large, is not UTF-8 or is not CSV; the message names the file.
     """
     path = Path(path)
-    with open(path, newline="") as fh:
-        reader = csv.reader(fh)
+    if not path.exists():
+        raise FileNotFoundError(2, "No such file or directory", str(path))
+    text = read_text_file(path, LogFormatError, "log file", limit=MAX_LOG_BYTES)
+    lines = text.splitlines()
+    for number, line in enumerate(lines, start=1):
+        if len(line) > MAX_LOG_LINE_BYTES:
+            raise LogFormatError(f"{path}: line {number} is too long ({len(line)} characters; "
+                                 f"at most {MAX_LOG_LINE_BYTES})")
+    try:
+        reader = csv.reader(lines)
         try:
             header = next(reader)
         except StopIteration:
-            raise ValueError(f"{path}: empty log file (no header)") from None
+            raise LogFormatError(f"{path}: empty log file (no header)") from None
         rows = [r for r in reader if len(r) == len(header)]
+    except csv.Error as exc:
+        raise LogFormatError(f"{path}: not a CSV log ({str(exc)[:80]})") from None
+    if len(set(header)) != len(header):
+        raise LogFormatError(f"{path}: the header repeats a column name")
     out: dict[str, np.ndarray] = {}
     for i, name in enumerate(header):
         col = [r[i] for r in rows]
