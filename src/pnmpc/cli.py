@@ -12,7 +12,9 @@
 User errors (a bad scenario or platform file, a missing file, a bad option)
 print one line, ``pnmpc: error: <message>``, on stderr and exit with 2; no
 traceback.  A run that diverges exits with 1, an interrupted one with 130; both
-leave their partial ``log.csv`` and ``summary.json``.
+leave their partial ``log.csv`` and ``summary.json``.  Ctrl-C interrupts once:
+further Ctrl-C while the run closes its log are ignored (a third quits at once),
+so an interrupted command always exits with 130.
 """
 
 from __future__ import annotations
@@ -22,11 +24,14 @@ import contextlib
 import os
 import json
 import math
+import signal
 import sys
+import threading
+import time
 from pathlib import Path
 from typing import Sequence
 
-from .errors import PnmpcError
+from .errors import LogFormatError, PnmpcError, short_repr
 
 __all__ = ["main"]
 
@@ -84,8 +89,8 @@ def _build_parser() -> argparse.ArgumentParser:
 
 
 def _fmt(v, spec: str = ".3f", unit: str = "") -> str:
-    if v is None or (isinstance(v, float) and not math.isfinite(v)):
-        return "n/a"
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        return "n/a"  # None, NaN, or not a number (a summary.json edited by hand)
     return f"{v:{spec}}{unit}"
 
 
@@ -154,13 +159,16 @@ def _cmd_simulate(args) -> int:
         perception=False if args.no_perception else None,
     )
     out = args.out if args.out is not None else _default_out(scenario, args)
+    if out.exists() and not out.is_dir():
+        raise _UsageError(f"simulate: {out}: the output folder exists and is not a directory (give --out DIR)")
     if not args.quiet:
         print(f"pnmpc: {scenario.summary_line()} -> {out}", file=sys.stderr)
+    started = time.time()
     try:
         with _c_stdout_to(out / "acados.log"):
             result = simulate(scenario, out_dir=out, progress=not args.quiet)
     except KeyboardInterrupt:
-        print(f"pnmpc: interrupted; the partial log is in {out / 'log.csv'}", file=sys.stderr)
+        print(f"pnmpc: interrupted; {_what_was_written(out, started)}", file=sys.stderr)
         return EXIT_INTERRUPTED
     except SimulationDivergedError as exc:
         print(f"pnmpc: error: {exc}; the partial log is in {out / 'log.csv'}", file=sys.stderr)
@@ -170,6 +178,68 @@ def _cmd_simulate(args) -> int:
     for p in result.plots:
         print(f"plot  {p}")
     return EXIT_OK
+
+
+def _what_was_written(out: Path, started: float) -> str:
+    """Where the partial results of an interrupted run are (only what exists)."""
+    log = out / "log.csv"
+    try:
+        fresh = log.is_file() and log.stat().st_mtime >= started - 1.0
+    except OSError:
+        fresh = False
+    if fresh:
+        summary = out / "summary.json"
+        extra = f" and the summary in {summary}" if summary.is_file() else ""
+        return f"the partial log is in {log}{extra}"
+    try:
+        present = sorted(p.name for p in out.iterdir()) if out.is_dir() else []
+    except OSError:
+        present = []
+    stale = " (the log.csv there is from an earlier run)" if "log.csv" in present else ""
+    held = f"; {out} holds {', '.join(present[:6])}{', ...' if len(present) > 6 else ''}" if present else ""
+    return f"before the first control step (while the solver was built or loaded): nothing was logged{stale}{held}"
+
+
+@contextlib.contextmanager
+def _interrupt_once():
+    """SIGINT raises KeyboardInterrupt once; later ones are ignored, a third one exits at once with 130.
+
+    So the run can close its log and write its summary, and the command exits
+    with 130 however often Ctrl-C is pressed.  The previous handler is restored
+    on exit.  Outside the main thread (where signals cannot be handled) it
+    does nothing.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    count = 0
+
+    def handler(signum, frame):
+        nonlocal count
+        count += 1
+        if count == 1:
+            raise KeyboardInterrupt
+        if count == 2:
+            os.write(2, b"pnmpc: interrupted again; closing the log (Ctrl-C once more to quit at once)\n")
+            return
+        os._exit(EXIT_INTERRUPTED)
+
+    try:
+        previous = signal.signal(signal.SIGINT, handler)
+    except (ValueError, OSError):  # no signal handling here
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _one_line(message: str, limit: int = 500) -> str:
+    """The first line of a message, at most ``limit`` characters (later lines are details)."""
+    lines = message.splitlines()
+    text = lines[0] if lines else ""
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 @contextlib.contextmanager
@@ -211,27 +281,57 @@ def _cmd_platform(args) -> int:
     return EXIT_OK
 
 
+_COMPARE_COLUMNS = ("t", "px", "py", "pz", "ref_px", "ref_py", "ref_pz", "roll", "pitch", "yaw")
+_MAX_SUMMARY_BYTES = 16 << 20
+_MAX_PLOTTED = 1e9  # largest magnitude `compare` plots (m, rad, s)
+
+
 def _load_run(folder: Path):
+    import numpy as np
+
+    from ._yaml_io import is_file, read_text_file
     from .sim import read_log
 
     log_file = folder / "log.csv"
-    if not log_file.is_file():
+    if not is_file(log_file):
         raise FileNotFoundError(f"{folder}: not a run folder (no log.csv)")
     log = read_log(log_file)
+    for name in _COMPARE_COLUMNS:
+        if name not in log:
+            raise LogFormatError(f"{log_file}: not a pnmpc log: no column '{name}'")
+        if log[name].dtype.kind != "f":
+            raise LogFormatError(f"{log_file}: column '{name}' holds values that are not numbers")
+        values = log[name][~np.isnan(log[name])]
+        if values.size and not np.max(np.abs(values)) <= _MAX_PLOTTED:  # matplotlib fails on inf or 1e308
+            raise LogFormatError(
+                f"{log_file}: column '{name}' holds a value beyond {_MAX_PLOTTED:g} in magnitude; not a plottable run log"
+            )
     summary = {}
-    if (folder / "summary.json").is_file():
+    summary_file = folder / "summary.json"
+    if is_file(summary_file):
+        text = read_text_file(summary_file, LogFormatError, "run summary", limit=_MAX_SUMMARY_BYTES)
         try:
-            summary = json.loads((folder / "summary.json").read_text())
+            summary = json.loads(text)
         except json.JSONDecodeError as exc:
-            raise PnmpcError(f"{folder / 'summary.json'}: malformed JSON ({exc.msg})") from None
+            raise LogFormatError(f"{summary_file}: malformed JSON ({exc.msg})") from None
+        except RecursionError:
+            raise LogFormatError(f"{summary_file}: malformed JSON (nested too deeply)") from None
+        if not isinstance(summary, dict):
+            raise LogFormatError(f"{summary_file}: must hold a JSON object, got {type(summary).__name__}")
     return log, summary
 
 
 def _label(folder: Path, summary: dict) -> str:
     if summary.get("platform"):
         mode = "" if summary.get("perception", True) else ", no perception"
-        return f"{summary.get('platform')} ({summary.get('scenario')}{mode})"
+        return f"{_text(summary.get('platform'))} ({_text(summary.get('scenario'))}{mode})"
     return str(folder)
+
+
+def _text(value) -> str:
+    """A summary value as a short label (bounded, one line)."""
+    text = value if isinstance(value, str) else short_repr(value, 40)
+    return _one_line(text, 60)
 
 
 def _cmd_compare(args) -> int:
@@ -268,6 +368,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(bench.main(argv[1:]) or 0)
     parser = _build_parser()
     try:
+        with _interrupt_once():
+            return _dispatch(parser, argv)
+    except KeyboardInterrupt:  # only if raised before the handler was installed, or outside the main thread
+        print("pnmpc: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+def _dispatch(parser: argparse.ArgumentParser, argv: list[str]) -> int:
+    try:
         args = parser.parse_args(argv)
         if args.command is None:
             parser.print_help(sys.stderr)
@@ -280,13 +389,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         }[args.command]
         return handler(args)
     except _UsageError as exc:
-        print(f"pnmpc: error: {exc}", file=sys.stderr)
+        print(f"pnmpc: error: {_one_line(str(exc))}", file=sys.stderr)
         return EXIT_USAGE
-    except (PnmpcError, FileNotFoundError, IsADirectoryError, PermissionError) as exc:
+    except (PnmpcError, OSError) as exc:
+        if isinstance(exc, OSError) and exc.filename is None and not isinstance(exc, FileNotFoundError):
+            raise  # not about a file the user named: a bug or the system, keep the traceback
         message = str(exc)
-        if isinstance(exc, OSError) and exc.filename and str(exc.filename) not in message:
-            message = f"{exc.filename}: {exc.strerror}"
-        print(f"pnmpc: error: {message.splitlines()[0] if message else type(exc).__name__}", file=sys.stderr)
+        if isinstance(exc, OSError) and exc.filename:
+            message = f"{exc.filename}: {exc.strerror or type(exc).__name__}"
+        print(f"pnmpc: error: {_one_line(message) if message else type(exc).__name__}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("pnmpc: interrupted", file=sys.stderr)
