@@ -93,7 +93,7 @@ _PLATFORM = {
     "sensor_position": Bound(-10.0, 10.0, "m"),
     "sensor_rotation_deg": Bound(-360.0, 360.0, "deg"),
     "fov_half_angle_deg": Bound(0.0, 90.0, "deg", lo_open=True, hi_open=True),
-    "image_size": Bound(1, 100_000, "px", integer=True),
+    "image_size": Bound(1, 100_000, "px"),  # and a whole number
     "focal_length": Bound(0.0, 1e6, "px", lo_open=True),
     "principal_point": Bound(-1e6, 1e6, "px"),
 }

@@ -610,10 +610,11 @@ class _PlatformParser(KeyedParser):
         rotors_raw = top["rotors"]
         if not isinstance(rotors_raw, Sequence) or isinstance(rotors_raw, (str, bytes)):
             raise self.fail("rotors", "must be a list of rotors")
-        if len(rotors_raw) < 4:
-            raise self.fail("rotors", f"needs at least 4 rotors, got {len(rotors_raw)}")
-        if len(rotors_raw) > 64:
-            raise self.fail("rotors", f"at most 64 rotors, got {len(rotors_raw)}")
+        count = _bound("rotor_count")
+        if len(rotors_raw) < count.lo:
+            raise self.fail("rotors", f"needs at least {count.lo} rotors, got {len(rotors_raw)}")
+        if len(rotors_raw) > count.hi:
+            raise self.fail("rotors", f"at most {count.hi} rotors, got {len(rotors_raw)}")
         rotors = tuple(self.rotor(r, i, defaults) for i, r in enumerate(rotors_raw))
         sensor = self.sensor(top["sensor"])
         platform = Platform(

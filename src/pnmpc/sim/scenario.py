@@ -628,8 +628,8 @@ class _ScenarioParser(KeyedParser):
     def features(self, value: Any) -> tuple[tuple[Mapping, ...], tuple[Motion, ...]]:
         if not isinstance(value, Sequence) or isinstance(value, (str, bytes)) or len(value) == 0:
             raise self.fail("features", f"must be a list of one or more motion specs, got {short_repr(value)}")
-        if len(value) > 16:
-            raise self.fail("features", f"at most 16 features, got {len(value)}")
+        if len(value) > BOUNDS["feature_count"].hi:
+            raise self.fail("features", f"at most {BOUNDS['feature_count'].hi} features, got {len(value)}")
         for i, spec in enumerate(value):
             self.motion_numbers(spec, f"features[{i}]")
         motions = tuple(motion_from_spec(spec, where=f"{self.source}: features[{i}]") for i, spec in enumerate(value))
