@@ -12,9 +12,9 @@
 User errors (a bad scenario or platform file, a missing file, a bad option)
 print one line, ``pnmpc: error: <message>``, on stderr and exit with 2; no
 traceback.  A run that diverges exits with 1, an interrupted one with 130; both
-leave their partial ``log.csv`` and ``summary.json``.  Ctrl-C interrupts once:
-further Ctrl-C while the run closes its log are ignored (a third quits at once),
-so an interrupted command always exits with 130.
+leave their partial ``log.csv`` and ``summary.json``.  A second Ctrl-C within a
+second of the first is ignored while the run closes its log, and an interrupted
+command always exits with 130, never by the signal.
 """
 
 from __future__ import annotations
@@ -173,6 +173,12 @@ def _cmd_simulate(args) -> int:
     except SimulationDivergedError as exc:
         print(f"pnmpc: error: {exc}; the partial log is in {out / 'log.csv'}", file=sys.stderr)
         return EXIT_FAILED
+    except Exception:
+        if not _sigints:
+            raise
+        # Ctrl-C inside Python code called back from C (CasADi) surfaces as a SystemError.
+        print(f"pnmpc: interrupted; {_what_was_written(out, started)}", file=sys.stderr)
+        return EXIT_INTERRUPTED
     print(summary_text(result.summary))
     print(f"wrote {out / 'log.csv'} and {out / 'summary.json'}")
     for p in result.plots:
@@ -200,39 +206,100 @@ def _what_was_written(out: Path, started: float) -> str:
     return f"before the first control step (while the solver was built or loaded): nothing was logged{stale}{held}"
 
 
-@contextlib.contextmanager
-def _interrupt_once():
-    """SIGINT raises KeyboardInterrupt once; later ones are ignored, a third one exits at once with 130.
+_sigints = 0  # SIGINTs received while the current command runs (see _interrupt_once)
 
-    So the run can close its log and write its summary, and the command exits
-    with 130 however often Ctrl-C is pressed.  The previous handler is restored
-    on exit.  Outside the main thread (where signals cannot be handled) it
-    does nothing.
+
+#: After an interrupt, further SIGINTs within this time are ignored (a double Ctrl-C
+#: must not cut short the closing of the log); a later one interrupts again.
+INTERRUPT_DEBOUNCE_S = 1.0
+#: This many SIGINTs in one command quit at once with 130 (the last resort).
+INTERRUPTS_TO_QUIT = 4
+
+
+@contextlib.contextmanager
+def _interrupt_once(program: bool):
+    """SIGINT raises KeyboardInterrupt, debounced; the command exits with 130 however often it comes.
+
+    The first SIGINT raises KeyboardInterrupt.  Further ones within
+    :data:`INTERRUPT_DEBOUNCE_S` of the last raise are ignored, so that the run
+    can close its log and write its summary; a later one raises again (the
+    first may have been swallowed inside a C callback); the
+    :data:`INTERRUPTS_TO_QUIT`-th quits at once with 130.  ``_sigints`` counts
+    them: an exception that escapes after one (e.g. a ``SystemError`` when the
+    interrupt hit Python code called back from C) is an interruption too.
+
+    Parameters
+    ----------
+    program : bool
+        True when ``main`` runs as the program (the ``pnmpc`` command): after
+        an interrupt, SIGINT stays ignored on exit, so the exiting interpreter
+        is never killed by the signal.  Otherwise (``main([...])`` called from
+        Python, or no interrupt) the previous handler is restored.  Outside
+        the main thread (where signals cannot be handled) nothing is installed.
     """
+    global _sigints
+    _sigints = 0
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    count = 0
+    last_raise = -math.inf
+    owed = False  # a KeyboardInterrupt deferred out of a C callback
 
     def handler(signum, frame):
-        nonlocal count
-        count += 1
-        if count == 1:
-            raise KeyboardInterrupt
-        if count == 2:
-            os.write(2, b"pnmpc: interrupted again; closing the log (Ctrl-C once more to quit at once)\n")
+        global _sigints
+        nonlocal last_raise, owed
+        now = time.monotonic()
+        if not owed:
+            _sigints += 1
+            if _sigints >= INTERRUPTS_TO_QUIT:
+                with contextlib.suppress(Exception):
+                    sys.stdout.flush()
+                os._exit(EXIT_INTERRUPTED)
+            if now - last_raise < INTERRUPT_DEBOUNCE_S:
+                os.write(2, b"pnmpc: interrupted again; closing the log (press Ctrl-C twice more to quit at once)\n")
+                return
+        if _in_c_callback(frame) and alarm_ok:
+            # CasADi calls Python helpers from C and swallows what they raise:
+            # raise a few ms later instead (SIGALRM runs this handler again).
+            owed = True
+            signal.setitimer(signal.ITIMER_REAL, 0.005)
             return
-        os._exit(EXIT_INTERRUPTED)
+        owed = False
+        last_raise = now
+        raise KeyboardInterrupt
+
+    def on_alarm(signum, frame):
+        if owed:
+            handler(signal.SIGINT, frame)
 
     try:
         previous = signal.signal(signal.SIGINT, handler)
     except (ValueError, OSError):  # no signal handling here
         yield
         return
+    alarm_ok = hasattr(signal, "setitimer") and signal.getsignal(signal.SIGALRM) in (signal.SIG_DFL, None)
+    previous_alarm = signal.signal(signal.SIGALRM, on_alarm) if alarm_ok else None
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, previous)
+        if alarm_ok:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            signal.signal(signal.SIGALRM, previous_alarm)
+        # Exiting after an interrupt: ignore further SIGINTs.  (A Python handler
+        # would not do: the interpreter's finalisation resets it to SIG_DFL, and
+        # a Ctrl-C then would kill the exiting process by the signal.)
+        signal.signal(signal.SIGINT, signal.SIG_IGN if program and _sigints else previous)
+
+
+def _in_c_callback(frame, depth: int = 3) -> bool:
+    """Whether ``frame`` may be Python code that CasADi's C layer called (it or a near caller is CasADi's)."""
+    for _ in range(depth):
+        if frame is None:
+            return False
+        if str(frame.f_globals.get("__name__", "")).startswith("casadi"):
+            return True
+        frame = frame.f_back
+    return False
 
 
 def _one_line(message: str, limit: int = 500) -> str:
@@ -361,6 +428,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv : sequence of str, optional
         Arguments without the program name; ``sys.argv[1:]`` if None.
     """
+    program = argv is None  # the `pnmpc` command itself, not a call from Python
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] == "bench":
         from . import bench  # lazy: the benchmark loads acados
@@ -368,8 +436,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(bench.main(argv[1:]) or 0)
     parser = _build_parser()
     try:
-        with _interrupt_once():
-            return _dispatch(parser, argv)
+        with _interrupt_once(program):
+            try:
+                return _dispatch(parser, argv)
+            except Exception:
+                if not _sigints:
+                    raise
+                # The interrupt surfaced as another exception (raised inside a C callback).
+                print("pnmpc: interrupted", file=sys.stderr)
+                return EXIT_INTERRUPTED
     except KeyboardInterrupt:  # only if raised before the handler was installed, or outside the main thread
         print("pnmpc: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
