@@ -371,7 +371,8 @@ def _load_run(folder: Path):
         values = log[name][~np.isnan(log[name])]
         if values.size and not np.max(np.abs(values)) <= _MAX_PLOTTED:  # matplotlib fails on inf or 1e308
             raise LogFormatError(
-                f"{log_file}: column '{name}' holds a value beyond {_MAX_PLOTTED:g} in magnitude; not a plottable run log"
+                f"{log_file}: column '{name}' holds a value beyond {_MAX_PLOTTED:g} in magnitude; "
+                "not a plottable run log"
             )
     summary = {}
     summary_file = folder / "summary.json"

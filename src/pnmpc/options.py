@@ -165,7 +165,8 @@ class CostWeights:
             Naming the field, e.g. ``CostWeights.position[1]: must be in [0, 1e+09] 1/m^2, got nan``.
         """
         for name in ("position", "velocity", "attitude", "angular_rate", "acceleration", "angular_acceleration"):
-            object.__setattr__(self, name, checked_field("CostWeights", name, getattr(self, name), f"weights.{name}", 3))
+            value = checked_field("CostWeights", name, getattr(self, name), f"weights.{name}", 3)
+            object.__setattr__(self, name, value)
         for name in ("input_rate", "terminal_scale"):
             object.__setattr__(self, name, checked_field("CostWeights", name, getattr(self, name), f"weights.{name}"))
 
@@ -207,7 +208,8 @@ class CBetaWeightLaw:
             Naming the field.
         """
         for name in ("low", "high", "high_until_fraction", "low_from_fraction"):
-            object.__setattr__(self, name, checked_field("CBetaWeightLaw", name, getattr(self, name), f"c_beta_weight.{name}"))
+            value = checked_field("CBetaWeightLaw", name, getattr(self, name), f"c_beta_weight.{name}")
+            object.__setattr__(self, name, value)
         if not self.low <= self.high:
             reason = f"must be <= high ({self.high:g}), got {self.low:g}"
             raise ControllerArgumentError(f"CBetaWeightLaw.low: {reason}", field="low", reason=reason)

@@ -369,7 +369,7 @@ class Scenario:
         platform : preset name, platform file or Platform, optional
             A relative path resolves against the current directory.
         duration : float, optional
-            Run length, s (> 0).
+            Run length, s, in (0, 3600], and at most 1e6 control steps.
         seed : int, optional
             Seed of every random source (>= 0).
         perception : bool, optional
@@ -385,7 +385,9 @@ class Scenario:
         if duration is not None:
             value, reason = check_number(duration, BOUNDS["duration_s"])
             if reason is not None:
-                raise ScenarioError(f"{self.source}: override 'duration' (--duration): {reason}, got {short_repr(duration)}")
+                raise ScenarioError(
+                    f"{self.source}: override 'duration' (--duration): {reason}, got {short_repr(duration)}"
+                )
             problem = _steps_problem(value, self.control_rate_hz)
             if problem:
                 raise ScenarioError(f"{self.source}: override 'duration' (--duration): {problem}")
@@ -531,7 +533,9 @@ class _ScenarioParser(KeyedParser):
             raise self.fail(key, f"must be true or false, got {short_repr(value)}")
         return value
 
-    def vector(self, value: Any, key: str, name: str | None = None, *, scalar_ok: bool = False) -> tuple[float, float, float]:
+    def vector(
+        self, value: Any, key: str, name: str | None = None, *, scalar_ok: bool = False
+    ) -> tuple[float, float, float]:
         """3 numbers in the range ``name`` (default ``key``) of ``pnmpc._bounds.BOUNDS``; or one, if ``scalar_ok``."""
         b = BOUNDS[key if name is None else name]
         if scalar_ok and isinstance(value, (int, float)) and not isinstance(value, bool):
