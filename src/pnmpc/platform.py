@@ -26,7 +26,7 @@ import numpy as np
 
 from ._bounds import bound as _bound
 from ._keyed_parser import KeyedParser
-from ._yaml_io import is_file, load_yaml, parse_yaml, read_text_file
+from ._yaml_io import is_file, load_yaml, parse_yaml, read_text_file  # noqa: F401 - load_yaml re-exported
 from .errors import CameraConfigError, PlatformError, short_repr
 
 __all__ = [
@@ -687,6 +687,12 @@ class _PlatformParser(KeyedParser):
                 f"{key}.torque_max",
                 f"torque_max {prop.torque_max} N m cannot hold the rotor above speed_min "
                 f"({prop.speed_min} rad/s) against its drag",
+            )
+        if not prop.thrust_max > prop.thrust_min:  # equal once rounded: no thrust range to allocate in
+            raise self.fail(
+                origin["speed_max"],
+                f"the thrust range c_f [speed_min^2, speed_max^2] = [{prop.thrust_min:.6g}, {prop.thrust_max:.6g}] N "
+                "is empty; widen the speed range",
             )
         return Rotor(
             position=_readonly(position),

@@ -536,7 +536,7 @@ class _ScenarioParser(KeyedParser):
     def vector(
         self, value: Any, key: str, name: str | None = None, *, scalar_ok: bool = False
     ) -> tuple[float, float, float]:
-        """3 numbers in the range ``name`` (default ``key``) of ``pnmpc._bounds.BOUNDS``; or one, if ``scalar_ok``."""
+        """3 numbers in the range ``name`` (default ``key``) of ``pnmpc._bounds.BOUNDS`` (or one, if ``scalar_ok``)."""
         b = BOUNDS[key if name is None else name]
         if scalar_ok and isinstance(value, (int, float)) and not isinstance(value, bool):
             x = self.quantity(value, key, b)
@@ -575,7 +575,9 @@ class _ScenarioParser(KeyedParser):
             raise self.fail("name", f"must be 1 to 64 letters, digits, '_' and '-' only, got {short_repr(name)}")
         description = top.get("description", "")
         if not isinstance(description, str) or len(description) > 500:
-            raise self.fail("description", f"must be a string of at most 500 characters, got {short_repr(description)}")
+            raise self.fail(
+                "description", f"must be a string of at most 500 characters, got {short_repr(description)}"
+            )
         if top["platform"] is None:
             raise self.fail("platform", "missing value (a preset such as quad_x, or a platform file)")
         platform = _resolve_platform(top["platform"], "platform", self.base_dir, self.source)
