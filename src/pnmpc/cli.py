@@ -12,7 +12,9 @@
 User errors (a bad scenario or platform file, a missing file, a bad option)
 print one line, ``pnmpc: error: <message>``, on stderr and exit with 2; no
 traceback.  A run that diverges exits with 1, an interrupted one with 130; both
-leave their partial ``log.csv`` and ``summary.json``.
+leave their partial ``log.csv`` and ``summary.json``.  A second Ctrl-C within a
+second of the first is ignored while the run closes its log, and an interrupted
+command always exits with 130, never by the signal.
 """
 
 from __future__ import annotations
@@ -22,11 +24,14 @@ import contextlib
 import os
 import json
 import math
+import signal
 import sys
+import threading
+import time
 from pathlib import Path
 from typing import Sequence
 
-from .errors import PnmpcError
+from .errors import LogFormatError, PnmpcError, short_repr
 
 __all__ = ["main"]
 
@@ -84,8 +89,8 @@ def _build_parser() -> argparse.ArgumentParser:
 
 
 def _fmt(v, spec: str = ".3f", unit: str = "") -> str:
-    if v is None or (isinstance(v, float) and not math.isfinite(v)):
-        return "n/a"
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        return "n/a"  # None, NaN, or not a number (a summary.json edited by hand)
     return f"{v:{spec}}{unit}"
 
 
@@ -179,6 +184,8 @@ def _cmd_simulate(args) -> int:
         perception=False if args.no_perception else None,
     )
     out = args.out if args.out is not None else _default_out(scenario, args)
+    if out.exists() and not out.is_dir():
+        raise _UsageError(f"simulate: {out}: the output folder exists and is not a directory (give --out DIR)")
     from .agility import check_scenario
 
     warning = check_scenario(scenario)
@@ -186,15 +193,22 @@ def _cmd_simulate(args) -> int:
         print(f"pnmpc: warning: {warning}", file=sys.stderr)
     if not args.quiet:
         print(f"pnmpc: {scenario.summary_line()} -> {out}", file=sys.stderr)
+    started = time.time()
     try:
         with _c_stdout_to(out / "acados.log"):
             result = simulate(scenario, out_dir=out, progress=not args.quiet)
     except KeyboardInterrupt:
-        print(f"pnmpc: interrupted; the partial log is in {out / 'log.csv'}", file=sys.stderr)
+        print(f"pnmpc: interrupted; {_what_was_written(out, started)}", file=sys.stderr)
         return EXIT_INTERRUPTED
     except SimulationDivergedError as exc:
         print(f"pnmpc: error: {exc}; the partial log is in {out / 'log.csv'}", file=sys.stderr)
         return EXIT_FAILED
+    except Exception:
+        if not _sigints:
+            raise
+        # Ctrl-C inside Python code called back from C (CasADi) surfaces as a SystemError.
+        print(f"pnmpc: interrupted; {_what_was_written(out, started)}", file=sys.stderr)
+        return EXIT_INTERRUPTED
     print(summary_text(result.summary))
     warning = torque_command_warning(result.summary)
     if warning:
@@ -203,6 +217,129 @@ def _cmd_simulate(args) -> int:
     for p in result.plots:
         print(f"plot  {p}")
     return EXIT_OK
+
+
+def _what_was_written(out: Path, started: float) -> str:
+    """Where the partial results of an interrupted run are (only what exists)."""
+    log = out / "log.csv"
+    try:
+        fresh = log.is_file() and log.stat().st_mtime >= started - 1.0
+    except OSError:
+        fresh = False
+    if fresh:
+        summary = out / "summary.json"
+        extra = f" and the summary in {summary}" if summary.is_file() else ""
+        return f"the partial log is in {log}{extra}"
+    try:
+        present = sorted(p.name for p in out.iterdir()) if out.is_dir() else []
+    except OSError:
+        present = []
+    stale = " (the log.csv there is from an earlier run)" if "log.csv" in present else ""
+    held = f"; {out} holds {', '.join(present[:6])}{', ...' if len(present) > 6 else ''}" if present else ""
+    return f"before the first control step (while the solver was built or loaded): nothing was logged{stale}{held}"
+
+
+_sigints = 0  # SIGINTs received while the current command runs (see _interrupt_once)
+
+
+#: After an interrupt, further SIGINTs within this time are ignored (a double Ctrl-C
+#: must not cut short the closing of the log); a later one interrupts again.
+INTERRUPT_DEBOUNCE_S = 1.0
+#: This many SIGINTs in one command quit at once with 130 (the last resort).
+INTERRUPTS_TO_QUIT = 4
+
+
+@contextlib.contextmanager
+def _interrupt_once(program: bool):
+    """SIGINT raises KeyboardInterrupt, debounced; the command exits with 130 however often it comes.
+
+    The first SIGINT raises KeyboardInterrupt.  Further ones within
+    :data:`INTERRUPT_DEBOUNCE_S` of the last raise are ignored, so that the run
+    can close its log and write its summary; a later one raises again (the
+    first may have been swallowed inside a C callback); the
+    :data:`INTERRUPTS_TO_QUIT`-th quits at once with 130.  ``_sigints`` counts
+    them: an exception that escapes after one (e.g. a ``SystemError`` when the
+    interrupt hit Python code called back from C) is an interruption too.
+
+    Parameters
+    ----------
+    program : bool
+        True when ``main`` runs as the program (the ``pnmpc`` command): after
+        an interrupt, SIGINT stays ignored on exit, so the exiting interpreter
+        is never killed by the signal.  Otherwise (``main([...])`` called from
+        Python, or no interrupt) the previous handler is restored.  Outside
+        the main thread (where signals cannot be handled) nothing is installed.
+    """
+    global _sigints
+    _sigints = 0
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    last_raise = -math.inf
+    owed = False  # a KeyboardInterrupt deferred out of a C callback
+
+    def handler(signum, frame):
+        global _sigints
+        nonlocal last_raise, owed
+        now = time.monotonic()
+        if not owed:
+            _sigints += 1
+            if _sigints >= INTERRUPTS_TO_QUIT:
+                with contextlib.suppress(Exception):
+                    sys.stdout.flush()
+                os._exit(EXIT_INTERRUPTED)
+            if now - last_raise < INTERRUPT_DEBOUNCE_S:
+                os.write(2, b"pnmpc: interrupted again; closing the log (press Ctrl-C twice more to quit at once)\n")
+                return
+        if _in_c_callback(frame) and alarm_ok:
+            # CasADi calls Python helpers from C and swallows what they raise:
+            # raise a few ms later instead (SIGALRM runs this handler again).
+            owed = True
+            signal.setitimer(signal.ITIMER_REAL, 0.005)
+            return
+        owed = False
+        last_raise = now
+        raise KeyboardInterrupt
+
+    def on_alarm(signum, frame):
+        if owed:
+            handler(signal.SIGINT, frame)
+
+    try:
+        previous = signal.signal(signal.SIGINT, handler)
+    except (ValueError, OSError):  # no signal handling here
+        yield
+        return
+    alarm_ok = hasattr(signal, "setitimer") and signal.getsignal(signal.SIGALRM) in (signal.SIG_DFL, None)
+    previous_alarm = signal.signal(signal.SIGALRM, on_alarm) if alarm_ok else None
+    try:
+        yield
+    finally:
+        if alarm_ok:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            signal.signal(signal.SIGALRM, previous_alarm)
+        # Exiting after an interrupt: ignore further SIGINTs.  (A Python handler
+        # would not do: the interpreter's finalisation resets it to SIG_DFL, and
+        # a Ctrl-C then would kill the exiting process by the signal.)
+        signal.signal(signal.SIGINT, signal.SIG_IGN if program and _sigints else previous)
+
+
+def _in_c_callback(frame, depth: int = 3) -> bool:
+    """Whether ``frame`` may be Python code that CasADi's C layer called (it or a near caller is CasADi's)."""
+    for _ in range(depth):
+        if frame is None:
+            return False
+        if str(frame.f_globals.get("__name__", "")).startswith("casadi"):
+            return True
+        frame = frame.f_back
+    return False
+
+
+def _one_line(message: str, limit: int = 500) -> str:
+    """The first line of a message, at most ``limit`` characters (later lines are details)."""
+    lines = message.splitlines()
+    text = lines[0] if lines else ""
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 @contextlib.contextmanager
@@ -244,27 +381,58 @@ def _cmd_platform(args) -> int:
     return EXIT_OK
 
 
+_COMPARE_COLUMNS = ("t", "px", "py", "pz", "ref_px", "ref_py", "ref_pz", "roll", "pitch", "yaw")
+_MAX_SUMMARY_BYTES = 16 << 20
+_MAX_PLOTTED = 1e9  # largest magnitude `compare` plots (m, rad, s)
+
+
 def _load_run(folder: Path):
+    import numpy as np
+
+    from ._yaml_io import is_file, read_text_file
     from .sim import read_log
 
     log_file = folder / "log.csv"
-    if not log_file.is_file():
+    if not is_file(log_file):
         raise FileNotFoundError(f"{folder}: not a run folder (no log.csv)")
     log = read_log(log_file)
+    for name in _COMPARE_COLUMNS:
+        if name not in log:
+            raise LogFormatError(f"{log_file}: not a pnmpc log: no column '{name}'")
+        if log[name].dtype.kind != "f":
+            raise LogFormatError(f"{log_file}: column '{name}' holds values that are not numbers")
+        values = log[name][~np.isnan(log[name])]
+        if values.size and not np.max(np.abs(values)) <= _MAX_PLOTTED:  # matplotlib fails on inf or 1e308
+            raise LogFormatError(
+                f"{log_file}: column '{name}' holds a value beyond {_MAX_PLOTTED:g} in magnitude; "
+                "not a plottable run log"
+            )
     summary = {}
-    if (folder / "summary.json").is_file():
+    summary_file = folder / "summary.json"
+    if is_file(summary_file):
+        text = read_text_file(summary_file, LogFormatError, "run summary", limit=_MAX_SUMMARY_BYTES)
         try:
-            summary = json.loads((folder / "summary.json").read_text())
+            summary = json.loads(text)
         except json.JSONDecodeError as exc:
-            raise PnmpcError(f"{folder / 'summary.json'}: malformed JSON ({exc.msg})") from None
+            raise LogFormatError(f"{summary_file}: malformed JSON ({exc.msg})") from None
+        except RecursionError:
+            raise LogFormatError(f"{summary_file}: malformed JSON (nested too deeply)") from None
+        if not isinstance(summary, dict):
+            raise LogFormatError(f"{summary_file}: must hold a JSON object, got {type(summary).__name__}")
     return log, summary
 
 
 def _label(folder: Path, summary: dict) -> str:
     if summary.get("platform"):
         mode = "" if summary.get("perception", True) else ", no perception"
-        return f"{summary.get('platform')} ({summary.get('scenario')}{mode})"
+        return f"{_text(summary.get('platform'))} ({_text(summary.get('scenario'))}{mode})"
     return str(folder)
+
+
+def _text(value) -> str:
+    """A summary value as a short label (bounded, one line)."""
+    text = value if isinstance(value, str) else short_repr(value, 40)
+    return _one_line(text, 60)
 
 
 def _cmd_compare(args) -> int:
@@ -294,12 +462,29 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv : sequence of str, optional
         Arguments without the program name; ``sys.argv[1:]`` if None.
     """
+    program = argv is None  # the `pnmpc` command itself, not a call from Python
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] == "bench":
         from . import bench  # lazy: the benchmark loads acados
 
         return int(bench.main(argv[1:]) or 0)
     parser = _build_parser()
+    try:
+        with _interrupt_once(program):
+            try:
+                return _dispatch(parser, argv)
+            except Exception:
+                if not _sigints:
+                    raise
+                # The interrupt surfaced as another exception (raised inside a C callback).
+                print("pnmpc: interrupted", file=sys.stderr)
+                return EXIT_INTERRUPTED
+    except KeyboardInterrupt:  # only if raised before the handler was installed, or outside the main thread
+        print("pnmpc: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+def _dispatch(parser: argparse.ArgumentParser, argv: list[str]) -> int:
     try:
         args = parser.parse_args(argv)
         if args.command is None:
@@ -313,13 +498,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         }[args.command]
         return handler(args)
     except _UsageError as exc:
-        print(f"pnmpc: error: {exc}", file=sys.stderr)
+        print(f"pnmpc: error: {_one_line(str(exc))}", file=sys.stderr)
         return EXIT_USAGE
-    except (PnmpcError, FileNotFoundError, IsADirectoryError, PermissionError) as exc:
+    except (PnmpcError, OSError) as exc:
+        if isinstance(exc, OSError) and exc.filename is None and not isinstance(exc, FileNotFoundError):
+            raise  # not about a file the user named: a bug or the system, keep the traceback
         message = str(exc)
-        if isinstance(exc, OSError) and exc.filename and str(exc.filename) not in message:
-            message = f"{exc.filename}: {exc.strerror}"
-        print(f"pnmpc: error: {message.splitlines()[0] if message else type(exc).__name__}", file=sys.stderr)
+        if isinstance(exc, OSError) and exc.filename:
+            message = f"{exc.filename}: {exc.strerror or type(exc).__name__}"
+        print(f"pnmpc: error: {_one_line(message) if message else type(exc).__name__}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("pnmpc: interrupted", file=sys.stderr)
