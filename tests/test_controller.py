@@ -796,13 +796,14 @@ def test_commands_from_stopped_rotors_are_finite_and_inside_the_motor_range():
         assert_allclose(results[-1].motor_torque, t_hi)
 
 
-def test_a_qp_at_its_iteration_limit_is_reported_not_a_silent_success(quad):
-    """acados counts an RTI step whose QP stopped at qp_solver_iter_max as a success; pnmpc says
-    QP_ITERATION_LIMIT (and still sends the plan, inside the motor's range)."""
+def test_a_qp_at_its_iteration_limit_is_not_a_silent_success(quad):
+    """acados counts an RTI step whose QP stopped at qp_solver_iter_max as a success; pnmpc falls
+    back (Failure.QP_ITERATION_LIMIT), with a command inside the motor's range."""
     ctrl = pnmpc.NMPC(quad, n_features=1, control_period_s=CONTROL_PERIOD, qp_solver_iter_max=2)
     x, ref, feats = fixed_problem(quad, ctrl)  # 0.37 m off, moving: HPIPM takes more than 2 iterations
     r = ctrl.step(x, ref, feats)
-    assert r.qp_iterations == 2 and r.status is SolverStatus.QP_ITERATION_LIMIT and r.failure is Failure.NONE
+    assert r.failure is Failure.QP_ITERATION_LIMIT and r.status is SolverStatus.FALLBACK_HOVER  # no plan yet
+    assert ctrl.failure_counts[Failure.QP_ITERATION_LIMIT] == 1
     t_lo, t_hi = quad.torque_bounds
     assert np.all((r.motor_torque >= t_lo) & (r.motor_torque <= t_hi))
     full = pnmpc.NMPC(quad, n_features=1, control_period_s=CONTROL_PERIOD)

@@ -40,7 +40,7 @@ def main() -> None:
                                rmsx=s.get("tracking_rms_x_m"), tilt_max=float(tilt.max()),
                                outside=s.get("torque_command_outside_steps"), fallback=s.get("fallback_steps"),
                                qp_iter_max=float(np.max(r.log["qp_iter"])),
-                               qp_at_limit=int(s["status_counts"].get("qp_iteration_limit", 0)))
+                               qp_at_limit=int((s.get("fallback_reasons") or {}).get("qp_iteration_limit", 0)))
                 except SimulationDivergedError as exc:
                     rec.update(status="diverged", error=str(exc))
                 rec["wall_s"] = round(time.time() - t0, 1)

@@ -82,9 +82,6 @@ class SolverStatus(enum.Enum):
 
     SUCCESS = "success"  # the solver's plan is applied
     MAX_ITERATIONS = "max_iterations"  # SQP stopped at its iteration limit; its plan is applied
-    # RTI: the QP stopped at qp_solver_iter_max (acados calls that a success): its plan,
-    # clamped into the motor's range like every command, is applied, and the status says so.
-    QP_ITERATION_LIMIT = "qp_iteration_limit"
     FALLBACK_SHIFTED_PLAN = "fallback_shifted_plan"  # solver failed; previous plan, shifted
     FALLBACK_HOVER = "fallback_hover"  # K failures in a row (or no plan yet): safe hover command
 
@@ -94,6 +91,10 @@ class Failure(enum.Enum):
 
     NONE = "none"
     QP_FAILURE = "qp_failure"
+    # RTI: the QP stopped at qp_solver_iter_max, which acados counts a success.  Such
+    # plans were garbage where it happened (tilts of 90-170 deg in later nodes of
+    # three-markers), so the step falls back like after a QP failure.
+    QP_ITERATION_LIMIT = "qp_iteration_limit"
     NAN = "nan"
     STATE_OUT_OF_RANGE = "state_out_of_range"
     SOLVER_ERROR = "solver_error"
@@ -108,7 +109,6 @@ _ACADOS_SUCCESS, _ACADOS_NAN, _ACADOS_MAXITER, _ACADOS_MINSTEP, _ACADOS_QP_FAILU
 
 # Module-level names for the per-step path: a global is cheaper to reach than an Enum member.
 _SUCCESS, _MAX_ITERATIONS, _NO_FAILURE = SolverStatus.SUCCESS, SolverStatus.MAX_ITERATIONS, Failure.NONE
-_QP_ITERATION_LIMIT = SolverStatus.QP_ITERATION_LIMIT
 
 
 @dataclass(eq=False, slots=True)
@@ -603,14 +603,16 @@ class NMPC:
     def _success(self, out: tuple, t0: float, prepare_ms: float) -> StepResult:
         """The StepResult of a solved step (the tuple of ``Stepper.run``; positional: it is the hot path)."""
         status, qp_iterations, time_tot, max_slack, time_feedback, excess, u, gamma_next, speed, torque, xs, us = out
+        if qp_iterations >= self._qp_iteration_limit:
+            self._needs_init = False
+            return self._fallback(xs[0].copy(), Failure.QP_ITERATION_LIMIT, t0, solve_ms=prepare_ms + 1e3 * time_tot)
         self._needs_init = False
         self._consecutive_failures = 0
         self._last_plan_u = us
         self._steps_since_plan = 0
         return StepResult(
             u, gamma_next, torque, speed, xs, us,
-            (_SUCCESS if status == _ACADOS_SUCCESS else self._max_iter_status)
-            if qp_iterations < self._qp_iteration_limit else _QP_ITERATION_LIMIT, _NO_FAILURE,
+            _SUCCESS if status == _ACADOS_SUCCESS else self._max_iter_status, _NO_FAILURE,
             qp_iterations, prepare_ms + 1e3 * time_tot, 1e3 * time_feedback, 1e3 * (perf_counter() - t0),
             max_slack, 0, excess,
         )  # fmt: skip
