@@ -450,7 +450,7 @@ def test_bad_step_arguments_raise_typed_errors(quad, ctrl, kwargs, match):
     [
         (dict(n_features=-1), "n_features must be an integer"),
         (dict(horizon_steps=1), "horizon_steps must be an integer in"),
-        (dict(horizon_s=0.0), r"horizon_s must be in \(0, 60\]"),
+        (dict(horizon_s=0.0), r"horizon_s must be a number in \(0, 60\]"),
         (dict(qp_solver="HPIPM"), "option 'qp_solver' must be one of QPSolver"),
         (dict(no_such_option=1), "unknown NMPC option 'no_such_option'"),
         (dict(qp_warm_start=QPWarmStart.PRIMAL_DUAL), "PRIMAL_DUAL needs hpipm_mode=HPIPMMode.SPEED"),
@@ -809,3 +809,58 @@ def test_a_qp_at_its_iteration_limit_is_not_a_silent_success(quad):
     full = pnmpc.NMPC(quad, n_features=1, control_period_s=CONTROL_PERIOD)
     r = full.step(x, ref, feats)
     assert 2 < r.qp_iterations < full.options.qp_solver_iter_max and r.status is SolverStatus.SUCCESS
+
+
+# --------------------------------------------------------------------- hostile arguments (issue #11)
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(control_period_s=math.inf), r"'control_period_s' must be a number in \(0.0001, 1\] s, got inf"),
+        (dict(control_period_s=1e30), r"'control_period_s' must be a number in"),
+        (dict(control_period_s="0.005"), r"'control_period_s' must be a number in .* got '0.005'"),
+        (dict(qp_tol=float("nan")), r"'qp_tol' must be a number"),
+        (dict(slack_l1=-1.0), r"'slack_l1' must be a number"),
+        (dict(qp_solver_iter_max=10**9), r"'qp_solver_iter_max' must be an integer in \[1, 1000\]"),
+        (dict(compile_flags="-O2; rm -rf /"), r"'compile_flags' must be compiler options"),
+        (dict(horizon_steps=500, horizon_s=60.0), r"shooting interval .* = 0.12 s must be in \[0.001, 0.1\] s"),
+        (dict(horizon_steps=2, horizon_s=1e-3), r"shooting interval"),
+    ],
+)
+def test_out_of_range_options_are_refused_before_any_code_is_generated(quad, kwargs, match, monkeypatch):
+    from pnmpc import _solver_cache
+
+    def no_build(*args, **kw):  # pragma: no cover - reaching it is the failure
+        raise AssertionError("a solver was built for refused options")
+
+    monkeypatch.setattr(_solver_cache, "get_or_build", no_build)
+    with pytest.raises(ControllerArgumentError, match=match):
+        pnmpc.NMPC(quad, n_features=1, **kwargs)
+
+
+def test_non_numeric_step_arguments_raise_typed_errors_and_keep_the_warm_start(quad, ctrl):
+    ctrl.reset()
+    x, ref, feats = fixed_problem(quad, ctrl)
+    first = ctrl.step(x, ref, feats)
+    for bad_x, bad_ref, bad_feats, name in (
+        (np.array(["a"] * x.size), ref, feats, "x"),
+        (x, [["p"] * 18] * (ctrl.N + 1), feats, "reference"),
+        (x, ref, {"not": "an array"}, "features"),
+    ):
+        with pytest.raises(ControllerArgumentError, match=rf"^{name} must be an array of numbers"):
+            ctrl.step(bad_x, bad_ref, bad_feats)
+    again = ctrl.step(x, ref, feats)  # the refused calls did not touch the solver
+    assert again.status is SolverStatus.SUCCESS and again.qp_iterations <= first.qp_iterations + 2
+
+
+@pytest.mark.parametrize("thrust", [-1.0, 0.0, 1e3])
+def test_commands_from_impossible_forces_are_finite_and_inside_the_motor_range(quad, ctrl, thrust):
+    """A force estimate of -1 N, 0 N (stopped rotors, below speed_min) or 1000 N: whatever the solver
+    makes of it, the command leaving the controller is finite and within [tau_min, tau_max]."""
+    ctrl.reset()
+    x, ref, feats = fixed_problem(quad, ctrl)
+    x[ctrl.layout.gamma] = thrust
+    t_lo, t_hi = quad.torque_bounds
+    for _ in range(3):
+        r = ctrl.step(x, ref, feats)
+        assert np.all(np.isfinite(r.motor_torque)) and np.all(np.isfinite(r.u)) and np.all(np.isfinite(r.rotor_speed))
+        assert np.all(r.motor_torque >= t_lo - 1e-12) and np.all(r.motor_torque <= t_hi + 1e-12)

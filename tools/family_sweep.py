@@ -20,7 +20,7 @@ from pnmpc.sim.simulate import SimulationDivergedError  # noqa: E402
 
 
 def main() -> None:
-    names = sys.argv[1].split(",") if len(sys.argv) > 1 else ["increasing-speed", "circle-hover", "flight"]
+    names = sys.argv[1].split(",") if len(sys.argv) > 1 and sys.argv[1] else ["increasing-speed", "circle-hover", "flight"]
     duration = float(sys.argv[2]) if len(sys.argv) > 2 else None
     only = sys.argv[3].split(",") if len(sys.argv) > 3 else None
     for plat in platform_family.platform_family():

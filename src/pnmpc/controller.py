@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _acados, _solver_cache, _stepper
-from .errors import ConcurrentStepError, ControllerArgumentError, SolverBuildError
+from .errors import ConcurrentStepError, ControllerArgumentError, SolverBuildError, short_repr
 from .model import FEATURE_DIM, REFERENCE_DIM, StateLayout, motor_command_function
 from .ocp import ParameterLayout, batched_step_sources, formulate_ocp, input_box, input_scale
 from .options import (
@@ -73,6 +73,8 @@ __all__ = [
 # Command bits of the C helper (pnmpc_rti.c).
 _CMD_PREPARE, _CMD_FEEDBACK, _CMD_SOLVE, _CMD_LOAD, _CMD_SHIFT, _CMD_WEIGHTS, _CMD_LEAN_RTI = 1, 2, 4, 8, 16, 32, 64
 _N_STATS = 9
+# The shooting interval T / N the controller accepts, s.
+MIN_SHOOTING_INTERVAL_S, MAX_SHOOTING_INTERVAL_S = 1e-3, 0.1
 # Time constant of the safe hover command that steers the forces to hover.
 _HOVER_RECOVERY_TIME_S = 0.05
 
@@ -317,8 +319,17 @@ class NMPC:
             raise ControllerArgumentError(f"n_features must be an integer in [0, 16], got {n_features!r}")
         if isinstance(horizon_steps, bool) or not isinstance(horizon_steps, (int, np.integer)) or not 2 <= horizon_steps <= 500:
             raise ControllerArgumentError(f"horizon_steps must be an integer in [2, 500], got {horizon_steps!r}")
-        if not (isinstance(horizon_s, (int, float)) and math.isfinite(horizon_s) and 0 < horizon_s <= 60):
-            raise ControllerArgumentError(f"horizon_s must be in (0, 60] s, got {horizon_s!r}")
+        if isinstance(horizon_s, bool) or not (
+            isinstance(horizon_s, (int, float, np.floating)) and math.isfinite(horizon_s) and 0 < horizon_s <= 60
+        ):
+            raise ControllerArgumentError(f"horizon_s must be a number in (0, 60] s, got {short_repr(horizon_s)}")
+        if not MIN_SHOOTING_INTERVAL_S <= horizon_s / horizon_steps <= MAX_SHOOTING_INTERVAL_S:
+            raise ControllerArgumentError(
+                f"the shooting interval horizon_s / horizon_steps = {horizon_s / horizon_steps:.4g} s must be in "
+                f"[{MIN_SHOOTING_INTERVAL_S}, {MAX_SHOOTING_INTERVAL_S}] s: beyond it one RK4 interval spans "
+                "several time constants of the attitude dynamics and the QPs fail (N = 500 over 60 s did from an "
+                "exact hover); use more steps or a shorter horizon"
+            )
         self.platform = platform
         self.n_features = int(n_features)
         self.N = int(horizon_steps)
@@ -446,13 +457,13 @@ class NMPC:
         return ref
 
     def _check_step_args(self, reference, features) -> tuple[np.ndarray, np.ndarray]:
-        ref = np.asarray(reference, dtype=float)
+        ref = _as_float_array(reference, "reference")
         if ref.shape != (self.N + 1, REFERENCE_DIM):
             raise ControllerArgumentError(
                 f"reference must have shape (N+1, 18) = ({self.N + 1}, {REFERENCE_DIM}) "
                 f"[p, v, eta, omega, acc, omega_dot], got {ref.shape}"
             )
-        feats = np.asarray(features, dtype=float)
+        feats = _as_float_array(features, "features")
         if feats.shape != (self.N + 1, self.n_features, FEATURE_DIM):
             hint = ""
             if feats.ndim == 3 and feats.shape[1] != self.n_features:
@@ -464,7 +475,7 @@ class NMPC:
         return ref, feats
 
     def _check_state_shape(self, x) -> np.ndarray:
-        x = np.asarray(x, dtype=float)
+        x = _as_float_array(x, "x")
         if x.shape != (self.layout.nx,):
             raise ControllerArgumentError(
                 f"x must have shape (12 + n + P,) = ({self.layout.nx},), got {x.shape}"
@@ -676,6 +687,16 @@ class NMPC:
         w = p.speed_from_thrust(np.clip(gamma, *self.gamma_bounds))
         w_hover = p.speed_from_thrust(self._hover_gamma)
         return p.drag_coefficients * w_hover**2 + p.rotor_inertias * (w_hover - w) / _HOVER_RECOVERY_TIME_S
+
+
+def _as_float_array(value, name: str) -> np.ndarray:
+    """``value`` as a float64 array, or a ControllerArgumentError naming the argument."""
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ControllerArgumentError(
+            f"{name} must be an array of numbers, got {type(value).__name__} {short_repr(value)} ({exc})"
+        ) from None
 
 
 def set_solver_option(solver, field: bytes, value) -> None:

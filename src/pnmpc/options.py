@@ -9,13 +9,14 @@ from __future__ import annotations
 
 import enum
 import math
+import re
 from dataclasses import dataclass, field, fields, replace
 from typing import Any, Mapping
 
 import numpy as np
 
 from ._bounds import checked_field
-from .errors import ControllerArgumentError
+from .errors import ControllerArgumentError, short_repr
 
 __all__ = [
     "CBetaWeightLaw",
@@ -260,6 +261,25 @@ class CBetaWeightLaw:
         return np.interp(c_beta, [c_high, c_low], [self.high, self.low])
 
 
+# (lower bound, excluded; upper bound, included; unit) of every real-valued option: a
+# finite, physical range, checked before any code is generated (an infinite control
+# period used to reach the C step and crash it).
+_NUMERIC_RANGES: dict[str, tuple[float, float, str]] = {
+    "slack_l1": (0.0, 1e9, ""),
+    "slack_l2": (0.0, 1e9, ""),
+    "tilt_weight": (0.0, 1e9, ""),
+    "sqp_tol": (0.0, 1.0, ""),
+    "qp_mu0": (0.0, 1e6, ""),
+    "qp_tol": (0.0, 1.0, ""),
+    "levenberg_marquardt": (-1e-300, 1e6, ""),
+    "max_abs_attitude_rad": (0.0, 1.55, "rad"),
+    "max_speed_mps": (0.0, 1000.0, "m/s"),
+    "max_rate_radps": (0.0, 1000.0, "rad/s"),
+    "control_period_s": (1e-4, 1.0, "s"),
+}
+_COMPILE_FLAGS = re.compile(r"-[A-Za-z0-9=._+-]+( -[A-Za-z0-9=._+-]+)*")
+
+
 @dataclass(frozen=True)
 class NMPCOptions:
     """Everything that configures :class:`pnmpc.NMPC` besides platform, P, N and T."""
@@ -354,14 +374,27 @@ class NMPCOptions:
             if not isinstance(getattr(self, name), kind):
                 allowed = ", ".join(f"{kind.__name__}.{m.name}" for m in kind)
                 raise ControllerArgumentError(f"option {name!r} must be one of {allowed}, got {getattr(self, name)!r}")
-        for name in ("slack_l1", "slack_l2", "tilt_weight", "sqp_tol", "qp_mu0", "qp_tol", "max_abs_attitude_rad", "max_speed_mps", "max_rate_radps"):
+        for name, (lo, hi, unit) in _NUMERIC_RANGES.items():
             value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ControllerArgumentError(f"option {name!r} must be a finite number > 0, got {value!r}")
-        for name in ("qp_solver_iter_max", "sqp_max_iter", "max_consecutive_failures"):
+            if value is None and name == "control_period_s":
+                continue
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
+                math.isfinite(value) and lo < value <= hi
+            ):
+                raise ControllerArgumentError(
+                    f"option {name!r} must be a number in ({lo:g}, {hi:g}] {unit}, got {short_repr(value)}"
+                )
+        for name, hi in (("qp_solver_iter_max", 1000), ("sqp_max_iter", 1000), ("max_consecutive_failures", 1000)):
             value = getattr(self, name)
-            if not (isinstance(value, int) and value >= 1):
-                raise ControllerArgumentError(f"option {name!r} must be an integer >= 1, got {value!r}")
+            if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= hi:
+                raise ControllerArgumentError(f"option {name!r} must be an integer in [1, {hi}], got {short_repr(value)}")
+        if not isinstance(self.compile_flags, str) or not _COMPILE_FLAGS.fullmatch(self.compile_flags):
+            raise ControllerArgumentError(
+                "option 'compile_flags' must be compiler options such as '-O2' or '-O2 -march=native' "
+                f"(dash-prefixed words of letters, digits and = . _ + -), got {short_repr(self.compile_flags)}"
+            )
+        if not isinstance(self.perception, bool):
+            raise ControllerArgumentError(f"option 'perception' must be True or False, got {short_repr(self.perception)}")
         if not (isinstance(self.tilt_limit_rad, (int, float)) and 0.1 <= self.tilt_limit_rad < self.max_abs_attitude_rad):
             raise ControllerArgumentError(
                 f"option 'tilt_limit_rad' must be in [0.1, max_abs_attitude_rad = {self.max_abs_attitude_rad}) rad, "
@@ -370,8 +403,6 @@ class NMPCOptions:
         cond = self.qp_solver_cond_n
         if cond is not None and (isinstance(cond, bool) or not isinstance(cond, int) or not 1 <= cond <= 500):
             raise ControllerArgumentError(f"option 'qp_solver_cond_n' must be None or an integer in [1, 500], got {cond!r}")
-        if self.control_period_s is not None and not self.control_period_s > 0:
-            raise ControllerArgumentError(f"option 'control_period_s' must be > 0 s, got {self.control_period_s!r}")
         if self.input_variable is not None and not isinstance(self.input_variable, InputVariable):
             allowed = ", ".join(f"InputVariable.{m.name}" for m in InputVariable)
             raise ControllerArgumentError(f"option 'input_variable' must be None or one of {allowed}, got {self.input_variable!r}")

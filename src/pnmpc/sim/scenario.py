@@ -191,7 +191,10 @@ class ControllerConfig:
     def horizon_for(self, platform) -> float:
         """``horizon_s``, lengthened to ``horizon_motor_factor`` rotor time constants at hover, s."""
         slowest = float(np.max(platform.motor_time_constants(platform.hover_thrusts())))
-        return max(self.horizon_s, min(self.horizon_motor_factor * slowest, MAX_HORIZON_S))
+        from ..controller import MAX_SHOOTING_INTERVAL_S
+
+        longest = min(MAX_HORIZON_S, self.horizon_steps * MAX_SHOOTING_INTERVAL_S)
+        return max(self.horizon_s, min(self.horizon_motor_factor * slowest, longest))
 
     def nmpc_kwargs(self, control_period_s: float, platform=None) -> dict[str, Any]:
         """Keyword arguments of ``pnmpc.NMPC(platform, n_features=P, **kwargs)``.
