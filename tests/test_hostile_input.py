@@ -30,46 +30,14 @@ from pnmpc.options import CBetaWeightLaw, CostWeights
 from pnmpc.sim import LogColumns, RunLog, Scenario, read_log
 from pnmpc.sim.log import LOG_CHUNK_ROWS
 
-PRESETS = resources.files("pnmpc") / "presets"
-SCENARIOS = resources.files("pnmpc") / "scenarios"
+from input_cases import MAX_MESSAGE, PRESETS, SCENARIO_BASE, SCENARIOS, scenario_dict, set_path, short_one_line  # noqa: E402,F401
+
 QUAD_TEXT = (PRESETS / "quad_x.yaml").read_text()
-MAX_MESSAGE = 400  # characters: a message never grows with the size of the bad value
 
 
 def quad_dict() -> dict:
     return yaml.safe_load(QUAD_TEXT)
 
-
-SCENARIO_BASE = {
-    "name": "unit",
-    "platform": "quad_x",
-    "duration_s": 2.0,
-    "control_rate_hz": 200,
-    "camera": {"rate_hz": 60, "latency_s": 0.0, "pixel_noise": 0.5},
-    "features": [
-        {"motion": "back_and_forth", "start": [0, 0, 0], "end": [2, 0, 0], "speed_start_mps": 0.3,
-         "speed_end_mps": 3.0}
-    ],
-    "reference": {"type": "follow_feature", "offset": [0, 0, 1.5]},
-    "controller": {"horizon_steps": 20, "horizon_s": 1.0},
-}
-
-
-def scenario_dict() -> dict:
-    return copy.deepcopy(SCENARIO_BASE)
-
-
-def set_path(data, path, value):
-    node = data
-    for k in path[:-1]:
-        node = node[k]
-    node[path[-1]] = value
-    return data
-
-
-def short_one_line(message: str) -> None:
-    assert "\n" not in message, message
-    assert len(message) <= MAX_MESSAGE, (len(message), message[:200])
 
 
 def cli(capsys, *argv):

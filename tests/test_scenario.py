@@ -25,19 +25,7 @@ from pnmpc.sim import (
     builtin_scenarios,
 )
 
-BASE = {
-    "name": "unit",
-    "platform": "quad_x",
-    "duration_s": 2.0,
-    "control_rate_hz": 200,
-    "camera": {"rate_hz": 60, "latency_s": 0.0, "pixel_noise": 0.5},
-    "features": [
-        {"motion": "back_and_forth", "start": [0, 0, 0], "end": [2, 0, 0], "speed_start_mps": 0.3,
-         "speed_end_mps": 3.0}
-    ],
-    "reference": {"type": "follow_feature", "offset": [0, 0, 1.5]},
-    "controller": {"horizon_steps": 20, "horizon_s": 1.0},
-}
+from input_cases import SCENARIO_BASE as BASE  # noqa: E402
 
 
 def write(tmp_path: Path, data, name: str = "scenario.yaml") -> Path:
