@@ -822,7 +822,7 @@ def test_a_qp_at_its_iteration_limit_is_not_a_silent_success(quad):
         (dict(slack_l1=-1.0), r"'slack_l1' must be a number"),
         (dict(qp_solver_iter_max=10**9), r"'qp_solver_iter_max' must be an integer in \[1, 1000\]"),
         (dict(compile_flags="-O2; rm -rf /"), r"'compile_flags' must be compiler options"),
-        (dict(horizon_steps=500, horizon_s=60.0), r"shooting interval .* = 0.12 s must be in \[0.001, 0.1\] s"),
+        (dict(horizon_steps=2, horizon_s=3.0), r"shooting interval .* = 1.5 s must be in \[0.001, 1\] s"),
         (dict(horizon_steps=2, horizon_s=1e-3), r"shooting interval"),
     ],
 )
@@ -864,3 +864,17 @@ def test_commands_from_impossible_forces_are_finite_and_inside_the_motor_range(q
         r = ctrl.step(x, ref, feats)
         assert np.all(np.isfinite(r.motor_torque)) and np.all(np.isfinite(r.u)) and np.all(np.isfinite(r.rotor_speed))
         assert np.all(r.motor_torque >= t_lo - 1e-12) and np.all(r.motor_torque <= t_hi + 1e-12)
+
+
+def test_the_longest_horizon_solves_from_hover(quad):
+    """N = 500 over 60 s, both at their limits, failed every QP from an exact hover with a fixed
+    5-block partial condensing (100 stages a block); with about N/4 blocks it solves."""
+    ctrl = pnmpc.NMPC(quad, n_features=1, horizon_steps=500, horizon_s=60.0)
+    x = hover_state(quad, 1)
+    x[2] = 1.0
+    feats = static_feature([0.0, 0.0, 0.0])(np.zeros(ctrl.N + 1))
+    for _ in range(3):
+        r = ctrl.step(x, ctrl.hover_reference((0.0, 0.0, 1.0)), feats)
+        assert r.status is SolverStatus.SUCCESS and r.qp_iterations < 10
+        assert_allclose(r.motor_torque, quad.drag_coefficients * quad.speed_from_thrust(quad.hover_thrusts()) ** 2,
+                        rtol=1e-3)

@@ -16,7 +16,6 @@ import math
 import os
 import time
 from datetime import timedelta
-from importlib import resources
 
 import yaml
 from hypothesis import HealthCheck, given, settings
@@ -25,7 +24,7 @@ from hypothesis import strategies as st
 from pnmpc import Platform, PnmpcError
 from pnmpc.sim import Scenario
 
-from input_cases import MAX_MESSAGE, PRESETS, SCENARIO_BASE, SCENARIOS, scenario_dict, set_path, short_one_line  # noqa: E402,F401
+from input_cases import PRESETS, SCENARIOS, scenario_dict, set_path, short_one_line
 
 
 

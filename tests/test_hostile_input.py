@@ -8,14 +8,12 @@ the platform and scenario parsers (8) is in ``test_fuzz_parsers.py``.
 
 from __future__ import annotations
 
-import copy
 import os
 import signal
 import subprocess
 import sys
 import textwrap
 import time
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +28,7 @@ from pnmpc.options import CBetaWeightLaw, CostWeights
 from pnmpc.sim import LogColumns, RunLog, Scenario, read_log
 from pnmpc.sim.log import LOG_CHUNK_ROWS
 
-from input_cases import MAX_MESSAGE, PRESETS, SCENARIO_BASE, SCENARIOS, scenario_dict, set_path, short_one_line  # noqa: E402,F401
+from input_cases import PRESETS, scenario_dict, set_path, short_one_line
 
 QUAD_TEXT = (PRESETS / "quad_x.yaml").read_text()
 

@@ -74,7 +74,7 @@ __all__ = [
 _CMD_PREPARE, _CMD_FEEDBACK, _CMD_SOLVE, _CMD_LOAD, _CMD_SHIFT, _CMD_WEIGHTS, _CMD_LEAN_RTI = 1, 2, 4, 8, 16, 32, 64
 _N_STATS = 9
 # The shooting interval T / N the controller accepts, s.
-MIN_SHOOTING_INTERVAL_S, MAX_SHOOTING_INTERVAL_S = 1e-3, 0.1
+MIN_SHOOTING_INTERVAL_S, MAX_SHOOTING_INTERVAL_S = 1e-3, 1.0
 # Time constant of the safe hover command that steers the forces to hover.
 _HOVER_RECOVERY_TIME_S = 0.05
 
@@ -326,9 +326,8 @@ class NMPC:
         if not MIN_SHOOTING_INTERVAL_S <= horizon_s / horizon_steps <= MAX_SHOOTING_INTERVAL_S:
             raise ControllerArgumentError(
                 f"the shooting interval horizon_s / horizon_steps = {horizon_s / horizon_steps:.4g} s must be in "
-                f"[{MIN_SHOOTING_INTERVAL_S}, {MAX_SHOOTING_INTERVAL_S}] s: beyond it one RK4 interval spans "
-                "several time constants of the attitude dynamics and the QPs fail (N = 500 over 60 s did from an "
-                "exact hover); use more steps or a shorter horizon"
+                f"[{MIN_SHOOTING_INTERVAL_S:g}, {MAX_SHOOTING_INTERVAL_S:g}] s: one RK4 step of the rigid body "
+                "over longer intervals means nothing; use more steps or a shorter horizon"
             )
         self.platform = platform
         self.n_features = int(n_features)
