@@ -269,28 +269,48 @@ def test_feature_just_outside_view_is_brought_back(quad, ctrl):
     assert results[0].max_slack > 0.0
 
 
-def test_motor_torque_bounds_hold_when_enabled(quad):
-    ctrl = pnmpc.NMPC(quad, n_features=1, control_period_s=CONTROL_PERIOD, input_bounds=InputBounds.MOTOR_TORQUE)
+@pytest.mark.parametrize("variable", [InputVariable.MOTOR_TORQUE, InputVariable.THRUST_RATE])
+def test_eq9_holds_over_the_whole_planned_horizon(quad, variable):
+    """Eq. 9 on every planned interval, from the plan itself (not the clamped command): the torque box
+    of the default formulation, and the nonlinear torque constraint of u = gamma_dot."""
+    ctrl = pnmpc.NMPC(quad, n_features=1, control_period_s=CONTROL_PERIOD, input_variable=variable)
     tau_lo, tau_hi = quad.torque_bounds
     x = hover_state(quad, 1)
     x[0:3] = [0.0, 0.0, 1.0]
     plans = []
 
     def record(t, x, res):
-        gam = res.predicted_x[:-1, ctrl.layout.gamma]
-        tau = quad.torque_from_gamma_dot(res.predicted_input, gam)
-        plans.append((tau.min(), tau.max(), res.motor_torque.min(), res.motor_torque.max()))
+        if variable is InputVariable.MOTOR_TORQUE:
+            tau = res.predicted_input
+        else:  # the torque each planned gamma_dot needs at the planned forces
+            tau = quad.torque_from_gamma_dot(res.predicted_input, res.predicted_x[:-1, ctrl.layout.gamma])
+        plans.append((tau.min(), tau.max(), res.torque_excess))
 
     # A 1 m climb step asks for more thrust rate than the motors can give.
     simulate_nominal(quad, ctrl, x, hover_ref(ctrl, [0.0, 0.0, 2.0]), static_feature([0, 0, 0]), 1.0, record)
     plans = np.array(plans)
-    tol = 1e-6 * tau_hi.max()
+    tol = 1e-4 * tau_hi.max()  # the QP tolerance
     assert plans[:, 0].min() >= tau_lo.min() - tol
     assert plans[:, 1].max() <= tau_hi.max() + tol
-    assert plans[:, 2].min() >= tau_lo.min() - tol
-    assert plans[:, 3].max() <= tau_hi.max() + tol
-    # The constraint is active: the applied torque reaches a limit.
-    assert plans[:, 3].max() >= 0.98 * tau_hi.max() or plans[:, 2].min() <= tau_lo.min() + 0.02 * tau_hi.max()
+    assert plans[:, 2].max() <= tol  # the reported excess of the first input agrees
+    # The constraint is active: the plan reaches a limit.
+    assert plans[:, 1].max() >= 0.98 * tau_hi.max() or plans[:, 0].min() <= tau_lo.min() + 0.02 * tau_hi.max()
+
+
+def test_the_reported_torque_excess_is_the_plans_own():
+    """motor_command_function measures the plan's torque before any clamp (it is the solver's check)."""
+    from pnmpc.model import motor_command_function
+
+    quad = Platform.preset("quad_x")
+    t_lo, t_hi = quad.torque_bounds
+    gamma = quad.hover_thrusts()
+    fn = motor_command_function(quad, InputVariable.MOTOR_TORQUE, quad.torque_bounds, CONTROL_PERIOD)
+    *_, tau, excess = fn(gamma, 10 * t_hi)
+    assert_allclose(np.asarray(tau).ravel(), t_hi) and float(excess) == pytest.approx(9 * t_hi.max())
+    *_, tau, excess = fn(gamma, -0.05 * np.ones(4))
+    assert_allclose(np.asarray(tau).ravel(), t_lo) and float(excess) == pytest.approx(0.05)
+    *_, tau, excess = fn(gamma, 0.5 * t_hi)
+    assert float(excess) == 0.0
 
 
 def test_injected_failures_fall_back_then_recover(quad):
@@ -803,9 +823,15 @@ def test_a_qp_at_its_iteration_limit_is_not_a_silent_success(quad):
     x, ref, feats = fixed_problem(quad, ctrl)  # 0.37 m off, moving: HPIPM takes more than 2 iterations
     r = ctrl.step(x, ref, feats)
     assert r.failure is Failure.QP_ITERATION_LIMIT and r.status is SolverStatus.FALLBACK_HOVER  # no plan yet
-    assert ctrl.failure_counts[Failure.QP_ITERATION_LIMIT] == 1
+    assert r.qp_iterations == 2 and ctrl.failure_counts[Failure.QP_ITERATION_LIMIT] == 1
     t_lo, t_hi = quad.torque_bounds
     assert np.all((r.motor_torque >= t_lo) & (r.motor_torque <= t_hi))
+    # (HPIPM never finishes in 2 iterations, so this controller keeps falling back, within the range;
+    # that the next step recovers with the real limit is checked in the closed loops: no two
+    # fallbacks in a row in tests/test_closed_loop.py and tests/test_multi_feature.py)
+    for _ in range(3):
+        r = ctrl.step(x, ref, feats)
+        assert r.failure is Failure.QP_ITERATION_LIMIT and np.all((r.motor_torque >= t_lo) & (r.motor_torque <= t_hi))
     full = pnmpc.NMPC(quad, n_features=1, control_period_s=CONTROL_PERIOD)
     r = full.step(x, ref, feats)
     assert 2 < r.qp_iterations < full.options.qp_solver_iter_max and r.status is SolverStatus.SUCCESS

@@ -48,7 +48,7 @@ from . import _acados
 from .errors import SolverBuildError
 
 CACHE_ENV = "PNMPC_CACHE_DIR"
-_FORMULATION_SOURCES = ("model.py", "ocp.py", "options.py", "_solver_cache.py", "csrc/pnmpc_rti.c", "csrc/pnmpc_rti.h",
+_FORMULATION_SOURCES = ("platform.py", "model.py", "ocp.py", "options.py", "_solver_cache.py", "csrc/pnmpc_rti.c", "csrc/pnmpc_rti.h",
                         "csrc/pnmpc_lean_rti.c")
 _COMPLETE_MARK = "pnmpc-build.json"  # the manifest; its presence marks a complete build
 _MANIFEST_VERSION = 1

@@ -95,7 +95,7 @@ class Failure(enum.Enum):
     QP_FAILURE = "qp_failure"
     # RTI: the QP stopped at qp_solver_iter_max, which acados counts a success.  Such
     # plans were garbage where it happened (tilts of 90-170 deg in later nodes of
-    # three-markers), so the step falls back like after a QP failure.
+    # three-markers): the step falls back like after a QP failure.
     QP_ITERATION_LIMIT = "qp_iteration_limit"
     NAN = "nan"
     STATE_OUT_OF_RANGE = "state_out_of_range"
@@ -614,8 +614,11 @@ class NMPC:
         """The StepResult of a solved step (the tuple of ``Stepper.run``; positional: it is the hot path)."""
         status, qp_iterations, time_tot, max_slack, time_feedback, excess, u, gamma_next, speed, torque, xs, us = out
         if qp_iterations >= self._qp_iteration_limit:
-            self._needs_init = False
-            return self._fallback(xs[0].copy(), Failure.QP_ITERATION_LIMIT, t0, solve_ms=prepare_ms + 1e3 * time_tot)
+            # Its plan is not sent, and the solver restarts from around the state: keeping the
+            # iterate instead gave twice the fallbacks in the multi-feature closed loops (15
+            # against 7 of 700 steps).
+            return self._fallback(xs[0].copy(), Failure.QP_ITERATION_LIMIT, t0, solve_ms=prepare_ms + 1e3 * time_tot,
+                                  qp_iterations=qp_iterations)
         self._needs_init = False
         self._consecutive_failures = 0
         self._last_plan_u = us
@@ -643,10 +646,12 @@ class NMPC:
         failure = Failure.SOLVER_ERROR if rc != 0 else Failure.NAN if status == _ACADOS_NAN else Failure.QP_FAILURE
         return self._fallback(self._buf.x0.copy(), failure, t0, solve_ms=1e3 * time_tot)
 
-    def _fallback(self, x0: np.ndarray, failure: Failure, t0: float, solve_ms: float = 0.0) -> StepResult:
+    def _fallback(
+        self, x0: np.ndarray, failure: Failure, t0: float, solve_ms: float = 0.0, *, qp_iterations: int = 0
+    ) -> StepResult:
+        """The fallback command; the solver restarts from a guess around the current state."""
         self._consecutive_failures += 1
         self.failure_counts[failure] += 1
-        # Reset the solver memory and restart from a guess around the current state.
         self._reset_fn(self._capsule, 1)
         self._needs_init = True
         L = self.layout
@@ -669,9 +674,10 @@ class NMPC:
         if predicted_input is None:  # hold the hover command, in the decision variable's units
             first = tau if self.input_variable is InputVariable.MOTOR_TORQUE else gamma_dot
             predicted_input = np.repeat(first[None, :], self.N, axis=0)
+            excess = np.zeros(1)  # the hover law saturates on purpose: no plan left the range
         return StepResult(
             gamma_dot, gamma_next, tau, w, np.repeat(np.nan_to_num(x0)[None, :], self.N + 1, axis=0),
-            predicted_input, status, failure, 0, solve_ms, 0.0, 1e3 * (time.perf_counter() - t0), 0.0,
+            predicted_input, status, failure, qp_iterations, solve_ms, 0.0, 1e3 * (time.perf_counter() - t0), 0.0,
             self._consecutive_failures, float(excess[0]),
         )  # fmt: skip
 

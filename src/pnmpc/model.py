@@ -243,14 +243,15 @@ def motor_command_function(
     g = _clamp(gamma, g_lo, g_hi)
     u = _clamp(u0, *input_box)
     if input_variable is InputVariable.MOTOR_TORQUE:
-        tau_plan = u
+        tau_plan, tau_raw = u, u0
     else:
-        tau_plan = torque_from_thrust_rate(platform, g, u)
+        tau_plan, tau_raw = torque_from_thrust_rate(platform, g, u), torque_from_thrust_rate(platform, g, u0)
     tau = _clamp(tau_plan, t_lo, t_hi)
     gamma_dot = thrust_rate_from_torque(platform, g, tau)
     gamma_next = _clamp(g + control_period_s * gamma_dot, g_lo, g_hi)
     w = ca.sqrt(g / ca.DM(platform.thrust_coefficients))
-    excess = ca.mmax(ca.fmax(ca.fmax(ca.DM(t_lo) - tau_plan, tau_plan - ca.DM(t_hi)), 0.0))
+    # measured on the plan's own value, before any clamp: a check of the solver, not of the guard
+    excess = ca.mmax(ca.fmax(ca.fmax(ca.DM(t_lo) - tau_raw, tau_raw - ca.DM(t_hi)), 0.0))
     return ca.Function(
         name, [gamma, u0], [gamma_dot, gamma_next, w, tau, excess],
         ["gamma", "u0"], ["gamma_dot", "gamma_next", "w", "tau", "excess"],

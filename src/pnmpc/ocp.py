@@ -31,6 +31,7 @@ from .model import (
     discrete_step,
     holding_torque,
     motor_command_function,
+    rotor_speed,
     rk4_substeps,
     torque_from_thrust_rate,
 )
@@ -115,7 +116,9 @@ def input_scale(platform: Platform, options: NMPCOptions) -> np.ndarray:
     """
     if options.decision_variable is InputVariable.THRUST_RATE:
         return np.ones(platform.n_rotors)
-    w_hover = platform.speed_from_thrust(platform.hover_thrusts())
+    # through the motor model's floor speed: a rotor idle at hover (possible with speed_min 0 on a
+    # redundant platform) must not give a zero scale
+    w_hover = np.asarray(rotor_speed(platform, ca.DM(platform.hover_thrusts()))).ravel()
     return 2.0 * platform.thrust_coefficients * w_hover / platform.rotor_inertias
 
 
@@ -352,7 +355,10 @@ def batched_step_sources(
     functions[name] = motor_command_function(platform, m.input_variable, desc.u_bounds, control_period_s, name)
     # The first guess's input holds the current forces (zero torque would brake every rotor).
     gamma = ca.SX.sym("gamma", m.layout.nu)
-    hold = holding_torque(platform, gamma) if m.input_variable is InputVariable.MOTOR_TORQUE else ca.SX.zeros(m.layout.nu)
+    g_lo, g_hi = platform.thrust_bounds
+    t_lo, t_hi = platform.torque_bounds
+    held = ca.fmin(ca.fmax(holding_torque(platform, ca.fmin(ca.fmax(gamma, g_lo), g_hi)), t_lo), t_hi)
+    hold = held if m.input_variable is InputVariable.MOTOR_TORQUE else ca.SX.zeros(m.layout.nu)
     name = f"{model_name}_guess_input"
     functions[name] = ca.Function(name, [gamma], [hold * ca.DM(desc.input_scale)])
     if m.n_features:

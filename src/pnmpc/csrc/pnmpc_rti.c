@@ -60,7 +60,7 @@ enum {
     PNMPC_CMD_PREPARE = 1,  /* set parameters, shift the iterate, RTI phase 1 */
     PNMPC_CMD_FEEDBACK = 2, /* set x0, RTI phase 2, read the solution */
     PNMPC_CMD_SOLVE = 4,    /* set parameters and x0, full solve (SQP), read */
-    PNMPC_CMD_LOAD = 8,     /* start from x0 at every node and u = 0 */
+    PNMPC_CMD_LOAD = 8,     /* start from x0 at every node and the input that holds its forces */
     PNMPC_CMD_SHIFT = 16,   /* shift the iterate before a SOLVE */
     PNMPC_CMD_WEIGHTS = 32, /* evaluate the adaptive c_beta weights (eq. 12) */
     PNMPC_CMD_LEAN_RTI = 64 /* RTI phases through pnmpc_lean_rti.c (not with LOAD or SOLVE) */
