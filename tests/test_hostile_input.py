@@ -493,9 +493,10 @@ _CHILD = textwrap.dedent("""
 
     def fake_simulate(scenario, out_dir, progress):
         log = Path(out_dir) / "log.csv"
-        log.write_text("t\\n")
         swallow = os.environ.get("SWALLOW") == "1"
         try:
+            # inside the try: the parent signals once this exists, and the summary below must follow
+            log.write_text("t\\n")
             while True:  # the control loop
                 try:
                     time.sleep(0.01)
