@@ -864,9 +864,12 @@ def test_out_of_range_options_are_refused_before_any_code_is_generated(quad, kwa
 
 
 def test_non_numeric_step_arguments_raise_typed_errors_and_keep_the_warm_start(quad, ctrl):
+    """Refused calls leave the solver as it was: the next step equals, bit for bit, that of a twin
+    controller that never saw them."""
+    twin = pnmpc.NMPC(quad, n_features=1, control_period_s=CONTROL_PERIOD)
     ctrl.reset()
     x, ref, feats = fixed_problem(quad, ctrl)
-    first = ctrl.step(x, ref, feats)
+    _assert_identical_steps(ctrl.step(x, ref, feats), twin.step(x, ref, feats), 0)
     for bad_x, bad_ref, bad_feats, name in (
         (np.array(["a"] * x.size), ref, feats, "x"),
         (x, [["p"] * 18] * (ctrl.N + 1), feats, "reference"),
@@ -874,8 +877,7 @@ def test_non_numeric_step_arguments_raise_typed_errors_and_keep_the_warm_start(q
     ):
         with pytest.raises(ControllerArgumentError, match=rf"^{name} must be an array of numbers"):
             ctrl.step(bad_x, bad_ref, bad_feats)
-    again = ctrl.step(x, ref, feats)  # the refused calls did not touch the solver
-    assert again.status is SolverStatus.SUCCESS and again.qp_iterations <= first.qp_iterations + 2
+    _assert_identical_steps(ctrl.step(x, ref, feats), twin.step(x, ref, feats), 1)
 
 
 @pytest.mark.parametrize("thrust", [-1.0, 0.0, 1e3])

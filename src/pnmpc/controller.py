@@ -75,6 +75,7 @@ _CMD_PREPARE, _CMD_FEEDBACK, _CMD_SOLVE, _CMD_LOAD, _CMD_SHIFT, _CMD_WEIGHTS, _C
 _N_STATS = 9
 # The shooting interval T / N the controller accepts, s.
 MIN_SHOOTING_INTERVAL_S, MAX_SHOOTING_INTERVAL_S = 1e-3, 1.0
+MAX_HORIZON_S = 60.0
 # Time constant of the safe hover command that steers the forces to hover.
 _HOVER_RECOVERY_TIME_S = 0.05
 
@@ -320,9 +321,11 @@ class NMPC:
         if isinstance(horizon_steps, bool) or not isinstance(horizon_steps, (int, np.integer)) or not 2 <= horizon_steps <= 500:
             raise ControllerArgumentError(f"horizon_steps must be an integer in [2, 500], got {horizon_steps!r}")
         if isinstance(horizon_s, bool) or not (
-            isinstance(horizon_s, (int, float, np.floating)) and math.isfinite(horizon_s) and 0 < horizon_s <= 60
+            isinstance(horizon_s, (int, float, np.floating)) and math.isfinite(horizon_s) and 0 < horizon_s <= MAX_HORIZON_S
         ):
-            raise ControllerArgumentError(f"horizon_s must be a number in (0, 60] s, got {short_repr(horizon_s)}")
+            raise ControllerArgumentError(
+                f"horizon_s must be a number in (0, {MAX_HORIZON_S:g}] s, got {short_repr(horizon_s)}"
+            )
         if not MIN_SHOOTING_INTERVAL_S <= horizon_s / horizon_steps <= MAX_SHOOTING_INTERVAL_S:
             raise ControllerArgumentError(
                 f"the shooting interval horizon_s / horizon_steps = {horizon_s / horizon_steps:.4g} s must be in "

@@ -156,7 +156,6 @@ class PredictorConfig:
 # marker runs away, and a light terminal cost, because the terminal node sits
 # on the least reliable part of the marker's prediction.  The NMPC keeps the
 # softer slack (fewer IPM iterations) for callers that build it directly.
-MAX_HORIZON_S = 60.0  # NMPC's own upper bound on horizon_s
 SCENARIO_SLACK_L1 = 5000.0
 SCENARIO_SLACK_L2 = 100.0
 SCENARIO_TERMINAL_SCALE = 0.5
@@ -191,7 +190,7 @@ class ControllerConfig:
     def horizon_for(self, platform) -> float:
         """``horizon_s``, lengthened to ``horizon_motor_factor`` rotor time constants at hover, s."""
         slowest = float(np.max(platform.motor_time_constants(platform.hover_thrusts())))
-        from ..controller import MAX_SHOOTING_INTERVAL_S
+        from ..controller import MAX_HORIZON_S, MAX_SHOOTING_INTERVAL_S
 
         longest = min(MAX_HORIZON_S, self.horizon_steps * MAX_SHOOTING_INTERVAL_S)
         return max(self.horizon_s, min(self.horizon_motor_factor * slowest, longest))
