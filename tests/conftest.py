@@ -2,7 +2,19 @@
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 import pytest
+
+# The tests never write to the user's solver cache (~/.cache/pnmpc or their own $PNMPC_CACHE_DIR): they
+# share one scratch cache per checkout, kept between runs so that a warm `make test-fast` stays quick.
+# Set here, at import, so that every test module, xdist worker and CLI subprocess inherits it.
+# PNMPC_TEST_CACHE_DIR chooses another place (CI may point it at a fresh directory).
+TEST_SOLVER_CACHE = Path(
+    os.environ.get("PNMPC_TEST_CACHE_DIR") or Path(__file__).resolve().parent.parent / ".pytest_cache" / "pnmpc-solvers"
+)
+os.environ["PNMPC_CACHE_DIR"] = str(TEST_SOLVER_CACHE)
 
 import platform_family as _family
 
