@@ -1,11 +1,13 @@
 # Two commands: `make demo` runs the main job, `make test` runs the tests.
 # Both create .venv (make install) when it is missing.
+# `make lint` checks style and types (ruff, mypy; configured in pyproject.toml),
+# `make format` applies ruff's fixes and format, `make docs` builds the site into site/.
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: install demo test test-fast bench clean
+.PHONY: install demo test test-fast bench lint format docs clean
 
 install: $(STAMP)
 
@@ -30,5 +32,20 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/pnmpc bench --json runs/bench.json
 
+# All three run, so one report shows every finding; the target fails if any did.
+lint: $(STAMP)
+	@status=0; \
+	$(BIN)/ruff check . || status=1; \
+	$(BIN)/ruff format --check . || status=1; \
+	$(BIN)/mypy || status=1; \
+	exit $$status
+
+format: $(STAMP)
+	$(BIN)/ruff check --fix .
+	$(BIN)/ruff format .
+
+docs: $(STAMP)
+	$(BIN)/mkdocs build --strict --site-dir site
+
 clean:
-	rm -rf $(VENV) runs .pytest_cache
+	rm -rf $(VENV) runs .pytest_cache site

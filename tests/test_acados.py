@@ -93,13 +93,15 @@ def test_a_wrong_expected_hash_disables_the_lean_driver_with_a_warning_and_gives
 ):
     quad = Platform.preset("quad_x")
     lean = pnmpc.NMPC(quad, n_features=1, control_period_s=CONTROL_PERIOD, rti_driver=RTIDriver.LEAN)
-    wrong = dataclasses.replace(PINNED, rti_sha256=PINNED.rti_sha256[:-1] + ("0" if PINNED.rti_sha256[-1] != "0" else "1"))
+    wrong = dataclasses.replace(
+        PINNED, rti_sha256=PINNED.rti_sha256[:-1] + ("0" if PINNED.rti_sha256[-1] != "0" else "1")
+    )
     monkeypatch.setattr(_acados, "_LEAN_RTI_BUILDS", (wrong,))
     _acados.lean_rti_feedback_call.cache_clear()
     with pytest.warns(_acados.LeanRTIWarning, match=r"machine code of ocp_nlp_sqp_rti mapped from .* is not a build"):
         fallback = pnmpc.NMPC(quad, n_features=1, control_period_s=CONTROL_PERIOD)  # RTIDriver.AUTO
     assert (lean.rti_driver, fallback.rti_driver) == (RTIDriver.LEAN, RTIDriver.ACADOS)
-    with pytest.raises(pnmpc.SolverBuildError, match="is not one: use RTIDriver.AUTO"):
+    with pytest.raises(pnmpc.SolverBuildError, match=r"is not one: use RTIDriver\.AUTO"):
         pnmpc.NMPC(quad, n_features=1, control_period_s=CONTROL_PERIOD, rti_driver=RTIDriver.LEAN)
     # The same numbers: 40 steps towards a moving reference, with the marker in view.
     for c in (lean, fallback):
@@ -133,8 +135,12 @@ def test_derive_rti_offset_re_derives_the_pinned_record():
     for use_objdump in (True, False):
         derived = tool.derive(lib, use_objdump=use_objdump)
         assert {f: derived[f] for f in fields} == expected, use_objdump
-    out = subprocess.run([sys.executable, str(ROOT / "tools" / "derive-rti-offset"), str(lib)],
-                         capture_output=True, text=True, check=True).stdout
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "tools" / "derive-rti-offset"), str(lib)],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
     assert "feedback_call=0x159," in out and f'rti_sha256="{PINNED.rti_sha256}",' in out
 
 

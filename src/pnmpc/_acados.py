@@ -278,8 +278,11 @@ def lean_rti_feedback_call() -> int:
 
 
 def _lean_rti_disabled(reason: str) -> int:
-    warnings.warn(f"pnmpc: the lean RTI driver is disabled, acados's driver runs every step: {reason}",
-                  LeanRTIWarning, stacklevel=3)
+    warnings.warn(
+        f"pnmpc: the lean RTI driver is disabled, acados's driver runs every step: {reason}",
+        LeanRTIWarning,
+        stacklevel=3,
+    )
     return 0
 
 
