@@ -153,3 +153,32 @@ def test_derive_rti_offset_refuses_what_the_driver_cannot_use(tmp_path):
     rel = lambda at: (10 - (at + 5)).to_bytes(4, "little", signed=True)  # noqa: E731
     code = b"\x90\xe8" + rel(1) + b"\xe8" + rel(6) + b"\xe8\x00\x00\x00\x00"
     assert tool.calls_by_decoding(code, rti=0, feedback=10) == [1, 6]
+
+
+FOREIGN_FIRST = """
+import ctypes, shutil, sys, warnings
+from pathlib import Path
+from pnmpc import _acados
+lib = _acados.acados_root() / "lib"
+for name in ("libblasfeo.so", "libhpipm.so", "libqpOASES_e.so"):
+    ctypes.CDLL(str(lib / name), mode=ctypes.RTLD_GLOBAL)
+foreign = Path(sys.argv[1]) / "libacados.so"
+shutil.copyfile(lib / "libacados.so", foreign)  # the same code, another file: mapped first
+ctypes.CDLL(str(foreign), mode=ctypes.RTLD_GLOBAL)
+with warnings.catch_warnings(record=True) as caught:
+    warnings.simplefilter("always")
+    call = _acados.lean_rti_feedback_call()
+print(call, _acados._mapped_rti_entry()[1])
+print(*[str(w.message) for w in caught if issubclass(w.category, _acados.LeanRTIWarning)], sep="\\n")
+"""
+
+
+@pinned_only
+def test_a_libacados_mapped_before_pnmpcs_is_detected_in_a_fresh_process(tmp_path):
+    # The case the file hash missed: another libacados.so is in the global scope before pnmpc loads its own.
+    out = subprocess.run(
+        [sys.executable, "-c", FOREIGN_FIRST, str(tmp_path)], capture_output=True, text=True, check=True
+    ).stdout.splitlines()
+    call, mapped = out[0].split(" ", 1)
+    assert (int(call), mapped) == (0, str(tmp_path / "libacados.so"))
+    assert f"ocp_nlp_sqp_rti is mapped from {tmp_path / 'libacados.so'}, not from" in out[1]
