@@ -180,20 +180,20 @@ BASE = {"motion": "circle", "center": [0, 0, 0], "radius": 1.0, "speed_mps": 0.5
         ({**BASE, "ramp_time_s": 3}, ["'ramp_time_s'", "allowed"]),
         ({**BASE, "center": [0, 0]}, ["'center'", "3 numbers"]),
         ({**BASE, "center": "origin"}, ["'center'", "3 numbers"]),
-        ({**BASE, "center": [0, "a", 0]}, ["'center'", "3 numbers"]),
-        ({**BASE, "radius": 0.0}, ["'radius'", "> 0"]),
-        ({**BASE, "radius": -1.0}, ["'radius'", "> 0"]),
-        ({**BASE, "speed_mps": 0}, ["'speed_mps'", "> 0"]),
+        ({**BASE, "center": [0, "a", 0]}, ["'center[1]'", "a number in [-1000, 1000] m", "'a'"]),
+        ({**BASE, "radius": 0.0}, ["'radius'", "[0.001, 1000] m", "got 0.0"]),
+        ({**BASE, "radius": -1.0}, ["'radius'", "[0.001, 1000] m", "got -1.0"]),
+        ({**BASE, "speed_mps": 0}, ["'speed_mps'", "(0, 100] m/s", "got 0"]),
         ({**BASE, "radius": True}, ["'radius'", "number"]),
         ({"motion": "figure_eight", "center": [0, 0, 0], "size": 1, "period_s": -2},
-         ["'period_s'", "> 0"]),
+         ["'period_s'", "[0.01, 3600] s", "got -2"]),
         ({"motion": "back_and_forth", "start": [1, 1, 1], "end": [1, 1, 1],
           "speed_start_mps": 1, "speed_end_mps": 2}, ["'start'", "'end'", "differ"]),
         ({"motion": "back_and_forth", "start": [0, 0, 0], "end": [1, 1, 1],
-          "speed_start_mps": -1, "speed_end_mps": 2}, ["'speed_start_mps'", "> 0"]),
+          "speed_start_mps": -1, "speed_end_mps": 2}, ["'speed_start_mps'", "(0, 100] m/s"]),
         ({"motion": "back_and_forth", "start": [0, 0, 0], "end": [1, 1, 1],
-          "speed_start_mps": 1, "speed_end_mps": 2, "ramp_time_s": -1}, ["'ramp_time_s'", ">= 0"]),
-        ({"motion": "static", "position": [0, 0, float("nan")]}, ["'position'", "finite"]),
+          "speed_start_mps": 1, "speed_end_mps": 2, "ramp_time_s": -1}, ["'ramp_time_s'", "[0, 3600] s"]),
+        ({"motion": "static", "position": [0, 0, float("nan")]}, ["'position[2]'", "finite"]),
         ([1, 2, 3], ["mapping"]),
     ],
 )
@@ -207,7 +207,7 @@ def test_motion_from_spec_errors_name_where_key_and_allowed(spec, expected):
 
 
 def test_direct_construction_validates_with_typed_error():
-    with pytest.raises(MotionConfigError, match="'radius' must be > 0"):
+    with pytest.raises(MotionConfigError, match=r"CircleMotion\.radius: must be in \[0\.001, 1000\] m, got -1\.0"):
         CircleMotion([0, 0, 0], -1.0, 1.0)
     with pytest.raises(ValueError):  # MotionConfigError is a ValueError
         BackAndForthMotion([0, 0, 0], [0, 0, 0], 1.0, 1.0)

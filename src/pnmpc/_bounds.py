@@ -1,4 +1,10 @@
-"""The physical range of every number of the platform and scenario files, declared once.
+"""The physical range of every number of the platform and scenario files, declared once, and the checks.
+
+Records declare each field's range as field metadata (:func:`quantity`,
+:func:`choice`, :func:`flag`) and call :func:`check_fields` in
+``__post_init__``; the file parsers build the records and report the record's
+error at the file's key, so the API and the files refuse a value with the same
+one-line message.  :func:`vector3` is the one check of a 3-vector.
 
 Each entry is a :class:`Bound`: an interval and its unit.  The file parsers
 (:mod:`pnmpc.platform`, :mod:`pnmpc.sim.scenario`, through
@@ -14,11 +20,22 @@ the hover computation (SciPy/LAPACK) or the run-length preallocation does.
 
 from __future__ import annotations
 
+import enum
 import math
-from dataclasses import dataclass
+from dataclasses import MISSING, dataclass, field, fields
 from typing import Any
 
-__all__ = ["BOUNDS", "Bound", "MAX_RUN_STEPS", "bound"]
+__all__ = [
+    "BOUNDS",
+    "Bound",
+    "MAX_RUN_STEPS",
+    "bound",
+    "check_fields",
+    "choice",
+    "flag",
+    "quantity",
+    "vector3",
+]
 
 
 @dataclass(frozen=True)
@@ -62,12 +79,19 @@ class Bound:
 
 
 def _num(x: float) -> str:
+    if math.isinf(x):
+        return "-inf" if x < 0 else "inf"
     if float(x).is_integer() and abs(x) < 1e7:
         return str(int(x))
     return f"{x:.6g}"
 
 
 TWO_PI = 2.0 * math.pi
+
+#: Any finite number (a check of type and finiteness only).
+FINITE = Bound(-math.inf, math.inf)
+#: Any finite number > 0.
+POSITIVE = Bound(0.0, math.inf, lo_open=True)
 
 #: Most control steps of one run (``duration_s * control_rate_hz``): 5000 s at 200 Hz.
 MAX_RUN_STEPS = 1_000_000
@@ -126,11 +150,11 @@ _SCENARIO = {
     "reference.position": Bound(-1e3, 1e3, "m"),
     "reference.yaw": Bound(-TWO_PI, TWO_PI, "rad"),
     "reference.yaw_deg": Bound(-360.0, 360.0, "deg"),
+    "reference.feature": Bound(0, 15, "(feature index)", integer=True),
     "controller.horizon_steps": Bound(2, 500, "steps", integer=True),
     "controller.horizon_s": Bound(0.0, 60.0, "s", lo_open=True),
     "controller.horizon_motor_factor": Bound(0.0, 10.0, "rotor time constants"),
-    "controller.slack_l1": Bound(1e-6, 1e9, ""),
-    "controller.slack_l2": Bound(1e-6, 1e9, ""),
+    # controller.slack_l1, slack_l2: NMPCOptions's ranges (pnmpc.options), checked there.
     "initial.position": Bound(-1e3, 1e3, "m"),
     "initial.velocity": Bound(-50.0, 50.0, "m/s"),
     "initial.attitude": Bound(-TWO_PI, TWO_PI, "rad"),
@@ -211,20 +235,7 @@ def _interval(b: Bound) -> str:
 
 
 def checked_field(record: str, field: str, value: Any, name: str, length: int | None = None):
-    """Validate one field of an options record against the bound ``name``.
-
-    Parameters
-    ----------
-    record : str
-        The record's class name, for the message (e.g. ``"CostWeights"``).
-    field : str
-        The field's name.
-    value : object
-        What the caller passed.
-    name : str
-        The entry of :data:`BOUNDS`.
-    length : int, optional
-        For a vector field: the number of values (a list, tuple or 1-D array).
+    """Validate one field of an options record against the bound ``name`` (see :func:`check_value`).
 
     Returns
     -------
@@ -237,31 +248,267 @@ def checked_field(record: str, field: str, value: Any, name: str, length: int | 
         Naming ``record.field`` (``field[i]`` for one entry of a vector), with
         ``field`` and ``reason`` set for the file parsers.
     """
-    from collections.abc import Sequence
+    from .errors import ControllerArgumentError
 
-    import numpy as np
+    try:
+        return check_value(FieldSpec(bound=BOUNDS[name], length=length), value, field)
+    except FieldValueError as exc:
+        raise ControllerArgumentError(f"{record}.{exc.field}: {exc.reason}", field=exc.field,
+                                      reason=exc.reason) from None
 
-    from .errors import ControllerArgumentError, short_repr
 
-    b = BOUNDS[name]
+# --------------------------------------------------------------------------- declarative fields
+#
+# A record declares the range of each of its fields once, as field metadata:
+#
+#     rate_hz: float = quantity("camera.rate_hz", 60.0)
+#
+# and calls ``check_fields(self)`` in ``__post_init__``.  The same check then
+# serves the Python API (``CameraConfig(rate_hz=0)``) and the file parsers,
+# which map the error's ``field`` and ``reason`` to the file's key.
 
-    def refuse(where: str, reason: str, got: Any):
-        text = f"{reason}, got {short_repr(got)}"
-        return ControllerArgumentError(f"{record}.{where}: {text}", field=where, reason=text)
+_SPEC = "pnmpc.field"
 
-    if length is None:
+
+@dataclass(frozen=True)
+class FieldSpec:
+    """What one record field accepts (see :func:`quantity`, :func:`choice`, :func:`flag`).
+
+    Attributes
+    ----------
+    bound : Bound or None
+        The range of a number (each entry of a vector).
+    length : int or None
+        For a vector: the number of entries.
+    scalar_ok : bool
+        A vector given as one number means that number three times.
+    choices : type of Enum or None
+        For a choice: the Enum.
+    by : str
+        Which spelling a choice's message lists: ``"value"`` or ``"name"``.
+    optional : bool
+        None is allowed (it means "the default of whatever uses the record").
+    key : bool
+        Whether a file section writes this field as a key of its own.
+    """
+
+    bound: Bound | None = None
+    length: int | None = None
+    scalar_ok: bool = False
+    choices: type[enum.Enum] | None = None
+    by: str = "value"
+    optional: bool = False
+    key: bool = True
+    boolean: bool = False
+
+
+def _field(spec: FieldSpec, default: Any, default_factory: Any, compare: bool = True) -> Any:
+    if default_factory is not MISSING:
+        return field(default_factory=default_factory, compare=compare, metadata={_SPEC: spec})
+    return field(default=default, compare=compare, metadata={_SPEC: spec})
+
+
+def quantity(
+    name: str | Bound,
+    default: Any = MISSING,
+    *,
+    length: int | None = None,
+    scalar_ok: bool = False,
+    optional: bool = False,
+    default_factory: Any = MISSING,
+) -> Any:
+    """A dataclass field holding a number (or ``length`` numbers) in the range ``name`` of :data:`BOUNDS`.
+
+    Parameters
+    ----------
+    name : str or Bound
+        The entry of :data:`BOUNDS` (or a bound of its own).
+    default : object, optional
+        The field's default.
+    length : int, optional
+        A vector of this many numbers (stored as a tuple of float).
+    scalar_ok : bool
+        A vector may be given as one number (repeated).
+    optional : bool
+        None is allowed.
+
+    Returns
+    -------
+    dataclasses.Field
+    """
+    b = name if isinstance(name, Bound) else BOUNDS[name]
+    spec = FieldSpec(bound=b, length=length, scalar_ok=scalar_ok, optional=optional)
+    return _field(spec, default, default_factory)
+
+
+def choice(enum_cls: type[enum.Enum], default: Any = MISSING, *, by: str = "value", optional: bool = False) -> Any:
+    """A dataclass field holding a member of ``enum_cls``; a file may give its value or name (any case)."""
+    return _field(FieldSpec(choices=enum_cls, by=by, optional=optional), default, MISSING)
+
+
+def flag(default: Any = MISSING) -> Any:
+    """A dataclass field holding ``True`` or ``False``."""
+    return _field(FieldSpec(boolean=True), default, MISSING)
+
+
+def not_a_key(default: Any = MISSING, *, default_factory: Any = MISSING, compare: bool = True) -> Any:
+    """A dataclass field that a file section does not write as a key of its own (nothing to check)."""
+    return _field(FieldSpec(key=False), default, default_factory, compare)
+
+
+def section_keys(record_cls: Any) -> set[str]:
+    """The keys of a record's file section: its fields, except those declared with :func:`not_a_key`."""
+    return {f.name for f in fields(record_cls) if f.metadata.get(_SPEC, FieldSpec()).key}
+
+
+def required_keys(record_cls: Any) -> set[str]:
+    """The fields of a record without a default."""
+    return {f.name for f in fields(record_cls) if f.default is MISSING and f.default_factory is MISSING}
+
+
+def field_specs(record_cls: Any) -> dict[str, FieldSpec]:
+    """The declared fields of a record class (or instance), by name."""
+    return {f.name: f.metadata[_SPEC] for f in fields(record_cls) if _SPEC in f.metadata}
+
+
+class FieldValueError(ValueError):
+    """One field's value is refused; ``field`` is the field (``name[i]`` for an entry), ``reason`` the rest."""
+
+    def __init__(self, field_name: str, reason: str):
+        super().__init__(f"{field_name}: {reason}")
+        self.field = field_name
+        self.reason = reason
+
+
+def check_value(spec: FieldSpec, value: Any, name: str) -> Any:
+    """``value`` checked against ``spec`` and normalised (float, tuple of float, int, Enum member, bool).
+
+    Raises
+    ------
+    FieldValueError
+        Naming ``name`` (or ``name[i]``), with a reason that ends in
+        ``got <short_repr(value)>``.
+    """
+    from .errors import short_repr
+
+    if value is None and spec.optional:
+        return None
+    if spec.boolean:
+        if not isinstance(value, bool):
+            raise FieldValueError(name, f"must be true or false, got {short_repr(value)}")
+        return value
+    if spec.choices is not None:
+        return _check_choice(spec, value, name)
+    b = spec.bound
+    assert b is not None
+    if spec.length is None:
         x, reason = check_number(value, b)
         if reason is not None:
-            raise refuse(field, reason, value)
-        return x
+            raise FieldValueError(name, f"{reason}, got {short_repr(value)}")
+        return int(value) if b.integer else x
+    return vector3(value, b, name, scalar_ok=spec.scalar_ok, length=spec.length)
+
+
+def _check_choice(spec: FieldSpec, value: Any, name: str) -> enum.Enum:
+    from .errors import short_repr
+
+    kind = spec.choices
+    assert kind is not None
+    if isinstance(value, kind):
+        return value
+    if isinstance(value, str):
+        lowered = value.lower()
+        for m in kind:
+            if lowered in (str(m.value).lower(), m.name.lower()):
+                return m
+    shown = ", ".join(str(m.value if spec.by == "value" else m.name) for m in kind)
+    raise FieldValueError(name, f"must be one of {shown}, got {short_repr(value)}")
+
+
+def vector3(
+    value: Any, b: Bound | str, name: str, *, scalar_ok: bool = False, length: int = 3
+) -> tuple[float, ...]:
+    """``length`` numbers (a list, tuple or 1-D array), each in ``b``, as a tuple of float.
+
+    The one vector check of pnmpc's records and parsers.
+
+    Parameters
+    ----------
+    value : object
+        What the caller gave.
+    b : Bound or str
+        The range of each entry (or its name in :data:`BOUNDS`).
+    name : str
+        The field (or key), for the message.
+    scalar_ok : bool
+        One number stands for ``length`` equal entries.
+
+    Raises
+    ------
+    FieldValueError
+        Naming ``name`` (the whole vector) or ``name[i]`` (one entry).
+    """
+    import numpy as np
+
+    from .errors import short_repr
+
+    b = BOUNDS[b] if isinstance(b, str) else b
+    is_number = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+    if scalar_ok and is_number:
+        x, reason = check_number(value, b)
+        if reason is not None:
+            raise FieldValueError(name, f"{reason}, got {short_repr(value)}")
+        return (x,) * length  # type: ignore[return-value]
     if isinstance(value, np.ndarray) and value.ndim == 1:
         value = list(value)
-    if not isinstance(value, Sequence) or isinstance(value, (str, bytes)) or len(value) != length:
-        raise refuse(field, f"must be {length} numbers in {b.text()}", value)
+    if not isinstance(value, (list, tuple)) or len(value) != length:
+        what = f"a number or a list of {length} numbers" if scalar_ok else f"a list of {length} numbers"
+        raise FieldValueError(name, f"must be {what} in {b.text()}, got {short_repr(value)}")
     out = []
     for i, v in enumerate(value):
         x, reason = check_number(v, b)
         if reason is not None:
-            raise refuse(f"{field}[{i}]", reason, v)
+            raise FieldValueError(f"{name}[{i}]", f"{reason}, got {short_repr(v)}")
         out.append(x)
-    return tuple(out)
+    return tuple(out)  # type: ignore[return-value]
+
+
+def check_fields(record: Any, where: str | None = None, error: type[Exception] | None = None) -> None:
+    """Check and normalise every declared field of a frozen dataclass, in place.
+
+    Call it from ``__post_init__``.
+
+    Parameters
+    ----------
+    record : dataclass instance
+        Its fields declared with :func:`quantity`, :func:`choice` or :func:`flag`.
+    where : str, optional
+        What the message calls the record; its class name if None.
+    error : type of PnmpcError, optional
+        What to raise; the record's ``error`` class attribute, else
+        :class:`pnmpc.ControllerArgumentError`.
+
+    Raises
+    ------
+    PnmpcError
+        ``"<where>.<field>: <reason>"``, with ``field`` and ``reason`` set so
+        that a file parser can name its own key instead.
+    """
+    for name, spec in field_specs(record).items():
+        if spec.bound is None and spec.choices is None and not spec.boolean:
+            continue
+        try:
+            value = check_value(spec, getattr(record, name), name)
+        except FieldValueError as exc:
+            raise record_error(record, exc.field, exc.reason, where, error) from None
+        object.__setattr__(record, name, value)
+
+
+def record_error(record: Any, field_name: str, reason: str, where: str | None = None,
+                 error: type[Exception] | None = None) -> Exception:
+    """The typed error of a record's field, as :func:`check_fields` raises it."""
+    from .errors import ControllerArgumentError
+
+    kind = error or getattr(record, "error", None) or ControllerArgumentError
+    label = where or type(record).__name__
+    return kind(f"{label}.{field_name}: {reason}", field=field_name, reason=reason)

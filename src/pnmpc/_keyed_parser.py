@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from typing import Any, Mapping, Sequence
 
-from ._bounds import BOUNDS, Bound, check_number
+from ._bounds import BOUNDS, Bound, FieldValueError, check_number, check_value, field_specs, required_keys, section_keys
 from .errors import PnmpcError, short_repr
 
 
@@ -44,6 +44,58 @@ class KeyedParser:
             where = f"{key}.{missing[0]}" if key else missing[0]
             raise self.fail(where, "missing required key")
         return value
+
+    def record(
+        self,
+        cls: type,
+        value: Any,
+        key: str,
+        *,
+        extra: set[str] = frozenset(),
+        values: Mapping[str, Any] | None = None,
+    ) -> Any:
+        """Build the record ``cls`` from the section ``value`` at ``key``.
+
+        The section's keys are the record's fields (:func:`pnmpc._bounds.section_keys`)
+        plus ``extra`` (keys the caller reads itself); the record checks the
+        values, and its error is reported at the file's key.
+
+        Parameters
+        ----------
+        cls : dataclass type
+            E.g. :class:`pnmpc.sim.scenario_records.CameraConfig`.
+        value : object
+            The raw section.
+        key : str
+            The section's dotted key (``""`` for the top level).
+        extra : set of str
+            Other allowed keys; not passed to ``cls``.
+        values : mapping, optional
+            Arguments that replace or complete the section's (e.g. values the
+            caller converted).
+
+        Raises
+        ------
+        PnmpcError
+            The parser's :attr:`error`, naming ``key.<field>``.
+        """
+        own = section_keys(cls)
+        raw = self.mapping(value, key, own | set(extra), required_keys(cls) - set(values or ()))
+        kwargs = {k: v for k, v in raw.items() if k in own}
+        kwargs.update(values or {})
+        try:
+            return cls(**kwargs)
+        except PnmpcError as exc:
+            if exc.field is None:
+                raise self.fail(key, str(exc)) from None
+            raise self.fail(f"{key}.{exc.field}" if key else exc.field, exc.reason) from None
+
+    def field_value(self, cls: type, name: str, value: Any, key: str) -> Any:
+        """``value`` checked as the field ``name`` of ``cls`` is (before the record is built)."""
+        try:
+            return check_value(field_specs(cls)[name], value, name)
+        except FieldValueError as exc:
+            raise self.fail(key + exc.field[len(name):], exc.reason) from None
 
     def number(
         self, value: Any, key: str, unit: str = "", *, positive: bool = False, nonneg: bool = False,

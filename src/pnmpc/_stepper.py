@@ -27,15 +27,11 @@ from pathlib import Path
 from types import ModuleType
 
 from . import _solver_cache
-from .errors import SolverBuildError
+from .errors import StepperUnavailable  # defined in errors.py; importable from here as before
 
 _MODULE = "_pnmpc_stepper"
 _SOURCE = "csrc/pnmpc_stepper.c"
 _CFLAGS = ("-O2", "-fPIC", "-shared", "-std=c99", "-Wall", "-Werror=implicit-function-declaration")
-
-
-class StepperUnavailable(SolverBuildError):
-    """The CPython binding cannot be built here (the reason is the message)."""
 
 
 def _include_dirs() -> list[str]:

@@ -15,18 +15,43 @@ from typing import Any
 
 __all__ = [
     "CameraConfigError",
+    "CameraTimeError",
+    "ConcurrentStepError",
     "ControllerArgumentError",
     "LogFormatError",
+    "MotionConfigError",
     "PlatformError",
     "PnmpcError",
+    "PredictorConfigError",
+    "PredictorNotInitializedError",
     "ScenarioError",
+    "SimulationDivergedError",
     "SolverBuildError",
+    "StepperUnavailable",
     "short_repr",
 ]
 
 
 class PnmpcError(Exception):
-    """Base class of every error that pnmpc raises on purpose."""
+    """Base class of every error that pnmpc raises on purpose.
+
+    Parameters
+    ----------
+    message : str
+        The whole message (one line).
+    field : str, optional
+        The offending field of a record (e.g. ``"rate_hz"`` of
+        :class:`pnmpc.sim.scenario.CameraConfig`, ``"position[1]"`` for one
+        entry of a vector), when there is one.
+    reason : str, optional
+        The message without the record's name in front (what a file parser
+        shows after its own key); ``message`` if not given.
+    """
+
+    def __init__(self, message: str = "", *, field: str | None = None, reason: str | None = None):
+        super().__init__(message)
+        self.field = field
+        self.reason = message if reason is None else reason
 
 
 class PlatformError(PnmpcError, ValueError):
@@ -44,22 +69,9 @@ class CameraConfigError(PnmpcError, ValueError):
 class ControllerArgumentError(PnmpcError, ValueError):
     """An argument given to the NMPC at construction or at ``step()`` is invalid.
 
-    Parameters
-    ----------
-    message : str
-        The whole message.
-    field : str, optional
-        The offending field of an options record (e.g. ``"position"`` of
-        :class:`pnmpc.options.CostWeights`), when there is one.
-    reason : str, optional
-        The message without the record's name in front (what a file parser
-        shows after its own key); ``message`` if not given.
+    ``field`` names the offending field of an options record (e.g.
+    ``"position"`` of :class:`pnmpc.options.CostWeights`), when there is one.
     """
-
-    def __init__(self, message: str, *, field: str | None = None, reason: str | None = None):
-        super().__init__(message)
-        self.field = field
-        self.reason = message if reason is None else reason
 
 
 class ConcurrentStepError(ControllerArgumentError):
@@ -76,8 +88,32 @@ class SolverBuildError(PnmpcError, RuntimeError):
     """The acados solver could not be generated, compiled or loaded."""
 
 
+class StepperUnavailable(SolverBuildError):
+    """The CPython binding of the C step cannot be built here (the reason is the message)."""
+
+
 class LogFormatError(PnmpcError, ValueError):
     """A run log (``log.csv``) or run summary cannot be read: missing, malformed or too large."""
+
+
+class MotionConfigError(PnmpcError, ValueError):
+    """A feature motion parameter is malformed or outside its allowed range."""
+
+
+class CameraTimeError(PnmpcError, ValueError):
+    """The camera was polled with a time earlier than a previous poll."""
+
+
+class PredictorConfigError(PnmpcError, ValueError):
+    """A predictor argument or a measurement given to it is invalid."""
+
+
+class PredictorNotInitializedError(PnmpcError, RuntimeError):
+    """The predictor was queried before it was initialised or got a measurement."""
+
+
+class SimulationDivergedError(PnmpcError, RuntimeError):
+    """The plant left the range where the simulation means anything (NaN, flipped over)."""
 
 
 # --------------------------------------------------------------------------- short_repr

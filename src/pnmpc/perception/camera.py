@@ -21,7 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from pnmpc.errors import CameraConfigError, PnmpcError
+from pnmpc._bounds import FINITE, POSITIVE, FieldValueError, check_number, vector3
+from pnmpc.errors import CameraConfigError, CameraTimeError, short_repr
 from pnmpc.platform import CameraIntrinsics
 
 __all__ = [
@@ -39,22 +40,18 @@ _TIME_EPS = 1e-9
 _ROTATION_TOL = 1e-6
 
 
-class CameraTimeError(PnmpcError, ValueError):
-    """The camera was polled with a time earlier than a previous poll."""
-
-
 def _positive_finite(name: str, value: float) -> float:
-    value = float(value)
-    if not math.isfinite(value) or value <= 0.0:
-        raise CameraConfigError(f"{name} must be a finite number > 0, got {value!r}")
-    return value
+    x, reason = check_number(value, POSITIVE)
+    if reason is not None:
+        raise CameraConfigError(f"{name} {reason}, got {short_repr(value)}", field=name, reason=reason)
+    return x  # type: ignore[return-value]
 
 
 def _vector3(name: str, value: ArrayLike) -> NDArray[np.float64]:
-    arr = np.asarray(value, dtype=float)
-    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
-        raise CameraConfigError(f"{name} must be 3 finite numbers, got shape {arr.shape}")
-    return arr
+    try:
+        return np.array(vector3(value, FINITE, name), dtype=float)
+    except FieldValueError as exc:
+        raise CameraConfigError(f"{exc.field}: {exc.reason}", field=exc.field, reason=exc.reason) from None
 
 
 def _rotation(name: str, value: ArrayLike) -> NDArray[np.float64]:

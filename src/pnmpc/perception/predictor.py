@@ -29,7 +29,7 @@ from enum import Enum
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from pnmpc.errors import PnmpcError
+from pnmpc.errors import PredictorConfigError, PredictorNotInitializedError
 
 __all__ = [
     "MotionModel",
@@ -51,14 +51,6 @@ class MotionModel(Enum):
     CONSTANT_VELOCITY = "constant_velocity"
     #: State ``[M, M_dot, M_ddot]`` (9); white-noise jerk, q in m^2/s^5.
     CONSTANT_ACCELERATION = "constant_acceleration"
-
-
-class PredictorConfigError(PnmpcError, ValueError):
-    """A predictor argument or a measurement given to it is invalid."""
-
-
-class PredictorNotInitializedError(PnmpcError, RuntimeError):
-    """The predictor was queried before it was initialised or got a measurement."""
 
 
 @dataclass(frozen=True, eq=False)

@@ -18,7 +18,8 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from pnmpc.errors import PnmpcError, ScenarioError, short_repr
+from pnmpc._bounds import BOUNDS, FINITE, FieldSpec, FieldValueError, check_fields, check_value, quantity
+from pnmpc.errors import MotionConfigError, ScenarioError, short_repr
 
 __all__ = [
     "MotionType",
@@ -45,44 +46,7 @@ class MotionType(Enum):
     FIGURE_EIGHT = "figure_eight"
 
 
-class MotionConfigError(PnmpcError, ValueError):
-    """A motion parameter is malformed or outside its allowed range."""
-
-
 Vec3 = tuple[float, float, float]
-
-
-def _vec3(name: str, value: Any) -> Vec3:
-    shape_msg = f"'{name}' must be a list of 3 numbers [x, y, z] in m, got {short_repr(value)}"
-    if (
-        not isinstance(value, (list, tuple, np.ndarray))
-        or (isinstance(value, np.ndarray) and value.ndim != 1)
-        or len(value) != 3
-    ):
-        raise MotionConfigError(shape_msg)
-    out = []
-    for item in value:
-        if isinstance(item, bool) or not isinstance(item, (int, float, np.integer, np.floating)):
-            raise MotionConfigError(shape_msg)
-        if not math.isfinite(float(item)):
-            raise MotionConfigError(f"'{name}' must contain finite numbers, got {short_repr(value)}")
-        out.append(float(item))
-    return (out[0], out[1], out[2])
-
-
-def _number(
-    name: str, value: Any, *, minimum: float | None = None, strict: bool = True, unit: str = ""
-) -> float:
-    unit_txt = f" {unit}" if unit else ""
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise MotionConfigError(f"'{name}' must be a number{unit_txt}, got {short_repr(value)}")
-    x = float(value)
-    if not math.isfinite(x):
-        raise MotionConfigError(f"'{name}' must be finite, got {short_repr(value)}")
-    if minimum is not None and (x <= minimum if strict else x < minimum):
-        op = ">" if strict else ">="
-        raise MotionConfigError(f"'{name}' must be {op} {minimum:g}{unit_txt}, got {short_repr(value)}")
-    return x
 
 
 def _times(t: ArrayLike) -> tuple[NDArray[np.float64], bool]:
@@ -132,11 +96,11 @@ class StaticMotion(Motion):
         Position in W, m.
     """
 
-    position: Vec3
+    position: Vec3 = quantity("features.position", length=3)
     motion_type: ClassVar[MotionType] = MotionType.STATIC
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "position", _vec3("position", self.position))
+        check_fields(self, error=MotionConfigError)
 
     def state(self, t: ArrayLike) -> NDArray[np.float64]:
         ts, scalar = _times(t)
@@ -169,26 +133,19 @@ class BackAndForthMotion(Motion):
         Duration of the ramp, s, >= 0; :data:`DEFAULT_RAMP_TIME_S` if None.
     """
 
-    start: Vec3
-    end: Vec3
-    speed_start_mps: float
-    speed_end_mps: float
-    ramp_time_s: float | None = None
+    start: Vec3 = quantity("features.start", length=3)
+    end: Vec3 = quantity("features.end", length=3)
+    speed_start_mps: float = quantity("features.speed_start_mps")
+    speed_end_mps: float = quantity("features.speed_end_mps")
+    ramp_time_s: float | None = quantity("features.ramp_time_s", None, optional=True)
     motion_type: ClassVar[MotionType] = MotionType.BACK_AND_FORTH
 
     def __post_init__(self) -> None:
-        start = _vec3("start", self.start)
-        end = _vec3("end", self.end)
-        if math.dist(start, end) <= 1e-9:
-            raise MotionConfigError(f"'start' and 'end' must differ, both are {list(start)}")
-        object.__setattr__(self, "start", start)
-        object.__setattr__(self, "end", end)
-        for name in ("speed_start_mps", "speed_end_mps"):
-            speed = _number(name, getattr(self, name), minimum=0.0, unit="m/s")
-            object.__setattr__(self, name, speed)
-        ramp = DEFAULT_RAMP_TIME_S if self.ramp_time_s is None else self.ramp_time_s
-        ramp = _number("ramp_time_s", ramp, minimum=0.0, strict=False, unit="s")
-        object.__setattr__(self, "ramp_time_s", ramp)
+        if self.ramp_time_s is None:
+            object.__setattr__(self, "ramp_time_s", DEFAULT_RAMP_TIME_S)
+        check_fields(self, error=MotionConfigError)
+        if math.dist(self.start, self.end) <= 1e-9:
+            raise MotionConfigError(f"'start' and 'end' must differ, both are {list(self.start)}", field="end")
 
     @property
     def length_m(self) -> float:
@@ -252,18 +209,14 @@ class CircleMotion(Motion):
         Angle at ``t = 0`` from +x_W, rad.
     """
 
-    center: Vec3
-    radius: float
-    speed_mps: float
-    phase0: float = 0.0
+    center: Vec3 = quantity("features.center", length=3)
+    radius: float = quantity("features.radius")
+    speed_mps: float = quantity("features.speed_mps")
+    phase0: float = quantity(FINITE, 0.0)  # rad
     motion_type: ClassVar[MotionType] = MotionType.CIRCLE
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "center", _vec3("center", self.center))
-        object.__setattr__(self, "radius", _number("radius", self.radius, minimum=0.0, unit="m"))
-        speed = _number("speed_mps", self.speed_mps, minimum=0.0, unit="m/s")
-        object.__setattr__(self, "speed_mps", speed)
-        object.__setattr__(self, "phase0", _number("phase0", self.phase0, unit="rad"))
+        check_fields(self, error=MotionConfigError)
 
     @property
     def angular_rate(self) -> float:
@@ -298,16 +251,13 @@ class FigureEightMotion(Motion):
         Time for one full eight, s, > 0.
     """
 
-    center: Vec3
-    size: float
-    period_s: float
+    center: Vec3 = quantity("features.center", length=3)
+    size: float = quantity("features.size")
+    period_s: float = quantity("features.period_s")
     motion_type: ClassVar[MotionType] = MotionType.FIGURE_EIGHT
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "center", _vec3("center", self.center))
-        object.__setattr__(self, "size", _number("size", self.size, minimum=0.0, unit="m"))
-        period = _number("period_s", self.period_s, minimum=0.0, unit="s")
-        object.__setattr__(self, "period_s", period)
+        check_fields(self, error=MotionConfigError)
 
     def state(self, t: ArrayLike) -> NDArray[np.float64]:
         ts, scalar = _times(t)
@@ -335,6 +285,9 @@ _SPEC_KEYS: dict[MotionType, tuple[tuple[str, ...], tuple[str, ...]]] = {
 }
 
 
+_PHASE_DEG = FieldSpec(bound=BOUNDS["features.phase_deg"])
+
+
 def _build(kind: MotionType, spec: Mapping[str, Any]) -> Motion:
     if kind is MotionType.STATIC:
         return StaticMotion(spec["position"])
@@ -347,14 +300,21 @@ def _build(kind: MotionType, spec: Mapping[str, Any]) -> Motion:
             spec.get("ramp_time_s"),
         )
     if kind is MotionType.CIRCLE:
-        phase_deg = _number("phase_deg", spec.get("phase_deg", 0.0), unit="deg")
+        phase_deg = _phase_deg(spec.get("phase_deg", 0.0))
         return CircleMotion(
             spec["center"], spec["radius"], spec["speed_mps"], math.radians(phase_deg)
         )
     return FigureEightMotion(spec["center"], spec["size"], spec["period_s"])
 
 
-def motion_from_spec(spec: Mapping[str, Any], where: str) -> Motion:
+def _phase_deg(value: Any) -> float:
+    try:
+        return check_value(_PHASE_DEG, value, "phase_deg")
+    except FieldValueError as exc:
+        raise MotionConfigError(f"phase_deg: {exc.reason}", field="phase_deg", reason=exc.reason) from None
+
+
+def motion_from_spec(spec: Mapping[str, Any], where: str, key: str | None = None) -> Motion:
     """Build a motion from a scenario-file feature entry.
 
     Parameters
@@ -370,6 +330,9 @@ def motion_from_spec(spec: Mapping[str, Any], where: str) -> Motion:
         - ``figure_eight``: ``center``, ``size``, ``period_s``
     where : str
         Location used in error messages, e.g. ``"scenario.yaml: features[0]"``.
+    key : str, optional
+        The entry's key (e.g. ``"features[0]"``, with ``where`` the file): a
+        refused value is then reported as ``key 'features[0].radius'``.
 
     Returns
     -------
@@ -382,6 +345,9 @@ def motion_from_spec(spec: Mapping[str, Any], where: str) -> Motion:
         not 3 numbers, a non-positive radius/speed/size/period, or
         ``start == end``. The message names ``where``, the key and what is allowed.
     """
+    file_where = where
+    if key is not None:
+        where = f"{where}: {key}"
     allowed_types = ", ".join(m.value for m in MotionType)
     if not isinstance(spec, Mapping):
         raise ScenarioError(
@@ -415,4 +381,8 @@ def motion_from_spec(spec: Mapping[str, Any], where: str) -> Motion:
     try:
         return _build(kind, spec)
     except MotionConfigError as err:
+        if err.field is not None:
+            if key is None:
+                raise ScenarioError(f"{where}: key '{err.field}': {err.reason}") from None
+            raise ScenarioError(f"{file_where}: key '{key}.{err.field}': {err.reason}") from None
         raise ScenarioError(f"{where}: {err}") from err

@@ -47,6 +47,7 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
+from .._bounds import FINITE, FieldValueError, vector3
 from ..errors import ScenarioError, short_repr
 
 from ..model import StateLayout, build_model, c_beta_from_pose, rotation_wb
@@ -67,10 +68,10 @@ Vec3 = tuple[float, float, float]
 
 
 def _vec3(value: float | Sequence[float], name: str) -> Vec3:
-    arr = np.broadcast_to(np.asarray(value, dtype=float), (3,))
-    if not np.all(np.isfinite(arr)):
-        raise ScenarioError(f"{name} must be finite, got {short_repr(value)}")
-    return (float(arr[0]), float(arr[1]), float(arr[2]))
+    try:
+        return vector3(value, FINITE, name, scalar_ok=True)  # type: ignore[return-value]
+    except FieldValueError as exc:
+        raise ScenarioError(f"{exc.field}: {exc.reason}", field=exc.field, reason=exc.reason) from None
 
 
 @dataclass(frozen=True)

@@ -9,14 +9,13 @@ predicted features at those nodes; it has no hidden state.
 from __future__ import annotations
 
 import enum
-import math
 from dataclasses import dataclass
-from typing import Protocol, Sequence
+from typing import Protocol
 
 import numpy as np
 
-from ..errors import ScenarioError, short_repr
-
+from .._bounds import check_fields, quantity
+from ..errors import ScenarioError
 from ..model import FEATURE_DIM, REFERENCE_DIM
 
 __all__ = [
@@ -34,13 +33,6 @@ class ReferenceType(enum.Enum):
     FOLLOW_FEATURE = "follow_feature"  # keep an offset from the predicted feature
     FOLLOW_CENTROID = "follow_centroid"  # keep an offset from the centroid of all predicted features
     HOVER = "hover"  # hold a fixed point
-
-
-def _vec3(value: Sequence[float], name: str) -> tuple[float, float, float]:
-    arr = np.asarray(value, dtype=float)
-    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
-        raise ScenarioError(f"{name} must be 3 finite numbers, got {short_repr(value)}")
-    return (float(arr[0]), float(arr[1]), float(arr[2]))
 
 
 class ReferenceGenerator(Protocol):
@@ -90,17 +82,13 @@ class FollowFeatureReference:
         Index ``j`` of the feature to follow.
     """
 
-    offset: tuple[float, float, float]
-    yaw: float = 0.0
-    feature: int = 0
+    offset: tuple[float, float, float] = quantity("reference.offset", length=3)
+    yaw: float = quantity("reference.yaw", 0.0)
+    feature: int = quantity("reference.feature", 0)
     reference_type = ReferenceType.FOLLOW_FEATURE
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "offset", _vec3(self.offset, "offset"))
-        if not math.isfinite(self.yaw):
-            raise ScenarioError(f"yaw must be finite, got {short_repr(self.yaw)}")
-        if isinstance(self.feature, bool) or not isinstance(self.feature, int) or self.feature < 0:
-            raise ScenarioError(f"feature must be an index >= 0, got {short_repr(self.feature)}")
+        check_fields(self, error=ScenarioError)
 
     def __call__(self, t_nodes: np.ndarray, features: np.ndarray) -> np.ndarray:
         feats = np.asarray(features, dtype=float)
@@ -139,14 +127,12 @@ class FollowCentroidReference:
         Yaw reference, rad.
     """
 
-    offset: tuple[float, float, float]
-    yaw: float = 0.0
+    offset: tuple[float, float, float] = quantity("reference.offset", length=3)
+    yaw: float = quantity("reference.yaw", 0.0)
     reference_type = ReferenceType.FOLLOW_CENTROID
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "offset", _vec3(self.offset, "offset"))
-        if not math.isfinite(self.yaw):
-            raise ScenarioError(f"yaw must be finite, got {self.yaw!r}")
+        check_fields(self, error=ScenarioError)
 
     def __call__(self, t_nodes: np.ndarray, features: np.ndarray) -> np.ndarray:
         feats = np.asarray(features, dtype=float)
@@ -175,14 +161,12 @@ class HoverReference:
         Yaw reference, rad.
     """
 
-    position: tuple[float, float, float]
-    yaw: float = 0.0
+    position: tuple[float, float, float] = quantity("reference.position", length=3)
+    yaw: float = quantity("reference.yaw", 0.0)
     reference_type = ReferenceType.HOVER
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "position", _vec3(self.position, "position"))
-        if not math.isfinite(self.yaw):
-            raise ScenarioError(f"yaw must be finite, got {short_repr(self.yaw)}")
+        check_fields(self, error=ScenarioError)
 
     def __call__(self, t_nodes: np.ndarray, features: np.ndarray) -> np.ndarray:
         ref = _empty(len(np.atleast_1d(t_nodes)), self.yaw)

@@ -35,7 +35,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..errors import PnmpcError
+from ..errors import SimulationDivergedError
 from ..model import _numeric_functions
 from ..perception import CameraIntrinsics, FeaturePredictor, VirtualCamera
 from ..platform import rotation_zyx
@@ -48,10 +48,6 @@ __all__ = ["PlotKind", "SimulationDivergedError", "SimulationResult", "simulate"
 
 # Beyond this roll/pitch the Euler angles are near their singularity: the run is lost.
 _MAX_TILT_RAD = math.radians(85.0)
-
-
-class SimulationDivergedError(PnmpcError, RuntimeError):
-    """The plant left the range where the simulation means anything (NaN, flipped over)."""
 
 
 class PlotKind(enum.Enum):

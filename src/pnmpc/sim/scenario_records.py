@@ -1,0 +1,246 @@
+"""The sections of a scenario file as frozen records, each field declared with its range once.
+
+Every field of these records is declared with :func:`pnmpc._bounds.quantity`,
+:func:`~pnmpc._bounds.choice` or :func:`~pnmpc._bounds.flag`, and checked by
+:func:`pnmpc._bounds.check_fields` when the record is built, from Python or
+from a file: ``CameraConfig(rate_hz=0)`` and ``camera: {rate_hz: 0}`` are
+refused with the same range and unit.  A field is a key of its section in the
+file (:mod:`pnmpc.sim._scenario_parser` reads the keys from the records), so a
+new key is one line here, e.g. ``model: CameraModel = choice(CameraModel, CameraModel.PINHOLE)``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .._bounds import check_fields, choice, flag, not_a_key, quantity, record_error
+from ..errors import ControllerArgumentError, ScenarioError
+from ..options import CBetaWeightLaw, CostWeights, FovConstraint, InputBounds, InputVariable, NLPSolver, NMPCOptions, QPSolver
+from ..perception import MotionModel
+from .plant import DEFAULT_SUBSTEP_S, PlantDisturbances
+from .reference import FollowCentroidReference, FollowFeatureReference, HoverReference, ReferenceType
+
+__all__ = [
+    "CameraConfig",
+    "ControllerConfig",
+    "InitialState",
+    "PlantConfig",
+    "PredictorConfig",
+    "ReferenceConfig",
+    "SCENARIO_SLACK_L1",
+    "SCENARIO_SLACK_L2",
+    "SCENARIO_TERMINAL_SCALE",
+]
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """Virtual camera settings (see :class:`pnmpc.perception.VirtualCamera`), the ``camera`` section.
+
+    Attributes
+    ----------
+    rate_hz : float
+        Frame rate, Hz.
+    latency_s : float
+        Capture-to-delivery delay, s.
+    pixel_noise : float
+        Standard deviation of the pixel noise, px.
+    dropout : float
+        Probability of losing a frame, in [0, 1).
+    tag_size_m : float
+        Side of the marker, m; sets the depth noise.
+    """
+
+    rate_hz: float = quantity("camera.rate_hz", 60.0)
+    latency_s: float = quantity("camera.latency_s", 0.0)
+    pixel_noise: float = quantity("camera.pixel_noise", 0.0)
+    dropout: float = quantity("camera.dropout", 0.0)
+    tag_size_m: float = quantity("camera.tag_size_m", 0.1)
+
+    def __post_init__(self) -> None:
+        check_fields(self, error=ScenarioError)
+
+
+@dataclass(frozen=True)
+class PredictorConfig:
+    """Feature predictor settings (see :class:`pnmpc.perception.FeaturePredictor`), the ``predictor`` section.
+
+    Attributes
+    ----------
+    model : MotionModel
+    process_noise : float
+        Spectral density ``q`` of the white acceleration (CV, m^2/s^3) or jerk
+        (CA, m^2/s^5).
+    initial_position_std_m : float
+        Prior standard deviation of the feature position before the first
+        measurement, m.  The prior mean is the true initial position.
+    lost_after_s : float
+        A feature without a measurement for this long is *lost*: its preview
+        is frozen at the position extrapolated ``lost_after_s`` past the last
+        measurement, with zero velocity, until it is seen again (s).
+        Without this, a lost feature's extrapolation (quadratic for the CA
+        model) would drag the reference away.  The loop uses at least two
+        frame periods plus the camera latency.
+    preview_s : float
+        How far ahead the prediction is trusted (s): nodes beyond
+        ``t + preview_s`` hold the feature where it was predicted then, at rest.
+    """
+
+    # CA sees a marker's turn-arounds coming.
+    model: MotionModel = choice(MotionModel, MotionModel.CONSTANT_ACCELERATION)
+    process_noise: float = quantity("predictor.process_noise", 100.0)
+    initial_position_std_m: float = quantity("predictor.initial_position_std_m", 1.0)
+    lost_after_s: float = quantity("predictor.lost_after_s", 0.25)
+    # A 3 m/s back-and-forth is mispredicted beyond ~0.3-0.4 s.
+    preview_s: float = quantity("predictor.preview_s", 0.4)
+
+    def __post_init__(self) -> None:
+        check_fields(self, error=ScenarioError)
+
+
+# Scenario defaults differ from the NMPC's in two places, tuned on the
+# CONVENTIONS.md example (a 3 m/s back-and-forth marker under a 1 s horizon):
+# a stiff FoV slack, so that the soft constraint is effectively hard when a
+# marker runs away, and a light terminal cost, because the terminal node sits
+# on the least reliable part of the marker's prediction.  The NMPC keeps the
+# softer slack (fewer IPM iterations) for callers that build it directly.
+SCENARIO_SLACK_L1 = 5000.0
+SCENARIO_SLACK_L2 = 100.0
+SCENARIO_TERMINAL_SCALE = 0.5
+
+# ControllerConfig fields that are NMPC options as they are: NMPCOptions checks
+# them (one range, one message), and ControllerConfig only maps its error.
+_OPTION_FIELDS = ("slack_l1", "slack_l2")
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """NMPC settings, the ``controller`` section; :meth:`nmpc_kwargs` maps them to :class:`pnmpc.NMPC` arguments.
+
+    ``None`` means "the NMPC's default".  The slack penalties and the terminal
+    weight default to the scenario values above.  ``weights`` and
+    ``c_beta_weight`` are the option records (their own checks), and
+    ``slack_l1``/``slack_l2`` are checked by :class:`pnmpc.NMPCOptions`.
+    """
+
+    horizon_steps: int = quantity("controller.horizon_steps", 20)
+    horizon_s: float = quantity("controller.horizon_s", 1.0)
+    # The horizon is at least this many rotor time constants at hover (N fixed; 0: as
+    # given): a plan shorter than the motors' response cannot see the thrust change it
+    # commands, and a slow-motor quadrotor flipped in increasing-speed with 0.5 s
+    # against its 1 s motors (docs/design.md).
+    horizon_motor_factor: float = quantity("controller.horizon_motor_factor", 1.0)
+    perception: bool = flag(True)
+    input_bounds: InputBounds = choice(InputBounds, InputBounds.MOTOR_TORQUE)
+    # None: the natural one for input_bounds.
+    input_variable: InputVariable | None = choice(InputVariable, None, optional=True)
+    fov_constraint: FovConstraint = choice(FovConstraint, FovConstraint.SOFT)
+    qp_solver: QPSolver | None = choice(QPSolver, None, by="name", optional=True)
+    nlp_solver: NLPSolver | None = choice(NLPSolver, None, by="name", optional=True)
+    slack_l1: float | None = SCENARIO_SLACK_L1
+    slack_l2: float | None = SCENARIO_SLACK_L2
+    weights: CostWeights | None = CostWeights(terminal_scale=SCENARIO_TERMINAL_SCALE)
+    c_beta_weight: CBetaWeightLaw | None = None
+
+    def __post_init__(self) -> None:
+        check_fields(self, error=ScenarioError)
+        for name in _OPTION_FIELDS:
+            value = getattr(self, name)
+            if value is not None:
+                self._check_option({name: value}, name)
+                object.__setattr__(self, name, float(value))
+        self._check_option({"input_bounds": self.input_bounds, "input_variable": self.input_variable}, "input_bounds")
+        for name, kind in (("weights", CostWeights), ("c_beta_weight", CBetaWeightLaw)):
+            value = getattr(self, name)
+            if value is not None and not isinstance(value, kind):
+                raise record_error(self, name, f"must be a {kind.__name__} or None, got {type(value).__name__}",
+                                   error=ScenarioError)
+
+    def _check_option(self, options: dict[str, Any], name: str) -> None:
+        try:
+            NMPCOptions.from_kwargs(options)
+        except ControllerArgumentError as exc:
+            reason = str(exc).removeprefix(f"option {name!r}").lstrip(": ")
+            raise record_error(self, name, reason, error=ScenarioError) from None
+
+    def horizon_for(self, platform) -> float:
+        """``horizon_s``, lengthened to ``horizon_motor_factor`` rotor time constants at hover, s."""
+        slowest = float(np.max(platform.motor_time_constants(platform.hover_thrusts())))
+        from ..controller import MAX_HORIZON_S, MAX_SHOOTING_INTERVAL_S
+
+        longest = min(MAX_HORIZON_S, self.horizon_steps * MAX_SHOOTING_INTERVAL_S)
+        return max(self.horizon_s, min(self.horizon_motor_factor * slowest, longest))
+
+    def nmpc_kwargs(self, control_period_s: float, platform=None) -> dict[str, Any]:
+        """Keyword arguments of ``pnmpc.NMPC(platform, n_features=P, **kwargs)``.
+
+        With ``platform``, the horizon is :meth:`horizon_for` it; without, ``horizon_s``.
+        """
+        kw: dict[str, Any] = {
+            "horizon_steps": self.horizon_steps,
+            "horizon_s": self.horizon_s if platform is None else self.horizon_for(platform),
+            "control_period_s": control_period_s,
+            "perception": self.perception,
+            "input_bounds": self.input_bounds,
+            "fov_constraint": self.fov_constraint,
+        }
+        for name in ("input_variable", "qp_solver", "nlp_solver", "slack_l1", "slack_l2", "weights", "c_beta_weight"):
+            value = getattr(self, name)
+            if value is not None:
+                kw[name] = value
+        return kw
+
+
+#: Largest initial roll or pitch, rad: the Euler angles are singular at 90 deg.
+MAX_INITIAL_TILT_RAD = math.radians(80)
+
+
+@dataclass(frozen=True)
+class InitialState:
+    """Initial plant state, the ``initial`` section.  ``position=None``: the reference's first point.
+
+    The file may give ``attitude_deg`` instead of ``attitude``.
+
+    Attributes
+    ----------
+    position : tuple of 3 float or None, m
+    velocity : tuple of 3 float, m/s
+    attitude : tuple of 3 float or None, rad (roll, pitch, yaw); None: level
+        with the reference's yaw.  Roll and pitch within (-80, 80) deg.
+    """
+
+    position: tuple[float, float, float] | None = quantity("initial.position", None, length=3, optional=True)
+    velocity: tuple[float, float, float] = quantity("initial.velocity", (0.0, 0.0, 0.0), length=3)
+    attitude: tuple[float, float, float] | None = quantity("initial.attitude", None, length=3, optional=True)
+
+    def __post_init__(self) -> None:
+        check_fields(self, error=ScenarioError)
+        if self.attitude is not None and max(abs(self.attitude[0]), abs(self.attitude[1])) >= MAX_INITIAL_TILT_RAD:
+            raise record_error(self, "attitude", "roll and pitch must be within (-80, 80) deg", error=ScenarioError)
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """Plant integration step and disturbances, the ``plant`` section.
+
+    The section's other keys are the fields of
+    :class:`pnmpc.sim.plant.PlantDisturbances`.
+    """
+
+    substep_s: float = quantity("plant.substep_s", DEFAULT_SUBSTEP_S)  # <= 1 ms: >= 1 kHz
+    disturbances: PlantDisturbances = not_a_key(default_factory=PlantDisturbances)
+
+    def __post_init__(self) -> None:
+        check_fields(self, error=ScenarioError)
+
+
+@dataclass(frozen=True)
+class ReferenceConfig:
+    """The reference generator of the scenario."""
+
+    type: ReferenceType
+    generator: FollowFeatureReference | FollowCentroidReference | HoverReference
