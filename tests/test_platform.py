@@ -579,3 +579,30 @@ def test_error_types():
     assert issubclass(PlatformError, PnmpcError)
     assert issubclass(PlatformError, ValueError)
     assert pnmpc.PlatformError is PlatformError
+
+
+def test_import_and_presets_do_not_load_scipy_optimize():
+    """#12 "a light import": the presets hover at their minimum-norm forces (numpy alone), so
+    neither ``import pnmpc`` nor ``Platform.preset`` pays for ``scipy.optimize`` (0.3 s, 46 MB);
+    the bounded solvers of pnmpc.allocation import it only when a problem needs them."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, pnmpc\n"
+        "for name in ('quad_x', 'hex_tilted'):\n"
+        "    pnmpc.Platform.preset(name).hover_thrusts()\n"
+        "print(sorted(m for m in sys.modules if m == 'scipy.optimize' or m.startswith('scipy.optimize.')))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
+    assert out.stdout.strip() == "[]", out.stdout
+
+
+def test_platform_module_does_not_import_the_cli_or_agility():
+    """The describe-platform text lives in the CLI: the platform layer imports nothing above it."""
+    import subprocess
+    import sys
+
+    code = "import sys, pnmpc.platform\nprint([m for m in ('pnmpc.cli', 'pnmpc.agility', 'pnmpc._describe') if m in sys.modules])"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
+    assert out.stdout.strip() == "[]", out.stdout

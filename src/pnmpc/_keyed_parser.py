@@ -10,7 +10,17 @@ from __future__ import annotations
 import math
 from typing import Any, Mapping, Sequence
 
-from ._bounds import BOUNDS, Bound, FieldValueError, check_number, check_value, field_specs, required_keys, section_keys
+from ._bounds import (
+    BOUNDS,
+    Bound,
+    FieldValueError,
+    check_number,
+    check_value,
+    field_specs,
+    required_keys,
+    section_keys,
+    vector3,
+)
 from .errors import PnmpcError, short_repr
 
 
@@ -151,6 +161,8 @@ class KeyedParser:
     def quantities(self, value: Any, key: str, name: str | Bound | None = None, length: int = 3) -> list[float]:
         """A list of ``length`` numbers, each inside the range of ``name``."""
         b = name if isinstance(name, Bound) else BOUNDS[key if name is None else name]
-        if not isinstance(value, Sequence) or isinstance(value, (str, bytes)) or len(value) != length:
-            raise self.fail(key, f"must be a list of {length} numbers in {b.text()}, got {short_repr(value)}")
-        return [self.quantity(v, f"{key}[{i}]", b) for i, v in enumerate(value)]
+        try:
+            return list(vector3(value, b, "", length=length))
+        except FieldValueError as exc:
+            raise self.fail(key + exc.field, exc.reason) from None
+
