@@ -606,3 +606,47 @@ def test_platform_module_does_not_import_the_cli_or_agility():
     code = "import sys, pnmpc.platform\nprint([m for m in ('pnmpc.cli', 'pnmpc.agility', 'pnmpc._describe') if m in sys.modules])"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
     assert out.stdout.strip() == "[]", out.stdout
+
+
+# --------------------------------------------------------------------- one declaration per range (#12)
+_QUAD_PROPELLER = dict(thrust_coefficient=6.5e-6, drag_coefficient=1.1e-7, rotor_inertia=1.5e-5, speed_min=100.0,
+                       speed_max=1100.0, torque_min=0.0, torque_max=0.2)
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "expected"),
+    [
+        ("thrust_coefficient", 0.0, "must be in [1e-12, 1] N/(rad/s)^2, got 0.0"),
+        ("speed_max", float("inf"), "must be a finite number in [1, 100000] rad/s, got inf"),
+        ("speed_min", 1200.0, "speed_min (1200.0) must be < speed_max (1100.0), rad/s"),
+        ("torque_min", 0.3, "torque_min (0.3) must be < torque_max (0.2), N m"),
+    ],
+)
+def test_propeller_api_and_file_refuse_with_the_same_reason(tmp_path, key, value, expected):
+    """The Propeller record checks its fields itself: Python and the platform file give one message."""
+    from pnmpc.platform import Propeller
+
+    quad = preset_dict("quad_x")
+    assert {k: float(v) for k, v in quad["propeller"].items()} == _QUAD_PROPELLER
+    with pytest.raises(PlatformError) as api:
+        Propeller(**{**_QUAD_PROPELLER, key: value})
+    assert str(api.value) == f"Propeller.{key}: {expected}"
+    quad["propeller"][key] = value
+    path = write_yaml(tmp_path, quad, "p.yaml")
+    with pytest.raises(PlatformError) as file:
+        Platform.from_yaml(path)
+    assert str(file.value) == f"{path}: key 'propeller.{key}': {expected}"
+
+
+def test_camera_intrinsics_api_and_file_refuse_with_the_same_reason(tmp_path):
+    from pnmpc.errors import CameraConfigError
+
+    with pytest.raises(CameraConfigError) as api:
+        pnmpc.CameraIntrinsics(640.5, 480, 500.0, 500.0, 320.0, 240.0)
+    assert str(api.value) == "CameraIntrinsics.width: must be a whole number of pixels, got 640.5"
+    quad = preset_dict("quad_x")
+    quad["sensor"]["intrinsics"] = dict(width=640.5, height=480, fx=500.0, fy=500.0, cx=320.0, cy=240.0)
+    path = write_yaml(tmp_path, quad, "k.yaml")
+    with pytest.raises(PlatformError) as file:
+        Platform.from_yaml(path)
+    assert str(file.value) == f"{path}: key 'sensor.intrinsics.width': must be a whole number of pixels, got 640.5"

@@ -294,3 +294,45 @@ def test_hover_reference_holds_the_point():
     assert_allclose(ref[:, 0:3], [[1.0, 2.0, 3.0]] * 11)
     assert_allclose(ref[:, 3:], 0.0)
     assert gen.reference_type is ReferenceType.HOVER
+
+
+# --------------------------------------------------------------------- one declaration per range (#12)
+
+from dataclasses import fields as _fields  # noqa: E402
+
+from pnmpc.sim.scenario_records import CameraConfig, ControllerConfig, InitialState, PlantConfig, PredictorConfig  # noqa: E402
+
+
+@pytest.mark.parametrize(
+    ("record", "section", "key", "value", "expected"),
+    [
+        (CameraConfig, "camera", "rate_hz", 0, "must be in [0.1, 1000] Hz, got 0"),
+        (CameraConfig, "camera", "dropout", 1.0, "must be in [0, 1), got 1.0"),
+        (PredictorConfig, "predictor", "preview_s", -1, "must be in (0, 60] s, got -1"),
+        (PredictorConfig, "predictor", "model", "kalman", "must be one of constant_velocity, constant_acceleration"),
+        (InitialState, "initial", "velocity", [0, 0, 1e9], "must be in [-50, 50] m/s, got 1000000000.0"),
+        (PlantConfig, "plant", "substep_s", 0.01, "must be in [1e-05, 0.001] s, got 0.01"),
+        # NMPCOptions's own range, reported at the file's key
+        (ControllerConfig, "controller", "slack_l1", 0, "must be a number in (0, 1e+09]"),
+        (ControllerConfig, "controller", "horizon_steps", 1, "must be in [2, 500] steps, got 1"),
+        (ControllerConfig, "controller", "perception", "yes", "must be true or false, got 'yes'"),
+    ],
+)
+def test_api_and_file_refuse_a_value_with_the_same_reason(tmp_path, record, section, key, value, expected):
+    with pytest.raises(ScenarioError) as api:
+        record(**{key: value})
+    field = api.value.field  # the key, or one entry of it (velocity[2])
+    assert field.startswith(key), field
+    prefix = f"{record.__name__}.{field}"
+    assert str(api.value).startswith(prefix + ": ") and expected in str(api.value), str(api.value)
+    reason = str(api.value)[len(prefix) + 2:]
+    data = variant(**{f"{section}__{key}": value})
+    message = load_error(tmp_path, data)
+    assert message.endswith(f": key '{section}.{field}': {reason}"), (message, reason)
+
+
+@pytest.mark.parametrize("record, section", [(CameraConfig, "camera"), (PredictorConfig, "predictor")])
+def test_the_keys_of_a_section_are_the_fields_of_its_record(tmp_path, record, section):
+    """A key is declared once, as a field of the record: the unknown-key message lists exactly the fields."""
+    message = load_error(tmp_path, variant(**{f"{section}__no_such_key": 1}))
+    assert message.endswith(f"allowed keys: {', '.join(sorted(f.name for f in _fields(record)))}"), message

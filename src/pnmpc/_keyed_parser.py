@@ -7,8 +7,7 @@ every physical number is checked against its range in :mod:`pnmpc._bounds`.
 
 from __future__ import annotations
 
-import math
-from typing import Any, Mapping, Sequence
+from typing import Any, Mapping
 
 from ._bounds import (
     BOUNDS,
@@ -107,27 +106,6 @@ class KeyedParser:
         except FieldValueError as exc:
             raise self.fail(key + exc.field[len(name):], exc.reason) from None
 
-    def number(
-        self, value: Any, key: str, unit: str = "", *, positive: bool = False, nonneg: bool = False,
-        below: float | None = None,
-    ) -> float:
-        """A finite number, optionally > 0, >= 0 or < ``below`` (prefer :meth:`quantity`)."""
-        u = f" {unit}" if unit else ""
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise self.fail(key, f"must be a number{u}, got {short_repr(value)}")
-        if isinstance(value, int) and not -1e300 < value < 1e300:
-            raise self.fail(key, f"must be a finite number{u}, got {short_repr(value)}")
-        x = float(value)
-        if not math.isfinite(x):
-            raise self.fail(key, f"must be finite, got {short_repr(value)}")
-        if positive and x <= 0:
-            raise self.fail(key, f"must be > 0{u}, got {short_repr(value)}")
-        if nonneg and x < 0:
-            raise self.fail(key, f"must be >= 0{u}, got {short_repr(value)}")
-        if below is not None and x >= below:
-            raise self.fail(key, f"must be < {below:g}{u}, got {short_repr(value)}")
-        return x
-
     def quantity(self, value: Any, key: str, name: str | Bound | None = None) -> float:
         """A number inside its physical range (:data:`pnmpc._bounds.BOUNDS`).
 
@@ -151,12 +129,6 @@ class KeyedParser:
         if reason is not None:
             raise self.fail(key, f"{reason}, got {short_repr(value)}")
         return x  # type: ignore[return-value]
-
-    def integer_in(self, value: Any, key: str, name: str | Bound | None = None) -> int:
-        """An integer inside its range (a bound with ``integer=True``)."""
-        b = name if isinstance(name, Bound) else BOUNDS[key if name is None else name]
-        self.quantity(value, key, b)
-        return int(value)
 
     def quantities(self, value: Any, key: str, name: str | Bound | None = None, length: int = 3) -> list[float]:
         """A list of ``length`` numbers, each inside the range of ``name``."""

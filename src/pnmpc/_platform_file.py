@@ -12,7 +12,7 @@ import math
 import re
 from dataclasses import fields
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
 import numpy as np
 
@@ -20,6 +20,9 @@ from ._bounds import bound as _bound
 from ._keyed_parser import KeyedParser
 from .errors import PlatformError, PnmpcError, short_repr
 from .platform_parts import CameraIntrinsics, Propeller, Rotor, Sensor, _readonly, rotation_zyx
+
+if TYPE_CHECKING:
+    from .platform import Platform
 
 DEFAULT_GRAVITY = 9.81  # m/s^2
 

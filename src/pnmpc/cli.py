@@ -403,8 +403,6 @@ def describe_platform(platform) -> str:
     str
         Several lines, SI units stated on each.
     """
-    import numpy as np
-
     from .agility import Agility
 
     G = platform.allocation_matrix()

@@ -65,7 +65,7 @@ import yaml
 
 from .._bounds import MAX_RUN_STEPS, FieldValueError, check_fields, check_value, field_specs, not_a_key, quantity
 from .._yaml_io import is_file, parse_yaml, read_text_file
-from ..errors import ScenarioError, short_repr
+from ..errors import ScenarioError
 from ..model import c_beta_from_pose
 from ..platform import Platform
 from .motions import Motion
