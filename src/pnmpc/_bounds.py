@@ -23,7 +23,7 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import MISSING, dataclass, field, fields
-from typing import Any
+from typing import Any, TypeVar, dataclass_transform
 
 __all__ = [
     "BOUNDS",
@@ -261,7 +261,7 @@ def checked_field(record: str, field: str, value: Any, name: str, length: int | 
 #
 # A record declares the range of each of its fields once, as field metadata:
 #
-#     rate_hz: float = quantity("camera.rate_hz", 60.0)
+#     rate_hz: float = quantity("camera.rate_hz", default=60.0)
 #
 # and calls ``check_fields(self)`` in ``__post_init__``.  The same check then
 # serves the Python API (``CameraConfig(rate_hz=0)``) and the file parsers,
@@ -310,8 +310,8 @@ def _field(spec: FieldSpec, default: Any, default_factory: Any, compare: bool = 
 
 def quantity(
     name: str | Bound,
-    default: Any = MISSING,
     *,
+    default: Any = MISSING,
     length: int | None = None,
     scalar_ok: bool = False,
     optional: bool = False,
@@ -324,7 +324,8 @@ def quantity(
     name : str or Bound
         The entry of :data:`BOUNDS` (or a bound of its own).
     default : object, optional
-        The field's default.
+        The field's default (keyword-only, as :func:`dataclasses.field`'s, so
+        that type checkers see which fields are required).
     length : int, optional
         A vector of this many numbers (stored as a tuple of float).
     scalar_ok : bool
@@ -341,17 +342,17 @@ def quantity(
     return _field(spec, default, default_factory)
 
 
-def choice(enum_cls: type[enum.Enum], default: Any = MISSING, *, by: str = "value", optional: bool = False) -> Any:
+def choice(enum_cls: type[enum.Enum], *, default: Any = MISSING, by: str = "value", optional: bool = False) -> Any:
     """A dataclass field holding a member of ``enum_cls``; a file may give its value or name (any case)."""
     return _field(FieldSpec(choices=enum_cls, by=by, optional=optional), default, MISSING)
 
 
-def flag(default: Any = MISSING) -> Any:
+def flag(*, default: Any = MISSING) -> Any:
     """A dataclass field holding ``True`` or ``False``."""
     return _field(FieldSpec(boolean=True), default, MISSING)
 
 
-def not_a_key(default: Any = MISSING, *, default_factory: Any = MISSING, compare: bool = True) -> Any:
+def not_a_key(*, default: Any = MISSING, default_factory: Any = MISSING, compare: bool = True) -> Any:
     """A dataclass field that a file section does not write as a key of its own (nothing to check)."""
     return _field(FieldSpec(key=False), default, default_factory, compare)
 
@@ -464,13 +465,13 @@ def vector3(
     if not isinstance(value, (list, tuple)) or len(value) != length:
         what = f"a number or a list of {length} numbers" if scalar_ok else f"a list of {length} numbers"
         raise FieldValueError(name, f"must be {what} in {b.text()}, got {short_repr(value)}")
-    out = []
+    out: list[float] = []
     for i, v in enumerate(value):
         x, reason = check_number(v, b)
-        if reason is not None:
+        if x is None:
             raise FieldValueError(f"{name}[{i}]", f"{reason}, got {short_repr(v)}")
         out.append(x)
-    return tuple(out)  # type: ignore[return-value]
+    return tuple(out)
 
 
 def check_fields(record: Any, where: str | None = None, error: type[Exception] | None = None) -> None:
@@ -509,6 +510,16 @@ def record_error(record: Any, field_name: str, reason: str, where: str | None = 
     """The typed error of a record's field, as :func:`check_fields` raises it."""
     from .errors import ControllerArgumentError
 
-    kind = error or getattr(record, "error", None) or ControllerArgumentError
+    kind: Any = error or getattr(record, "error", None) or ControllerArgumentError
     label = where or type(record).__name__
     return kind(f"{label}.{field_name}: {reason}", field=field_name, reason=reason)
+
+
+_T = TypeVar("_T")
+
+
+@dataclass_transform(frozen_default=True, field_specifiers=(field, quantity, choice, flag, not_a_key))
+def record(cls: type[_T]) -> type[_T]:
+    """``@dataclass(frozen=True)`` that type checkers know takes :func:`quantity`, :func:`choice`,
+    :func:`flag` and :func:`not_a_key` as field specifiers (with or without a default)."""
+    return dataclass(frozen=True)(cls)

@@ -7,7 +7,7 @@ every physical number is checked against its range in :mod:`pnmpc._bounds`.
 
 from __future__ import annotations
 
-from typing import Any, Mapping
+from typing import AbstractSet, Any, Mapping
 
 from ._bounds import (
     BOUNDS,
@@ -41,7 +41,7 @@ class KeyedParser:
     def fail(self, key: str, message: str) -> PnmpcError:
         return self.error(f"{self.source}: key '{key}': {message}")
 
-    def mapping(self, value: Any, key: str, allowed: set[str], required: set[str] = frozenset()) -> Mapping:
+    def mapping(self, value: Any, key: str, allowed: AbstractSet[str], required: AbstractSet[str] = frozenset()) -> Mapping:
         if not isinstance(value, Mapping):
             raise self.fail(key, f"must be a mapping, got {type(value).__name__}")
         unknown = sorted(key_text(k) for k in value if not (isinstance(k, str) and k in allowed))
@@ -60,7 +60,7 @@ class KeyedParser:
         value: Any,
         key: str,
         *,
-        extra: set[str] = frozenset(),
+        extra: AbstractSet[str] = frozenset(),
         values: Mapping[str, Any] | None = None,
     ) -> Any:
         """Build the record ``cls`` from the section ``value`` at ``key``.

@@ -225,7 +225,7 @@ def _render(value: Any, depth: int, budget: int) -> str:
 
 
 def _first(iterable, n: int) -> list:
-    out = []
+    out: list = []
     for item in iterable:
         if len(out) >= n:
             break

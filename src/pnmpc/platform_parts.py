@@ -15,7 +15,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ._bounds import check_fields, quantity, record_error
+from ._bounds import check_fields, quantity, record, record_error
 from .errors import CameraConfigError, PlatformError, short_repr
 
 __all__ = [
@@ -64,7 +64,7 @@ def _readonly(a: Any, shape: tuple[int, ...] | None = None) -> np.ndarray:
     return arr
 
 
-@dataclass(frozen=True)
+@record
 class Propeller:
     """Propeller and motor parameters of one rotor.
 
@@ -143,7 +143,7 @@ class Rotor:
     propeller: Propeller
 
 
-@dataclass(frozen=True)
+@record
 class CameraIntrinsics:
     """Pinhole intrinsics of an undistorted camera (the sensor's, and the virtual camera's).
 

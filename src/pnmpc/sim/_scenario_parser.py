@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any, Mapping, Sequence
+from typing import Any, Mapping, Sequence, cast
 
 from .._bounds import BOUNDS, FieldValueError, section_keys, vector3
 from .._keyed_parser import KeyedParser
@@ -41,9 +41,9 @@ _REFERENCE_KEYS = {
     ReferenceType.HOVER: (HoverReference, {"position"}),
 }
 # The plant section: PlantConfig's keys and these fields of PlantDisturbances, with their ranges.
-_DISTURBANCE_VECTORS = ("inertia_scale", "linear_drag")
 _NOISE_VECTORS = ("position", "velocity", "attitude", "angular_rate")
-_DISTURBANCE_KEYS = {"mass_scale", *_DISTURBANCE_VECTORS, "rotor_inertia_effects", "gust", "estimate_noise"}
+_DISTURBANCE_KEYS = {"mass_scale", "inertia_scale", "linear_drag", "rotor_inertia_effects", "gust", "estimate_noise"}
+Vec3 = tuple[float, float, float]
 
 
 class ScenarioParser(KeyedParser):
@@ -61,10 +61,10 @@ class ScenarioParser(KeyedParser):
             raise self.fail(key, f"must be true or false, got {short_repr(value)}")
         return value
 
-    def vector(self, value: Any, key: str, name: str | None = None, *, scalar_ok: bool = False) -> tuple[float, ...]:
+    def vector(self, value: Any, key: str, name: str | None = None, *, scalar_ok: bool = False) -> Vec3:
         """3 numbers in the range ``name`` (default ``key``) of ``pnmpc._bounds.BOUNDS`` (or one, if ``scalar_ok``)."""
         try:
-            return vector3(value, BOUNDS[key if name is None else name], "", scalar_ok=scalar_ok)
+            return cast(Vec3, vector3(value, BOUNDS[key if name is None else name], "", scalar_ok=scalar_ok))
         except FieldValueError as exc:
             raise self.fail(key + exc.field, exc.reason) from None
 
@@ -197,14 +197,16 @@ class ScenarioParser(KeyedParser):
         noise = EstimateNoise()
         if raw.get("estimate_noise") is not None:
             n = self.mapping(raw["estimate_noise"], "plant.estimate_noise", {*_NOISE_VECTORS, "thrust"})
-            noise = EstimateNoise(
-                **{k: self.vector(n[k], f"plant.estimate_noise.{k}", scalar_ok=True) for k in _NOISE_VECTORS if k in n},
-                **({"thrust": self.quantity(n["thrust"], "plant.estimate_noise.thrust")} if "thrust" in n else {}),
-            )
+            noise_kw: dict[str, Any] = {
+                k: self.vector(n[k], f"plant.estimate_noise.{k}", scalar_ok=True) for k in _NOISE_VECTORS if k in n
+            }
+            if "thrust" in n:
+                noise_kw["thrust"] = self.quantity(n["thrust"], "plant.estimate_noise.thrust")
+            noise = EstimateNoise(**noise_kw)
         dist = PlantDisturbances(
             mass_scale=self.quantity(raw.get("mass_scale", 1.0), "plant.mass_scale"),
-            **{k: self.vector(raw.get(k, d), f"plant.{k}", scalar_ok=True)
-               for k, d in zip(_DISTURBANCE_VECTORS, (1.0, 0.0))},
+            inertia_scale=self.vector(raw.get("inertia_scale", 1.0), "plant.inertia_scale", scalar_ok=True),
+            linear_drag=self.vector(raw.get("linear_drag", 0.0), "plant.linear_drag", scalar_ok=True),
             rotor_inertia_effects=self.boolean(raw.get("rotor_inertia_effects", False), "plant.rotor_inertia_effects"),
             gust=gust,
             estimate_noise=noise,

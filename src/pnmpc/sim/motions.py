@@ -11,14 +11,22 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
-from dataclasses import dataclass
 from enum import Enum
 from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from pnmpc._bounds import BOUNDS, FINITE, FieldSpec, FieldValueError, check_fields, check_value, quantity
+from pnmpc._bounds import (
+    BOUNDS,
+    FINITE,
+    FieldSpec,
+    FieldValueError,
+    check_fields,
+    check_value,
+    quantity,
+    record,
+)
 from pnmpc.errors import MotionConfigError, ScenarioError, short_repr
 
 __all__ = [
@@ -86,7 +94,7 @@ class Motion(ABC):
         return self.state(t)[..., 0:3]
 
 
-@dataclass(frozen=True)
+@record
 class StaticMotion(Motion):
     """A feature at rest.
 
@@ -108,7 +116,7 @@ class StaticMotion(Motion):
         return _pack(pos, np.zeros((ts.size, 3)), scalar)
 
 
-@dataclass(frozen=True)
+@record
 class BackAndForthMotion(Motion):
     """Back-and-forth along a segment with a speed that ramps up in time.
 
@@ -137,7 +145,7 @@ class BackAndForthMotion(Motion):
     end: Vec3 = quantity("features.end", length=3)
     speed_start_mps: float = quantity("features.speed_start_mps")
     speed_end_mps: float = quantity("features.speed_end_mps")
-    ramp_time_s: float | None = quantity("features.ramp_time_s", None, optional=True)
+    ramp_time_s: float | None = quantity("features.ramp_time_s", default=None, optional=True)
     motion_type: ClassVar[MotionType] = MotionType.BACK_AND_FORTH
 
     def __post_init__(self) -> None:
@@ -190,7 +198,7 @@ class BackAndForthMotion(Motion):
         return _pack(pos, vel, scalar)
 
 
-@dataclass(frozen=True)
+@record
 class CircleMotion(Motion):
     """Counter-clockwise (seen from +z) circle in a horizontal plane.
 
@@ -212,7 +220,7 @@ class CircleMotion(Motion):
     center: Vec3 = quantity("features.center", length=3)
     radius: float = quantity("features.radius")
     speed_mps: float = quantity("features.speed_mps")
-    phase0: float = quantity(FINITE, 0.0)  # rad
+    phase0: float = quantity(FINITE, default=0.0)  # rad
     motion_type: ClassVar[MotionType] = MotionType.CIRCLE
 
     def __post_init__(self) -> None:
@@ -234,7 +242,7 @@ class CircleMotion(Motion):
         return _pack(pos, vel, scalar)
 
 
-@dataclass(frozen=True)
+@record
 class FigureEightMotion(Motion):
     """Figure eight (Lissajous 1:2) in a horizontal plane.
 

@@ -9,12 +9,11 @@ predicted features at those nodes; it has no hidden state.
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
 
-from .._bounds import check_fields, quantity
+from .._bounds import check_fields, quantity, record
 from ..errors import ScenarioError
 from ..model import FEATURE_DIM, REFERENCE_DIM
 
@@ -63,7 +62,7 @@ def _empty(n_nodes: int, yaw: float) -> np.ndarray:
     return ref
 
 
-@dataclass(frozen=True)
+@record
 class FollowFeatureReference:
     """Keep ``offset`` from the predicted feature over the horizon.
 
@@ -83,8 +82,8 @@ class FollowFeatureReference:
     """
 
     offset: tuple[float, float, float] = quantity("reference.offset", length=3)
-    yaw: float = quantity("reference.yaw", 0.0)
-    feature: int = quantity("reference.feature", 0)
+    yaw: float = quantity("reference.yaw", default=0.0)
+    feature: int = quantity("reference.feature", default=0)
     reference_type = ReferenceType.FOLLOW_FEATURE
 
     def __post_init__(self) -> None:
@@ -106,7 +105,7 @@ class FollowFeatureReference:
         return np.asarray(feature_positions, dtype=float)[self.feature, 0:3] + np.asarray(self.offset)
 
 
-@dataclass(frozen=True)
+@record
 class FollowCentroidReference:
     """Keep ``offset`` from the centroid of all the predicted features.
 
@@ -128,7 +127,7 @@ class FollowCentroidReference:
     """
 
     offset: tuple[float, float, float] = quantity("reference.offset", length=3)
-    yaw: float = quantity("reference.yaw", 0.0)
+    yaw: float = quantity("reference.yaw", default=0.0)
     reference_type = ReferenceType.FOLLOW_CENTROID
 
     def __post_init__(self) -> None:
@@ -149,7 +148,7 @@ class FollowCentroidReference:
         return np.asarray(feature_positions, dtype=float)[:, 0:3].mean(axis=0) + np.asarray(self.offset)
 
 
-@dataclass(frozen=True)
+@record
 class HoverReference:
     """Hold ``position`` with ``yaw``; zero velocity, attitude, rates and accelerations.
 
@@ -162,7 +161,7 @@ class HoverReference:
     """
 
     position: tuple[float, float, float] = quantity("reference.position", length=3)
-    yaw: float = quantity("reference.yaw", 0.0)
+    yaw: float = quantity("reference.yaw", default=0.0)
     reference_type = ReferenceType.HOVER
 
     def __post_init__(self) -> None:

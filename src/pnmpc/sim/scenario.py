@@ -55,7 +55,7 @@ Keys (optional ones with their defaults)::
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping
@@ -63,7 +63,16 @@ from typing import Any, Mapping
 import numpy as np
 import yaml
 
-from .._bounds import MAX_RUN_STEPS, FieldValueError, check_fields, check_value, field_specs, not_a_key, quantity
+from .._bounds import (
+    MAX_RUN_STEPS,
+    FieldValueError,
+    check_fields,
+    check_value,
+    field_specs,
+    not_a_key,
+    quantity,
+    record,
+)
 from .._yaml_io import is_file, parse_yaml, read_text_file
 from ..errors import ScenarioError
 from ..model import c_beta_from_pose
@@ -101,7 +110,7 @@ NAME_RE = re.compile(r"^[A-Za-z0-9_-]+$")
 # --------------------------------------------------------------------------- scenario
 
 
-@dataclass(frozen=True)
+@record
 class Scenario:
     """A validated scenario.  Build it with :meth:`load` or :meth:`from_dict`.
 

@@ -6,7 +6,7 @@ Every field of these records is declared with :func:`pnmpc._bounds.quantity`,
 from a file: ``CameraConfig(rate_hz=0)`` and ``camera: {rate_hz: 0}`` are
 refused with the same range and unit.  A field is a key of its section in the
 file (:mod:`pnmpc.sim._scenario_parser` reads the keys from the records), so a
-new key is one line here, e.g. ``model: CameraModel = choice(CameraModel, CameraModel.PINHOLE)``.
+new key is one line here, e.g. ``model: CameraModel = choice(CameraModel, default=CameraModel.PINHOLE)``.
 """
 
 from __future__ import annotations
@@ -17,12 +17,34 @@ from typing import Any
 
 import numpy as np
 
-from .._bounds import check_fields, choice, flag, not_a_key, quantity, record_error
+from .._bounds import (
+    check_fields,
+    choice,
+    flag,
+    not_a_key,
+    quantity,
+    record,
+    record_error,
+)
 from ..errors import ControllerArgumentError, ScenarioError
-from ..options import CBetaWeightLaw, CostWeights, FovConstraint, InputBounds, InputVariable, NLPSolver, NMPCOptions, QPSolver
+from ..options import (
+    CBetaWeightLaw,
+    CostWeights,
+    FovConstraint,
+    InputBounds,
+    InputVariable,
+    NLPSolver,
+    NMPCOptions,
+    QPSolver,
+)
 from ..perception import MotionModel
 from .plant import DEFAULT_SUBSTEP_S, PlantDisturbances
-from .reference import FollowCentroidReference, FollowFeatureReference, HoverReference, ReferenceType
+from .reference import (
+    FollowCentroidReference,
+    FollowFeatureReference,
+    HoverReference,
+    ReferenceType,
+)
 
 __all__ = [
     "CameraConfig",
@@ -37,7 +59,7 @@ __all__ = [
 ]
 
 
-@dataclass(frozen=True)
+@record
 class CameraConfig:
     """Virtual camera settings (see :class:`pnmpc.perception.VirtualCamera`), the ``camera`` section.
 
@@ -55,17 +77,17 @@ class CameraConfig:
         Side of the marker, m; sets the depth noise.
     """
 
-    rate_hz: float = quantity("camera.rate_hz", 60.0)
-    latency_s: float = quantity("camera.latency_s", 0.0)
-    pixel_noise: float = quantity("camera.pixel_noise", 0.0)
-    dropout: float = quantity("camera.dropout", 0.0)
-    tag_size_m: float = quantity("camera.tag_size_m", 0.1)
+    rate_hz: float = quantity("camera.rate_hz", default=60.0)
+    latency_s: float = quantity("camera.latency_s", default=0.0)
+    pixel_noise: float = quantity("camera.pixel_noise", default=0.0)
+    dropout: float = quantity("camera.dropout", default=0.0)
+    tag_size_m: float = quantity("camera.tag_size_m", default=0.1)
 
     def __post_init__(self) -> None:
         check_fields(self, error=ScenarioError)
 
 
-@dataclass(frozen=True)
+@record
 class PredictorConfig:
     """Feature predictor settings (see :class:`pnmpc.perception.FeaturePredictor`), the ``predictor`` section.
 
@@ -91,12 +113,12 @@ class PredictorConfig:
     """
 
     # CA sees a marker's turn-arounds coming.
-    model: MotionModel = choice(MotionModel, MotionModel.CONSTANT_ACCELERATION)
-    process_noise: float = quantity("predictor.process_noise", 100.0)
-    initial_position_std_m: float = quantity("predictor.initial_position_std_m", 1.0)
-    lost_after_s: float = quantity("predictor.lost_after_s", 0.25)
+    model: MotionModel = choice(MotionModel, default=MotionModel.CONSTANT_ACCELERATION)
+    process_noise: float = quantity("predictor.process_noise", default=100.0)
+    initial_position_std_m: float = quantity("predictor.initial_position_std_m", default=1.0)
+    lost_after_s: float = quantity("predictor.lost_after_s", default=0.25)
     # A 3 m/s back-and-forth is mispredicted beyond ~0.3-0.4 s.
-    preview_s: float = quantity("predictor.preview_s", 0.4)
+    preview_s: float = quantity("predictor.preview_s", default=0.4)
 
     def __post_init__(self) -> None:
         check_fields(self, error=ScenarioError)
@@ -117,7 +139,7 @@ SCENARIO_TERMINAL_SCALE = 0.5
 _OPTION_FIELDS = ("slack_l1", "slack_l2")
 
 
-@dataclass(frozen=True)
+@record
 class ControllerConfig:
     """NMPC settings, the ``controller`` section; :meth:`nmpc_kwargs` maps them to :class:`pnmpc.NMPC` arguments.
 
@@ -127,20 +149,20 @@ class ControllerConfig:
     ``slack_l1``/``slack_l2`` are checked by :class:`pnmpc.NMPCOptions`.
     """
 
-    horizon_steps: int = quantity("controller.horizon_steps", 20)
-    horizon_s: float = quantity("controller.horizon_s", 1.0)
+    horizon_steps: int = quantity("controller.horizon_steps", default=20)
+    horizon_s: float = quantity("controller.horizon_s", default=1.0)
     # The horizon is at least this many rotor time constants at hover (N fixed; 0: as
     # given): a plan shorter than the motors' response cannot see the thrust change it
     # commands, and a slow-motor quadrotor flipped in increasing-speed with 0.5 s
     # against its 1 s motors (docs/design.md).
-    horizon_motor_factor: float = quantity("controller.horizon_motor_factor", 1.0)
-    perception: bool = flag(True)
-    input_bounds: InputBounds = choice(InputBounds, InputBounds.MOTOR_TORQUE)
+    horizon_motor_factor: float = quantity("controller.horizon_motor_factor", default=1.0)
+    perception: bool = flag(default=True)
+    input_bounds: InputBounds = choice(InputBounds, default=InputBounds.MOTOR_TORQUE)
     # None: the natural one for input_bounds.
-    input_variable: InputVariable | None = choice(InputVariable, None, optional=True)
-    fov_constraint: FovConstraint = choice(FovConstraint, FovConstraint.SOFT)
-    qp_solver: QPSolver | None = choice(QPSolver, None, by="name", optional=True)
-    nlp_solver: NLPSolver | None = choice(NLPSolver, None, by="name", optional=True)
+    input_variable: InputVariable | None = choice(InputVariable, default=None, optional=True)
+    fov_constraint: FovConstraint = choice(FovConstraint, default=FovConstraint.SOFT)
+    qp_solver: QPSolver | None = choice(QPSolver, default=None, by="name", optional=True)
+    nlp_solver: NLPSolver | None = choice(NLPSolver, default=None, by="name", optional=True)
     slack_l1: float | None = SCENARIO_SLACK_L1
     slack_l2: float | None = SCENARIO_SLACK_L2
     weights: CostWeights | None = CostWeights(terminal_scale=SCENARIO_TERMINAL_SCALE)
@@ -199,7 +221,7 @@ class ControllerConfig:
 MAX_INITIAL_TILT_RAD = math.radians(80)
 
 
-@dataclass(frozen=True)
+@record
 class InitialState:
     """Initial plant state, the ``initial`` section.  ``position=None``: the reference's first point.
 
@@ -213,9 +235,9 @@ class InitialState:
         with the reference's yaw.  Roll and pitch within (-80, 80) deg.
     """
 
-    position: tuple[float, float, float] | None = quantity("initial.position", None, length=3, optional=True)
-    velocity: tuple[float, float, float] = quantity("initial.velocity", (0.0, 0.0, 0.0), length=3)
-    attitude: tuple[float, float, float] | None = quantity("initial.attitude", None, length=3, optional=True)
+    position: tuple[float, float, float] | None = quantity("initial.position", default=None, length=3, optional=True)
+    velocity: tuple[float, float, float] = quantity("initial.velocity", default=(0.0, 0.0, 0.0), length=3)
+    attitude: tuple[float, float, float] | None = quantity("initial.attitude", default=None, length=3, optional=True)
 
     def __post_init__(self) -> None:
         check_fields(self, error=ScenarioError)
@@ -223,7 +245,7 @@ class InitialState:
             raise record_error(self, "attitude", "roll and pitch must be within (-80, 80) deg", error=ScenarioError)
 
 
-@dataclass(frozen=True)
+@record
 class PlantConfig:
     """Plant integration step and disturbances, the ``plant`` section.
 
@@ -231,7 +253,7 @@ class PlantConfig:
     :class:`pnmpc.sim.plant.PlantDisturbances`.
     """
 
-    substep_s: float = quantity("plant.substep_s", DEFAULT_SUBSTEP_S)  # <= 1 ms: >= 1 kHz
+    substep_s: float = quantity("plant.substep_s", default=DEFAULT_SUBSTEP_S)  # <= 1 ms: >= 1 kHz
     disturbances: PlantDisturbances = not_a_key(default_factory=PlantDisturbances)
 
     def __post_init__(self) -> None:
