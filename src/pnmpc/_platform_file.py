@@ -19,7 +19,14 @@ import numpy as np
 from ._bounds import bound as _bound
 from ._keyed_parser import KeyedParser
 from .errors import PlatformError, PnmpcError, short_repr
-from .platform_parts import CameraIntrinsics, Propeller, Rotor, Sensor, _readonly, rotation_zyx
+from .platform_parts import (
+    CameraIntrinsics,
+    Propeller,
+    Rotor,
+    Sensor,
+    _readonly,
+    rotation_zyx,
+)
 
 if TYPE_CHECKING:
     from .platform import Platform

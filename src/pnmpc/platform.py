@@ -25,10 +25,9 @@ from typing import Any
 
 import numpy as np
 
+from . import allocation
 from ._platform_file import DEFAULT_GRAVITY, _exists, _path_text  # noqa: F401 - DEFAULT_GRAVITY re-exported
 from ._yaml_io import is_file, load_yaml, parse_yaml, read_text_file  # noqa: F401 - load_yaml re-exported
-from .allocation import hover_thrusts as _hover_thrusts
-from .allocation import max_vertical_force as _max_vertical_force
 from .errors import PlatformError, short_repr
 from .platform_parts import (  # noqa: F401 - re-exported: importable from pnmpc.platform as before
     CameraIntrinsics,
@@ -208,7 +207,7 @@ class Platform:
 
     @cached_property
     def _hover_thrusts(self) -> np.ndarray:
-        return _hover_thrusts(self)
+        return allocation.hover_thrusts(self)
 
     def thrust_to_weight(self) -> float:
         """Largest vertical force at level attitude over the weight.
@@ -216,7 +215,7 @@ class Platform:
         Computed as a linear programme over the thrust box, with zero moment,
         so it is meaningful for tilted rotors too.
         """
-        return _max_vertical_force(self) / self.weight
+        return allocation.max_vertical_force(self) / self.weight
 
     # ------------------------------------------------------------ motor model
     def speed_from_thrust(self, gamma: np.ndarray) -> np.ndarray:

@@ -22,7 +22,12 @@ from ..options import CBetaWeightLaw, CostWeights
 from ..platform import Platform, PlatformPreset
 from .motions import Motion, motion_from_spec
 from .plant import EstimateNoise, Gust, PlantDisturbances
-from .reference import FollowCentroidReference, FollowFeatureReference, HoverReference, ReferenceType
+from .reference import (
+    FollowCentroidReference,
+    FollowFeatureReference,
+    HoverReference,
+    ReferenceType,
+)
 from .scenario import NAME_RE, Scenario, check_features_visible, steps_problem
 from .scenario_records import (
     SCENARIO_TERMINAL_SCALE,
