@@ -7,10 +7,19 @@ every physical number is checked against its range in :mod:`pnmpc._bounds`.
 
 from __future__ import annotations
 
-import math
-from typing import Any, Mapping, Sequence
+from typing import AbstractSet, Any, Mapping
 
-from ._bounds import BOUNDS, Bound, check_number
+from ._bounds import (
+    BOUNDS,
+    Bound,
+    FieldValueError,
+    check_number,
+    check_value,
+    field_specs,
+    required_keys,
+    section_keys,
+    vector3,
+)
 from .errors import PnmpcError, short_repr
 
 
@@ -32,7 +41,7 @@ class KeyedParser:
     def fail(self, key: str, message: str) -> PnmpcError:
         return self.error(f"{self.source}: key '{key}': {message}")
 
-    def mapping(self, value: Any, key: str, allowed: set[str], required: set[str] = frozenset()) -> Mapping:
+    def mapping(self, value: Any, key: str, allowed: AbstractSet[str], required: AbstractSet[str] = frozenset()) -> Mapping:
         if not isinstance(value, Mapping):
             raise self.fail(key, f"must be a mapping, got {type(value).__name__}")
         unknown = sorted(key_text(k) for k in value if not (isinstance(k, str) and k in allowed))
@@ -45,26 +54,57 @@ class KeyedParser:
             raise self.fail(where, "missing required key")
         return value
 
-    def number(
-        self, value: Any, key: str, unit: str = "", *, positive: bool = False, nonneg: bool = False,
-        below: float | None = None,
-    ) -> float:
-        """A finite number, optionally > 0, >= 0 or < ``below`` (prefer :meth:`quantity`)."""
-        u = f" {unit}" if unit else ""
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise self.fail(key, f"must be a number{u}, got {short_repr(value)}")
-        if isinstance(value, int) and not -1e300 < value < 1e300:
-            raise self.fail(key, f"must be a finite number{u}, got {short_repr(value)}")
-        x = float(value)
-        if not math.isfinite(x):
-            raise self.fail(key, f"must be finite, got {short_repr(value)}")
-        if positive and x <= 0:
-            raise self.fail(key, f"must be > 0{u}, got {short_repr(value)}")
-        if nonneg and x < 0:
-            raise self.fail(key, f"must be >= 0{u}, got {short_repr(value)}")
-        if below is not None and x >= below:
-            raise self.fail(key, f"must be < {below:g}{u}, got {short_repr(value)}")
-        return x
+    def record(
+        self,
+        cls: type,
+        value: Any,
+        key: str,
+        *,
+        extra: AbstractSet[str] = frozenset(),
+        values: Mapping[str, Any] | None = None,
+    ) -> Any:
+        """Build the record ``cls`` from the section ``value`` at ``key``.
+
+        The section's keys are the record's fields (:func:`pnmpc._bounds.section_keys`)
+        plus ``extra`` (keys the caller reads itself); the record checks the
+        values, and its error is reported at the file's key.
+
+        Parameters
+        ----------
+        cls : dataclass type
+            E.g. :class:`pnmpc.sim.scenario_records.CameraConfig`.
+        value : object
+            The raw section.
+        key : str
+            The section's dotted key (``""`` for the top level).
+        extra : set of str
+            Other allowed keys; not passed to ``cls``.
+        values : mapping, optional
+            Arguments that replace or complete the section's (e.g. values the
+            caller converted).
+
+        Raises
+        ------
+        PnmpcError
+            The parser's :attr:`error`, naming ``key.<field>``.
+        """
+        own = section_keys(cls)
+        raw = self.mapping(value, key, own | set(extra), required_keys(cls) - set(values or ()))
+        kwargs = {k: v for k, v in raw.items() if k in own}
+        kwargs.update(values or {})
+        try:
+            return cls(**kwargs)
+        except PnmpcError as exc:
+            if exc.field is None:
+                raise self.fail(key, str(exc)) from None
+            raise self.fail(f"{key}.{exc.field}" if key else exc.field, exc.reason) from None
+
+    def field_value(self, cls: type, name: str, value: Any, key: str) -> Any:
+        """``value`` checked as the field ``name`` of ``cls`` is (before the record is built)."""
+        try:
+            return check_value(field_specs(cls)[name], value, name)
+        except FieldValueError as exc:
+            raise self.fail(key + exc.field[len(name):], exc.reason) from None
 
     def quantity(self, value: Any, key: str, name: str | Bound | None = None) -> float:
         """A number inside its physical range (:data:`pnmpc._bounds.BOUNDS`).
@@ -90,15 +130,11 @@ class KeyedParser:
             raise self.fail(key, f"{reason}, got {short_repr(value)}")
         return x  # type: ignore[return-value]
 
-    def integer_in(self, value: Any, key: str, name: str | Bound | None = None) -> int:
-        """An integer inside its range (a bound with ``integer=True``)."""
-        b = name if isinstance(name, Bound) else BOUNDS[key if name is None else name]
-        self.quantity(value, key, b)
-        return int(value)
-
     def quantities(self, value: Any, key: str, name: str | Bound | None = None, length: int = 3) -> list[float]:
         """A list of ``length`` numbers, each inside the range of ``name``."""
         b = name if isinstance(name, Bound) else BOUNDS[key if name is None else name]
-        if not isinstance(value, Sequence) or isinstance(value, (str, bytes)) or len(value) != length:
-            raise self.fail(key, f"must be a list of {length} numbers in {b.text()}, got {short_repr(value)}")
-        return [self.quantity(v, f"{key}[{i}]", b) for i, v in enumerate(value)]
+        try:
+            return list(vector3(value, b, "", length=length))
+        except FieldValueError as exc:
+            raise self.fail(key + exc.field, exc.reason) from None
+
