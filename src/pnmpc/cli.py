@@ -8,6 +8,8 @@
     pnmpc platform show PRESET|FILE
     pnmpc compare RUN_A RUN_B [--out FILE]
     pnmpc bench [--json FILE] ...
+    pnmpc campaign FILE [--out DIR] [--workers K] [--scheduler ADDRESS] [--resume] [--quiet]
+    pnmpc campaign report DIR
 
 User errors (a bad scenario or platform file, a missing file, a bad option)
 print one line, ``pnmpc: error: <message>``, on stderr and exit with 2; no
@@ -80,6 +82,18 @@ def _build_parser() -> argparse.ArgumentParser:
     cmp_.add_argument("run_a", type=Path, metavar="RUN_A", help="run folder (with log.csv)")
     cmp_.add_argument("run_b", type=Path, metavar="RUN_B", help="run folder (with log.csv)")
     cmp_.add_argument("--out", type=Path, metavar="FILE", help="PNG to write (default RUN_B/compare.png)")
+
+    camp = sub.add_parser("campaign", help="run a campaign of many runs on Dask, or `campaign report DIR`",
+                          description="Run a campaign file (or a built-in campaign) on a local Dask cluster or "
+                                      "--scheduler; write DIR/campaign.parquet, campaign.csv and runs/<run_id>/.  "
+                                      "`pnmpc campaign report DIR` draws its metrics against each axis.")
+    camp.add_argument("target", nargs="+", metavar="FILE | report DIR",
+                      help="campaign file or built-in campaign name; or `report DIR`")
+    camp.add_argument("--out", type=Path, metavar="DIR", help="output folder (default runs/<campaign name>)")
+    camp.add_argument("--workers", type=int, metavar="K", help="local worker processes (default: one per core)")
+    camp.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler, e.g. tcp://host:8786")
+    camp.add_argument("--resume", action="store_true", help="continue the campaign in --out: skip finished runs")
+    camp.add_argument("--quiet", action="store_true", help="no progress bar")
 
     sub.add_parser("bench", help="performance benchmark (options: pnmpc bench --help)", add_help=False)
     return parser
@@ -451,6 +465,37 @@ def _cmd_compare(args) -> int:
     return EXIT_OK
 
 
+def _cmd_campaign(args) -> int:
+    if args.target[0] == "report":
+        if len(args.target) != 2:
+            raise _UsageError("campaign report: give one campaign folder: pnmpc campaign report DIR")
+        from .campaign.report import write_report
+
+        for path in write_report(Path(args.target[1])):
+            print(f"wrote {path}")
+        return EXIT_OK
+    if len(args.target) != 1:
+        raise _UsageError("campaign: give one campaign file (or `report DIR`)")
+    if args.workers is not None and args.workers < 1:
+        raise _UsageError(f"campaign: --workers must be >= 1, got {args.workers}")
+    from .campaign import load_campaign, run_campaign
+
+    spec = load_campaign(args.target[0])
+    out = args.out if args.out is not None else Path("runs") / spec.name
+    try:
+        outcome = run_campaign(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
+                               progress=not args.quiet)
+    except KeyboardInterrupt:
+        print(f"pnmpc: interrupted; the finished runs are in {out / 'campaign.csv'}; "
+              f"continue with --resume", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    c = outcome.counts()
+    print(f"campaign {spec.name}: {outcome.total} runs ({outcome.skipped} done before, {len(outcome.executed)} now, "
+          f"in {outcome.wall_s:.1f} s): {c['completed']} completed, {c['diverged']} diverged, {c['failed']} failed")
+    print(f"wrote {out / 'campaign.parquet'} and {out / 'campaign.csv'}")
+    return EXIT_OK
+
+
 # --------------------------------------------------------------------------- entry point
 
 
@@ -495,6 +540,7 @@ def _dispatch(parser: argparse.ArgumentParser, argv: list[str]) -> int:
             "scenarios": _cmd_scenarios,
             "platform": _cmd_platform,
             "compare": _cmd_compare,
+            "campaign": _cmd_campaign,
         }[args.command]
         return handler(args)
     except _UsageError as exc:

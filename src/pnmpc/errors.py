@@ -15,6 +15,7 @@ from typing import Any
 
 __all__ = [
     "CameraConfigError",
+    "CampaignError",
     "ControllerArgumentError",
     "LogFormatError",
     "PlatformError",
@@ -35,6 +36,10 @@ class PlatformError(PnmpcError, ValueError):
 
 class ScenarioError(PnmpcError, ValueError):
     """A scenario file or scenario option is malformed."""
+
+
+class CampaignError(PnmpcError, ValueError):
+    """A campaign file or campaign option is malformed, or a campaign folder cannot be used."""
 
 
 class CameraConfigError(PnmpcError, ValueError):

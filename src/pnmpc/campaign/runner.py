@@ -1,0 +1,297 @@
+"""Running a campaign on Dask: a local cluster, or an existing one.
+
+:func:`run_campaign` submits every run that has no record yet, one task per
+run, and writes each result as it arrives (:mod:`pnmpc.campaign.table`), so
+an interrupted campaign keeps every finished run and ``--resume`` runs only
+the rest.
+
+Faults: a run that raises or diverges comes back as a record (the worker
+function catches it).  A run whose worker process dies (a segfault, the
+nanny's memory limit) is retried once on another worker; a second death
+records it as failed with the reason.  The local cluster's scheduler is
+configured so that a death is reported at once (``allowed-failures: 0``, the
+retry is ours) and each single-threaded worker holds one task at a time
+(``worker-saturation: 1.0``: a dying worker takes no queued bystander down
+with it).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import sys
+import time
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterator
+
+from ..errors import CampaignError
+from .spec import CampaignSpec, RunSpec
+from .table import is_finished, write_record, write_table
+from .worker import RunStatus, execute_run, problem_key, warm_solver
+
+__all__ = ["CampaignOutcome", "local_client", "require_dask", "run_campaign"]
+
+#: How many times a run whose worker died is run again.
+LOST_WORKER_RETRIES = 1
+CAMPAIGN_MARK = "campaign.json"
+
+
+def require_dask():
+    """Import ``dask.distributed``, or say which extra installs it."""
+    try:
+        import distributed  # noqa: F401
+        import pyarrow  # noqa: F401
+    except ImportError as exc:
+        raise CampaignError(
+            f"campaigns need dask[distributed] and pyarrow ({exc.name} is missing): "
+            "pip install 'pnmpc[campaign]'"
+        ) from None
+    return distributed
+
+
+@dataclass
+class CampaignOutcome:
+    """What :func:`run_campaign` did.
+
+    Attributes
+    ----------
+    out_dir : Path
+    total : int
+        Runs of the campaign.
+    skipped : int
+        Runs that had a record already (``--resume``).
+    executed : list of str
+        Run ids run this time.
+    rows : list of dict
+        The table.
+    wall_s : float
+        Wall time from the first submission to the last result, s (0 when nothing ran).
+    dashboard : str or None
+    """
+
+    out_dir: Path
+    total: int
+    skipped: int
+    executed: list[str] = field(default_factory=list)
+    rows: list[dict] = field(default_factory=list)
+    wall_s: float = 0.0
+    warm_s: float = 0.0
+    dashboard: str | None = None
+
+    def counts(self) -> dict[str, int]:
+        out = {s: 0 for s in RunStatus.ALL}
+        for r in self.rows:
+            out[r["status"]] = out.get(r["status"], 0) + 1
+        return out
+
+
+def _prepare_out(spec: CampaignSpec, out_dir: Path, resume: bool) -> None:
+    mark = out_dir / CAMPAIGN_MARK
+    if mark.exists() and not resume:
+        raise CampaignError(f"{out_dir}: holds a campaign already; pass --resume to continue it, or another --out")
+    if out_dir.exists() and not out_dir.is_dir():
+        raise CampaignError(f"{out_dir}: exists and is not a folder")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    from .. import __version__
+
+    mark.write_text(json.dumps({
+        "name": spec.name, "source": spec.source, "scenario": spec.scenario_source,
+        "axes": list(spec.axis_keys), "runs": len(spec.runs), "pnmpc": __version__,
+    }, indent=2) + "\n")
+
+
+@contextlib.contextmanager
+def local_client(workers: int | None = None) -> Iterator[Any]:
+    """A ``distributed.Client`` of a new local cluster, configured for campaigns; closed on exit.
+
+    ``workers`` single-threaded worker processes (default: one per core),
+    each under a nanny that restarts it if its run kills it.
+    """
+    with _client(None, workers) as client:
+        yield client
+
+
+@contextlib.contextmanager
+def _client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
+    distributed = require_dask()
+    import dask
+
+    if scheduler:
+        try:
+            client = distributed.Client(scheduler, timeout="20s")
+        except (OSError, TimeoutError) as exc:
+            raise CampaignError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
+        try:
+            yield client
+        finally:
+            client.close()
+        return
+    n = workers or os.cpu_count() or 1
+    import logging
+
+    # A worker killed by its run is the campaign's data (the run's record says so), not a scheduler error.
+    quiet = logging.getLogger("distributed.scheduler")
+    level = quiet.level
+    quiet.setLevel(logging.CRITICAL)
+    with contextlib.ExitStack() as stack:
+        stack.callback(quiet.setLevel, level)
+        stack.enter_context(dask.config.set({"distributed.scheduler.allowed-failures": 0,
+                                             "distributed.scheduler.worker-saturation": 1.0}))
+        cluster = stack.enter_context(distributed.LocalCluster(
+            n_workers=n, threads_per_worker=1, processes=True, silence_logs=logging.ERROR))
+        client = distributed.Client(cluster)
+        try:
+            yield client
+        finally:
+            client.close()
+
+
+def run_campaign(
+    spec: CampaignSpec,
+    out_dir: str | Path,
+    *,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    resume: bool = False,
+    progress: bool = True,
+    warm: bool = True,
+    on_result: Callable[[RunSpec, dict], None] | None = None,
+    echo: Callable[[str], None] | None = None,
+    client: Any = None,
+) -> CampaignOutcome:
+    """Run the campaign's missing runs on Dask and write the table.
+
+    Parameters
+    ----------
+    spec : CampaignSpec
+    out_dir : str or Path
+    workers : int, optional
+        Worker processes of the local cluster (default: one per core).
+    scheduler : str, optional
+        Address of an existing Dask scheduler (``tcp://host:8786``); then
+        ``workers`` is ignored.
+    resume : bool
+        Continue the campaign in ``out_dir``: skip every run with a record.
+    progress : bool
+        A tqdm bar over finished runs, on stderr.
+    warm : bool
+        Build each distinct solver once, in parallel, before the runs.
+    on_result : callable, optional
+        ``on_result(run, record)`` after each run's record is written (a
+        KeyboardInterrupt raised there stops the campaign like Ctrl-C).
+    echo : callable, optional
+        Where the dashboard address and messages go (default stderr).
+    client : distributed.Client, optional
+        Use this client (e.g. of :func:`local_client`) instead of starting a
+        cluster; ``workers`` and ``scheduler`` are then ignored.
+
+    Returns
+    -------
+    CampaignOutcome
+
+    Raises
+    ------
+    CampaignError
+        A folder that holds a campaign without ``resume``, an unreachable
+        scheduler, a missing extra.
+    KeyboardInterrupt
+        After the table of the finished runs has been written.
+    """
+    say = echo or (lambda m: print(m, file=sys.stderr))
+    out = Path(out_dir)
+    require_dask()
+    _prepare_out(spec, out, resume)
+    todo = [r for r in spec.runs if not (resume and is_finished(out, r.run_id))]
+    outcome = CampaignOutcome(out_dir=out, total=len(spec.runs), skipped=len(spec.runs) - len(todo))
+    try:
+        if todo:
+            with contextlib.nullcontext(client) if client is not None else _client(scheduler, workers) as client:
+                outcome.dashboard = client.dashboard_link
+                say(f"campaign {spec.name}: {len(todo)} run(s) to do ({outcome.skipped} done already); "
+                    f"dashboard {outcome.dashboard}")
+                if warm:
+                    outcome.warm_s = _warm(client, todo, say)
+                _execute(client, spec, todo, out, outcome, progress, on_result)
+    finally:
+        outcome.rows = write_table(spec, out)
+    return outcome
+
+
+def _warm(client, todo: list[RunSpec], say) -> float:
+    """One solver build per distinct problem, spread over the workers."""
+    t0 = time.perf_counter()
+    firsts: dict[str, RunSpec] = {}
+    for run in todo:
+        if run.fault is None:
+            with contextlib.suppress(Exception):  # a run that cannot even parse reports it itself
+                firsts.setdefault(problem_key(run), run)
+    futures = [client.submit(warm_solver, run, key=f"warm-{run.run_id}-{uuid.uuid4().hex[:8]}", pure=False)
+               for i, run in enumerate(firsts.values())]
+    for f in futures:
+        with contextlib.suppress(Exception):
+            f.result()
+    wall = time.perf_counter() - t0
+    say(f"solvers: {len(futures)} distinct problem(s) ready in {wall:.1f} s")
+    return wall
+
+
+def _execute(client, spec: CampaignSpec, todo: list[RunSpec], out: Path, outcome: CampaignOutcome,
+             progress: bool, on_result) -> None:
+    from distributed import as_completed
+    from distributed.client import FutureCancelledError
+
+    from tqdm import tqdm
+
+    t0 = time.perf_counter()
+    by_key: dict[str, tuple[RunSpec, int]] = {}
+    futures = []
+    # Keys unique to this call: a key just cancelled by an interrupted call may still be on the scheduler.
+    token = uuid.uuid4().hex[:8]
+    for run in todo:
+        f = client.submit(execute_run, run, str(out), spec.logs, spec.plots, key=f"run-{run.run_id}-{token}",
+                          pure=False)
+        by_key[f.key] = (run, 1)
+        futures.append(f)
+    bar = tqdm(total=len(todo), file=sys.stderr, unit="run", desc=spec.name, disable=not progress,
+               dynamic_ncols=True)
+    pending = as_completed(futures)
+    try:
+        for future in pending:
+            run, attempt = by_key.pop(future.key)
+            try:
+                result = future.result()
+                record, summary = result["record"], result["summary"]
+            except Exception as exc:  # noqa: BLE001 - KilledWorker, a lost connection, a pickling error
+                lost = type(exc).__name__ == "KilledWorker"
+                if lost and attempt <= LOST_WORKER_RETRIES:
+                    retry = client.submit(execute_run, run, str(out), spec.logs, spec.plots,
+                                          key=f"run-{run.run_id}-{token}-attempt{attempt + 1}", pure=False)
+                    by_key[retry.key] = (run, attempt + 1)
+                    futures.append(retry)
+                    pending.add(retry)
+                    continue
+                if lost:
+                    last = getattr(getattr(exc, "last_worker", None), "address", "?")
+                    error = (f"KilledWorker: its worker process died {attempt} time(s) while running it "
+                             f"(a crash such as a segfault, or out of memory); last worker {last}")
+                else:
+                    error = f"{type(exc).__name__}: {exc}".replace("\n", " ")[:500]
+                record = {"run_id": run.run_id, "seed": run.seed, "status": RunStatus.FAILED, "error": error,
+                          "lost_worker": lost}
+                summary = None
+            record["attempts"] = attempt
+            write_record(out, run, record, summary)
+            outcome.executed.append(run.run_id)
+            bar.update(1)
+            if on_result is not None:
+                on_result(run, record)
+    except (KeyboardInterrupt, FutureCancelledError):
+        for f in futures:
+            f.cancel()
+        raise
+    finally:
+        bar.close()
+        outcome.wall_s = time.perf_counter() - t0

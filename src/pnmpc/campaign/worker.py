@@ -1,0 +1,159 @@
+"""What a Dask worker runs: one campaign run, and the solver warm-up.
+
+These functions are sent to the workers by reference (``pnmpc.campaign.worker.execute_run``),
+so a worker needs pnmpc installed (with its acados and a C compiler if a
+solver must be built there) and nothing else of the client.  They never
+raise for a run's own failure: the returned record says what happened.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import socket
+import time
+import traceback
+from pathlib import Path
+from typing import Any
+
+from .spec import Fault, RunSpec
+
+__all__ = ["RunStatus", "execute_run", "first_loss", "problem_key", "warm_solver"]
+
+
+class RunStatus:
+    """The ``status`` column's values (``CONVENTIONS.md``)."""
+
+    COMPLETED = "completed"
+    DIVERGED = "diverged"
+    FAILED = "failed"
+    ALL = (COMPLETED, DIVERGED, FAILED)
+
+
+def _where() -> str:
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def _inject(fault: Fault) -> None:
+    """The test-only faults of ``test_faults``."""
+    if fault is Fault.RAISE:
+        raise RuntimeError("fault injected on purpose (test_faults: raise)")
+    if fault is Fault.DIVERGE:
+        from ..sim import SimulationDivergedError
+
+        raise SimulationDivergedError("fault injected on purpose (test_faults: diverge)")
+    if fault is Fault.EXIT:
+        os._exit(3)
+    if fault is Fault.SEGFAULT:
+        os.kill(os.getpid(), signal.SIGSEGV)
+        time.sleep(10.0)  # the signal is delivered asynchronously
+
+
+def _error_text(exc: BaseException) -> str:
+    text = f"{type(exc).__name__}: {exc}".replace("\n", " ")
+    return text if len(text) <= 500 else text[:497] + "..."
+
+
+def execute_run(run: RunSpec, out_dir: str | None, logs: bool = False, plots: bool = False) -> dict[str, Any]:
+    """Run one campaign run; never raises for the run's own failure.
+
+    Parameters
+    ----------
+    run : RunSpec
+    out_dir : str or None
+        The campaign folder; with ``logs`` or ``plots`` the run writes
+        ``runs/<run_id>/log.csv`` (and its pages) there, on the worker's file
+        system.
+    logs, plots : bool
+
+    Returns
+    -------
+    dict
+        ``record`` (status, error, timings, worker) and ``summary`` (the
+        run's ``summary.json`` content, or None when the run produced none).
+    """
+    from ..sim import SimulationDivergedError, simulate  # lazy: the client need not load acados
+
+    t0 = time.perf_counter()
+    record: dict[str, Any] = {"run_id": run.run_id, "seed": run.seed, "worker": _where(), "error": ""}
+    summary = None
+    sim_wall = None
+    try:
+        scenario = run.scenario()
+        folder = Path(out_dir) / "runs" / run.run_id if (out_dir and (logs or plots)) else None
+        ts = time.perf_counter()
+        try:
+            if run.fault is not None:
+                _inject(run.fault)
+            result = simulate(scenario, folder, seed=run.seed, progress=False, plots=plots)
+            summary = result.summary
+            record.update(first_loss(result.log, summary.get("cos_alpha")))
+            record["status"] = RunStatus.COMPLETED
+        except SimulationDivergedError as exc:
+            record["status"] = RunStatus.DIVERGED
+            record["error"] = _error_text(exc)
+            if folder is not None and (folder / "summary.json").is_file():
+                import json
+
+                summary = json.loads((folder / "summary.json").read_text())
+        sim_wall = time.perf_counter() - ts
+    except Exception as exc:  # noqa: BLE001 - a run's failure is data, not a campaign error
+        record["status"] = RunStatus.FAILED
+        tb = traceback.extract_tb(exc.__traceback__)
+        at = f" (at {Path(tb[-1].filename).name}:{tb[-1].lineno})" if tb else ""
+        record["error"] = _error_text(exc) + at
+    record["simulate_wall_s"] = sim_wall
+    record["task_wall_s"] = time.perf_counter() - t0
+    return {"record": record, "summary": summary}
+
+
+def first_loss(log: dict, cos_alpha: float | None) -> dict[str, float | None]:
+    """When a feature first left the field of view, and how fast the marker moved then.
+
+    Returns ``first_loss_t_s`` (s) and ``first_loss_marker_speed_mps`` (the
+    fastest feature's speed at that step, m/s); both None if no feature ever
+    left the view.
+    """
+    import numpy as np
+
+    P = len([c for c in log if c.startswith("cb") and c[2:].isdigit()])
+    none = {"first_loss_t_s": None, "first_loss_marker_speed_mps": None}
+    if not P or cos_alpha is None or not len(log["t"]):
+        return none
+    cb = np.column_stack([log[f"cb{j + 1}"] for j in range(P)])
+    out = np.flatnonzero((cb < cos_alpha).any(axis=1))
+    if not out.size:
+        return none
+    k = int(out[0])
+    speeds = [math.hypot(*(float(log[f"featv{j + 1}_{a}"][k]) for a in "xyz")) for j in range(P)
+              if f"featv{j + 1}_x" in log]
+    return {"first_loss_t_s": float(log["t"][k]), "first_loss_marker_speed_mps": max(speeds) if speeds else None}
+
+
+def problem_key(run: RunSpec) -> str:
+    """What decides the run's solver: platform, feature count and controller arguments.
+
+    Runs with one key share one generated solver; the campaign warms each
+    key's solver once before fanning out.
+    """
+    from .identity import canonical_json
+
+    scenario = run.scenario()
+    kwargs = scenario.controller.nmpc_kwargs(scenario.control_period_s, scenario.platform)
+    return canonical_json([repr(scenario.platform), scenario.n_features, {k: repr(v) for k, v in kwargs.items()}])
+
+
+def warm_solver(run: RunSpec) -> dict[str, Any]:
+    """Build (or load) the solver of ``run``'s problem into the solver cache; returns timing and errors."""
+    t0 = time.perf_counter()
+    try:
+        from ..controller import NMPC
+
+        scenario = run.scenario()
+        NMPC(scenario.platform, n_features=scenario.n_features,
+             **scenario.controller.nmpc_kwargs(scenario.control_period_s, scenario.platform))
+        error = ""
+    except Exception as exc:  # noqa: BLE001 - the runs themselves will report it
+        error = _error_text(exc)
+    return {"wall_s": time.perf_counter() - t0, "error": error, "worker": _where()}
