@@ -1,0 +1,237 @@
+"""Campaigns (issue #14): the campaign file, run identity, Dask execution with faults, resume, table, report.
+
+The Dask tests share one local cluster of 2 single-threaded worker processes
+(module fixture) and 1 s runs of ``increasing-speed``; about a minute on an
+idle 2-core machine with a warm solver cache.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from pnmpc.campaign import load_campaign, parse_campaign, run_id_of
+from pnmpc.errors import CampaignError
+
+pytest.importorskip("distributed")
+pytest.importorskip("pyarrow")
+
+# 2 speeds x 2 perception modes x 3 seeds = 12 runs; one raises, one kills its worker (twice: it is
+# retried once), one reports a divergence.
+SMALL = """\
+name: small
+scenario: increasing-speed
+duration_s: 1.0
+grid:
+  features.0.speed_end_mps: [1.0, 2.5]
+  controller.perception: [true, false]
+seeds: [0, 1, 2]
+test_faults:
+  - {seed: 1, fault: raise, where: {features.0.speed_end_mps: 2.5, controller.perception: true}}
+  - {seed: 2, fault: segfault, where: {features.0.speed_end_mps: 1.0, controller.perception: false}}
+  - {seed: 2, fault: diverge, where: {features.0.speed_end_mps: 2.5, controller.perception: false}}
+"""
+# The table's metrics that a run must reproduce bit for bit in-process (solve times excluded: wall clock).
+DETERMINISTIC = ("min_c_beta", "time_out_of_view_s", "tracking_rms_x_m", "tracking_rms_3d_m",
+                 "torque_command_outside_steps", "marker_peak_speed_mps", "tilt_max_deg")
+
+
+def _write(tmp_path: Path, text: str, name: str = "c.yaml") -> Path:
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+# --------------------------------------------------------------------------- the file
+
+
+BASE = "name: t\nscenario: increasing-speed\nduration_s: 1.0\n"
+
+
+@pytest.mark.parametrize(
+    "body, key",
+    [
+        ("grid: {camera.latency: [0.01]}\n", "grid.camera.latency"),  # unknown scenario key
+        ("grid: {camera.latency_s: [0.01, -1.0]}\n", "grid.camera.latency_s[1]"),  # out of range
+        ("grid: {features.3.speed_end_mps: [1.0]}\n", "grid.features.3.speed_end_mps"),  # no such feature
+        ("grid: {features.0.speed_end_mps: 2.0}\n", "grid.features.0.speed_end_mps"),  # not a list
+        ("grid: {perturbations.thrust_coefficient: [0.1]}\n", "grid.perturbations.thrust_coefficient"),
+        ("grid: {perturbations.wingspan: [0.1]}\n", "grid.perturbations.wingspan"),
+        ("grid: {perturbations.mass: [-0.95]}\n", "grid.perturbations.mass[0]"),  # mass_scale 0.05 < 0.1
+        ("grid: {controller.perception: [maybe]}\n", "grid.controller.perception[0]"),
+        ("random: {samples: 3, ranges: {camera.latency_s: [0.03, 0.0]}}\n", "random.ranges.camera.latency_s"),
+        ("random: {samples: 0, ranges: {camera.latency_s: [0, 0.03]}}\n", "random.samples"),
+        ("seeds: [0, -1]\n", "seeds[1]"),
+        ("seeds: [1, 1]\n", "seeds"),
+        ("colour: red\n", "colour"),
+        ("test_faults: [{seed: 0, fault: explode}]\n", "test_faults[0].fault"),
+    ],
+)
+def test_bad_campaign_file_is_one_line_naming_file_and_key(tmp_path, body, key):
+    path = _write(tmp_path, BASE + body)
+    with pytest.raises(CampaignError) as err:
+        load_campaign(path)
+    msg = str(err.value)
+    assert "\n" not in msg
+    assert msg.startswith(f"{path}: key '{key}"), msg  # a grid value's error adds its index
+
+
+def test_bad_base_scenario_and_duration(tmp_path):
+    with pytest.raises(CampaignError, match=r"c\.yaml: key 'scenario': no such scenario file"):
+        load_campaign(_write(tmp_path, "name: t\nscenario: nowhere.yaml\n"))
+    with pytest.raises(CampaignError, match=r"c\.yaml: key 'duration_s': .*must be"):
+        load_campaign(_write(tmp_path, "name: t\nscenario: increasing-speed\nduration_s: -1\n"))
+    with pytest.raises(CampaignError, match="no such campaign file, and not a built-in campaign"):
+        load_campaign(tmp_path / "missing.yaml")
+
+
+def test_expansion_overrides_and_perturbations():
+    spec = parse_campaign(BASE + "grid:\n  features.0.speed_end_mps: [1.0, 2.0]\n  perturbations.mass: [-0.2, 0.1]\n"
+                          "random: {samples: 3, seed: 7, ranges: {camera.latency_s: [0.0, 0.03]}}\nseeds: [0, 4]\n",
+                          source="c.yaml")
+    assert len(spec.runs) == 2 * 2 * 3 * 2
+    assert spec.axis_keys == ("features.0.speed_end_mps", "perturbations.mass", "camera.latency_s")
+    from pnmpc import Platform
+
+    nominal = Platform.preset("quad_x")
+    for run in spec.runs:
+        sc = run.scenario()
+        assert run.scenario_data["features"][0]["speed_end_mps"] == run.axes["features.0.speed_end_mps"]
+        # Plant only: the plant's mass scale moves, the controller's platform stays nominal.
+        assert sc.plant.disturbances.mass_scale == pytest.approx(1.0 + run.axes["perturbations.mass"], abs=1e-15)
+        assert sc.platform.mass == nominal.mass and sc.platform.inertia.tolist() == nominal.inertia.tolist()
+        assert 0.0 <= sc.camera.latency_s <= 0.03
+        assert sc.seed == run.seed and sc.duration_s == 1.0
+    # Seeded: the same file draws the same samples.
+    again = parse_campaign(BASE + "random: {samples: 3, seed: 7, ranges: {camera.latency_s: [0.0, 0.03]}}\n")
+    lat = sorted({r.axes["camera.latency_s"] for r in spec.runs})
+    assert sorted({r.axes["camera.latency_s"] for r in again.runs}) == lat and len(lat) == 3
+
+
+def test_run_ids_follow_the_resolved_scenario():
+    a = parse_campaign(BASE + "grid: {features.0.speed_end_mps: [1.0, 2.0, 3.0]}\nseeds: [0, 1]\n")
+    b = parse_campaign(BASE + "grid: {features.0.speed_end_mps: [1, 2.0, 3.5]}\nseeds: [0, 1]\n")
+    ids_a = {(r.axes["features.0.speed_end_mps"], r.seed): r.run_id for r in a.runs}
+    ids_b = {(r.axes["features.0.speed_end_mps"], r.seed): r.run_id for r in b.runs}
+    # 1 and 1.0 are the same run; a changed value changes exactly its runs.
+    assert ids_b[(1, 0)] == ids_a[(1.0, 0)] and ids_b[(2.0, 1)] == ids_a[(2.0, 1)]
+    assert not set(ids_a.values()) & {ids_b[(3.5, 0)], ids_b[(3.5, 1)]}
+    assert len(set(ids_a.values())) == 6
+    run = a.runs[0]
+    assert run_id_of(run.scenario_data, None) == run.run_id
+    assert run_id_of(run.scenario_data, None, "raise") != run.run_id
+
+
+def test_builtin_robustness_campaign():
+    spec = load_campaign("robustness")
+    assert 300 <= len(spec.runs) <= 1000
+    speeds = {r.axes["features.0.speed_end_mps"] for r in spec.runs}
+    assert min(speeds) == 1.0 and max(speeds) == 4.0
+    assert {r.axes["controller.perception"] for r in spec.runs} == {True, False}
+    assert {r.seed for r in spec.runs} == {0, 1, 2, 3, 4}
+    for key, half in (("perturbations.mass", 0.2), ("perturbations.inertia", 0.2)):
+        assert all(abs(r.axes[key]) <= half for r in spec.runs)
+    assert all(0.0 <= r.axes["camera.latency_s"] <= 0.03 for r in spec.runs)
+
+
+# --------------------------------------------------------------------------- on Dask
+
+
+@pytest.fixture(scope="module")
+def client():
+    from pnmpc.campaign import local_client
+
+    with local_client(2) as c:
+        yield c
+
+
+class _Stop(Exception):
+    pass
+
+
+def test_campaign_on_two_workers_faults_interrupt_resume_and_table(client, tmp_path):
+    from pnmpc.campaign import read_table, run_campaign
+    from pnmpc.sim import simulate
+
+    spec = parse_campaign(SMALL, source="small.yaml")
+    assert len(spec.runs) == 12
+    out = tmp_path / "camp"
+    seen = []
+
+    def stop_after_five(run, record):
+        seen.append(run.run_id)
+        if len(seen) == 5:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_campaign(spec, out, client=client, progress=False, on_result=stop_after_five, echo=lambda m: None)
+    first = {r["run_id"] for r in read_table(out)}
+    assert first == set(seen) and len(first) == 5  # every finished run kept, and only those
+
+    with pytest.raises(CampaignError, match="holds a campaign already"):
+        run_campaign(spec, out, client=client, progress=False, echo=lambda m: None)
+    outcome = run_campaign(spec, out, client=client, resume=True, progress=False, echo=lambda m: None)
+    assert outcome.skipped == 5 and set(outcome.executed) == {r.run_id for r in spec.runs} - first
+
+    rows = {r["run_id"]: r for r in read_table(out)}
+    assert len(rows) == 12
+    csv_header = (out / "campaign.csv").read_text().splitlines()[0].split(",")
+    for col in ("run_id", "features.0.speed_end_mps", "controller.perception", "seed", "status", "error",
+                "min_c_beta", "time_out_of_view_s", "tracking_rms_x_m", "torque_command_outside_steps",
+                "solve_ms_median", "solve_ms_p99"):
+        assert col in csv_header
+    faults = {r.run_id: r.fault.value for r in spec.runs if r.fault is not None}
+    for run_id, fault in faults.items():
+        row = rows[run_id]
+        if fault == "raise":
+            assert row["status"] == "failed" and "fault injected on purpose" in row["error"]
+        elif fault == "diverge":
+            assert row["status"] == "diverged" and "fault injected" in row["error"]
+        else:  # killed its worker: retried once on a fresh worker, then recorded
+            assert row["status"] == "failed" and "KilledWorker" in row["error"] and row["attempts"] == 2
+    good = [r for r in spec.runs if r.fault is None]
+    assert all(rows[r.run_id]["status"] == "completed" for r in good)
+    assert all((out / "runs" / r.run_id / "summary.json").is_file() for r in spec.runs)
+    assert not any((out / "runs" / r.run_id / "log.csv").exists() for r in spec.runs)  # logs only on request
+
+    # The same runs one by one in-process give the same metrics, bit for bit.
+    for run in good:
+        s = simulate(run.scenario(), None, seed=run.seed, progress=False, plots=False).summary
+        for col in DETERMINISTIC:
+            assert rows[run.run_id][col] == s[col], (run.axes, run.seed, col)
+        assert rows[run.run_id]["solve_ms_median"] > 0.0
+
+    # A resume with one axis value changed runs only the runs that changed.
+    changed = parse_campaign(SMALL.replace("[1.0, 2.5]", "[1.0, 2.0]"), source="small.yaml")
+    outcome = run_campaign(changed, out, client=client, resume=True, progress=False, warm=False, echo=lambda m: None)
+    moved = {r.run_id for r in changed.runs if r.axes["features.0.speed_end_mps"] == 2.0}
+    lost = {r.run_id for r in spec.runs if r.fault is not None and r.fault.value == "segfault"}
+    assert set(outcome.executed) == moved | lost  # a lost worker's run is tried again on --resume
+    assert len(read_table(out)) == 12
+
+
+def test_report_draws_every_axis(client, tmp_path):
+    from pnmpc.campaign import run_campaign
+    from pnmpc.campaign.report import write_report
+
+    spec = parse_campaign(BASE + "grid:\n  controller.perception: [true, false]\n"
+                          "random: {samples: 2, seed: 1, ranges: {camera.latency_s: [0.0, 0.03]}}\n", source="r.yaml")
+    run_campaign(spec, tmp_path, client=client, progress=False, echo=lambda m: None)
+    written = write_report(tmp_path)
+    assert (tmp_path / "report-camera.latency_s.png") in written
+    text = (tmp_path / "report.md").read_text()
+    assert "with perception" in text and "without perception" in text
+    assert math.isfinite((tmp_path / "report-camera.latency_s.png").stat().st_size)
+
+
+def test_cli_campaign_errors(tmp_path, capsys):
+    from pnmpc.cli import main
+
+    bad = _write(tmp_path, BASE + "grid: {camera.latency: [0.01]}\n")
+    assert main(["campaign", str(bad)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("pnmpc: error: ") and "camera.latency" in err and str(bad) in err and "\n" not in err
+    assert main(["campaign", "report", str(tmp_path / "none")]) == 2
+    assert "no campaign.parquet" in capsys.readouterr().err
