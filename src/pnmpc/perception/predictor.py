@@ -73,6 +73,10 @@ class _Fused:
     prior_P: NDArray[np.float64]
 
 
+#: Distinct intervals whose transition matrices a predictor keeps.
+_TRANSITION_CACHE_SIZE = 64
+
+
 def _order(model: MotionModel) -> int:
     return 2 if model is MotionModel.CONSTANT_VELOCITY else 3
 
@@ -172,6 +176,10 @@ class FeaturePredictor:
         self._x = np.zeros(self._n)
         self._P = np.eye(self._n)
         self._history: deque[_Fused] = deque(maxlen=self._history_length)
+        # (F, Q) by dt: a camera at a fixed rate repeats the same few intervals, and
+        # the two Kronecker products cost more than the rest of a fusion.
+        self._transitions: dict[float, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
+        self._eye_n = np.eye(self._n)
         self._init_time: float | None = None
         self.fused_count = 0
         self.rejected_count = 0
@@ -225,10 +233,19 @@ class FeaturePredictor:
         return self._t
 
     def _transition(self, dt: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(F, Q)`` over ``dt``; the arrays are shared (memoised): never modify them."""
+        hit = self._transitions.get(dt)
+        if hit is not None:
+            return hit
         F = np.kron(_transition_1d(self._order, dt), np.eye(3))
         # |dt|: a query before the posterior time is a (conservative)
         # retrodiction of the mean, not a smoother; its covariance still grows.
         Q = np.kron(_process_noise_1d(self._order, abs(dt), self._q), np.eye(3))
+        F.setflags(write=False)
+        Q.setflags(write=False)
+        if len(self._transitions) >= _TRANSITION_CACHE_SIZE:
+            self._transitions.clear()
+        self._transitions[dt] = (F, Q)
         return F, Q
 
     def _propagate(
@@ -255,7 +272,7 @@ class FeaturePredictor:
         x = x + K @ (z - H @ x)
         # Joseph form keeps P symmetric positive definite under round-off,
         # which matters because the horizon queries extrapolate it.
-        A = np.eye(self._n) - K @ H
+        A = self._eye_n - K @ H
         P = A @ P @ A.T + K @ R @ K.T
         return x, 0.5 * (P + P.T)
 
@@ -413,12 +430,18 @@ class FeaturePredictor:
             raise PredictorConfigError(f"t_query must be a scalar or 1-D, got shape {dt.shape}")
         dt = dt[:, None]
         x = self._x
-        pos = x[0:3] + dt * x[3:6]
-        vel = np.broadcast_to(x[3:6], pos.shape).copy()
+        out = np.empty((dt.shape[0], 6))
+        pos, vel = out[:, 0:3], out[:, 3:6]
+        # The same operations, in the same order, as pos = p + dt v (+ dt^2/2 a), vel = v (+ dt a).
+        np.multiply(dt, x[3:6], out=pos)
+        pos += x[0:3]
         if self._n == 9:
-            pos = pos + 0.5 * dt**2 * x[6:9]
-            vel = vel + dt * x[6:9]
-        return np.hstack([pos, vel])
+            pos += 0.5 * dt**2 * x[6:9]
+            np.multiply(dt, x[6:9], out=vel)
+            vel += x[3:6]
+        else:
+            vel[:] = x[3:6]
+        return out
 
     def covariance_at(self, t: float) -> NDArray[np.float64]:
         """Predicted state covariance at time ``t``, shape (n_state, n_state).

@@ -139,12 +139,19 @@ class LogWriter:
         self._file = open(self.path, "w", buffering=1, newline="")
         self._file.write(",".join(columns.names) + "\n")
         self._order = [(columns.index[c] if c not in _TEXT_COLUMNS else c) for c in columns.names]
+        # One %-format per row: '%.10g' writes a float exactly as _fmt does (nan, inf, -0 included),
+        # at a fraction of the cost of one format() call per value.
+        self._numeric_order = np.array([o for o in self._order if not isinstance(o, str)], dtype=np.intp)
+        self._text_slots = [(i, o) for i, o in enumerate(self._order) if isinstance(o, str)]
+        self._line = ",".join("%s" if isinstance(o, str) else "%.10g" for o in self._order) + "\n"
         self.rows = 0
 
     def write(self, numeric: np.ndarray, text: Mapping[str, str]) -> None:
         """Write one row: ``numeric`` in :attr:`LogColumns.numeric` order, and the text columns."""
-        parts = [text[o] if isinstance(o, str) else _fmt(float(numeric[o])) for o in self._order]
-        self._file.write(",".join(parts) + "\n")
+        values = np.asarray(numeric, dtype=float)[self._numeric_order].tolist()
+        for i, name in self._text_slots:
+            values.insert(i, text[name])
+        self._file.write(self._line % tuple(values))
         self.rows += 1
 
     def close(self) -> None:
