@@ -235,3 +235,17 @@ def test_cli_campaign_errors(tmp_path, capsys):
     assert err.startswith("pnmpc: error: ") and "camera.latency" in err and str(bad) in err and "\n" not in err
     assert main(["campaign", "report", str(tmp_path / "none")]) == 2
     assert "no campaign.parquet" in capsys.readouterr().err
+
+
+def test_first_loss_reports_the_speed_reached_before_the_view_was_lost():
+    import numpy as np
+
+    from pnmpc.campaign.worker import first_loss
+
+    t = np.arange(6) * 0.1
+    speed = np.array([0.5, 2.0, 1.0, 0.2, 3.0, 3.0])  # lost at t = 0.3, near a turn-around
+    log = {"t": t, "cb1": np.array([0.9, 0.9, 0.8, 0.7, 0.6, 0.9]),
+           "featv1_x": speed, "featv1_y": np.zeros(6), "featv1_z": np.zeros(6)}
+    got = first_loss(log, cos_alpha=0.75)
+    assert got == {"first_loss_t_s": pytest.approx(0.3, abs=1e-15), "first_loss_marker_peak_speed_mps": 2.0}
+    assert first_loss(log, cos_alpha=0.5) == {"first_loss_t_s": None, "first_loss_marker_peak_speed_mps": None}

@@ -12,7 +12,8 @@ A grid axis is plotted at its values; a random axis (more than
 :data:`MAX_POINTS` distinct values) in :data:`MAX_POINTS` equal bins.  When
 the campaign has both ``controller.perception`` values, every panel has one
 line with and one without perception.  ``DIR/report.md`` holds the same
-numbers as tables, and the speed at which the marker was first lost.
+numbers as tables, and the marker speed reached before it was first lost
+(``first_loss_marker_peak_speed_mps``).
 """
 
 from __future__ import annotations
@@ -131,10 +132,10 @@ def _page(rows: list[dict], axis: str, path: Path, title: str) -> list[str]:
 
 def _first_loss_lines(rows: list[dict]) -> list[str]:
     out = ["## When the marker was first lost", "",
-           "| mode | runs | runs that lost it | diverged | lowest marker speed at a first loss (m/s) | median (m/s) |",
+           "| mode | runs | runs that lost it | diverged | lowest peak marker speed before a first loss (m/s) | median (m/s) |",
            "|---|---|---|---|---|---|"]
     for label, subset in _modes(rows):
-        speeds = [v for v in (_number(r.get("first_loss_marker_speed_mps")) for r in subset) if v is not None]
+        speeds = [v for v in (_number(r.get("first_loss_marker_peak_speed_mps")) for r in subset) if v is not None]
         lost = sum(1 for r in subset if not success(r))
         diverged = sum(1 for r in subset if r.get("status") == "diverged")
         lo = f"{min(speeds):.2f}" if speeds else "never lost"

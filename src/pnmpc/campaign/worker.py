@@ -8,14 +8,16 @@ raise for a run's own failure: the returned record says what happened.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import signal
 import socket
+import sys
 import time
 import traceback
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 from .spec import Fault, RunSpec
 
@@ -83,10 +85,13 @@ def execute_run(run: RunSpec, out_dir: str | None, logs: bool = False, plots: bo
         scenario = run.scenario()
         folder = Path(out_dir) / "runs" / run.run_id if (out_dir and (logs or plots)) else None
         ts = time.perf_counter()
+        if folder is not None:
+            folder.mkdir(parents=True, exist_ok=True)
         try:
             if run.fault is not None:
                 _inject(run.fault)
-            result = simulate(scenario, folder, seed=run.seed, progress=False, plots=plots)
+            with _c_stdout_to(str(folder / "acados.log") if folder is not None else os.devnull):
+                result = simulate(scenario, folder, seed=run.seed, progress=False, plots=plots)
             summary = result.summary
             record.update(first_loss(result.log, summary.get("cos_alpha")))
             record["status"] = RunStatus.COMPLETED
@@ -109,16 +114,18 @@ def execute_run(run: RunSpec, out_dir: str | None, logs: bool = False, plots: bo
 
 
 def first_loss(log: dict, cos_alpha: float | None) -> dict[str, float | None]:
-    """When a feature first left the field of view, and how fast the marker moved then.
+    """When a feature first left the field of view, and how fast the marker had moved by then.
 
-    Returns ``first_loss_t_s`` (s) and ``first_loss_marker_speed_mps`` (the
-    fastest feature's speed at that step, m/s); both None if no feature ever
-    left the view.
+    Returns ``first_loss_t_s`` (s) and ``first_loss_marker_peak_speed_mps``:
+    the highest speed of any feature from the start up to that step, m/s (a
+    marker is often lost near a turn-around, where it is slow: the speed it
+    had reached is the figure that answers "how fast before it is lost").
+    Both None if no feature ever left the view.
     """
     import numpy as np
 
     P = len([c for c in log if c.startswith("cb") and c[2:].isdigit()])
-    none = {"first_loss_t_s": None, "first_loss_marker_speed_mps": None}
+    none = {"first_loss_t_s": None, "first_loss_marker_peak_speed_mps": None}
     if not P or cos_alpha is None or not len(log["t"]):
         return none
     cb = np.column_stack([log[f"cb{j + 1}"] for j in range(P)])
@@ -126,9 +133,35 @@ def first_loss(log: dict, cos_alpha: float | None) -> dict[str, float | None]:
     if not out.size:
         return none
     k = int(out[0])
-    speeds = [math.hypot(*(float(log[f"featv{j + 1}_{a}"][k]) for a in "xyz")) for j in range(P)
-              if f"featv{j + 1}_x" in log]
-    return {"first_loss_t_s": float(log["t"][k]), "first_loss_marker_speed_mps": max(speeds) if speeds else None}
+    speeds = [np.linalg.norm(np.column_stack([log[f"featv{j + 1}_{a}"][: k + 1] for a in "xyz"]), axis=1).max()
+              for j in range(P) if f"featv{j + 1}_x" in log]
+    return {"first_loss_t_s": float(log["t"][k]),
+            "first_loss_marker_peak_speed_mps": float(max(speeds)) if speeds else None}
+
+
+@contextlib.contextmanager
+def _c_stdout_to(path: str) -> Iterator[None]:
+    """acados prints QP failures on the C stdout: into ``path`` (the run's ``acados.log``, or /dev/null).
+
+    A campaign's solver failures are counted in each run's summary
+    (``solver_failures``); a worker's terminal would only interleave them.
+    """
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+    except OSError:
+        os.close(saved)
+        yield
+        return
+    try:
+        os.dup2(fd, 1)
+        os.close(fd)
+        yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
 
 
 def problem_key(run: RunSpec) -> str:
