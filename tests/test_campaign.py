@@ -196,9 +196,11 @@ def test_campaign_on_two_workers_faults_interrupt_resume_and_table(client, tmp_p
     assert all((out / "runs" / r.run_id / "summary.json").is_file() for r in spec.runs)
     assert not any((out / "runs" / r.run_id / "log.csv").exists() for r in spec.runs)  # logs only on request
 
-    # The same runs one by one in-process give the same metrics, bit for bit.
+    # The same runs one by one in-process (each scenario parsed from scratch) give the same metrics, bit for bit.
+    from pnmpc.sim import Scenario
+
     for run in good:
-        s = simulate(run.scenario(), None, seed=run.seed, progress=False, plots=False).summary
+        s = simulate(Scenario.from_dict(run.scenario_data), None, seed=run.seed, progress=False, plots=False).summary
         for col in DETERMINISTIC:
             assert rows[run.run_id][col] == s[col], (run.axes, run.seed, col)
         assert rows[run.run_id]["solve_ms_median"] > 0.0

@@ -137,8 +137,8 @@ class RunSpec:
 
     def scenario(self) -> Scenario:
         """The run's validated :class:`Scenario`."""
-        return Scenario.from_dict(self.scenario_data, source=f"{self.source} (run {self.run_id})",
-                                  base_dir=Path(self.base_dir) if self.base_dir else None)
+        base_dir = Path(self.base_dir) if self.base_dir else None
+        return _parse_scenario(self.scenario_data, f"{self.source} (run {self.run_id})", base_dir)
 
 
 @dataclass(frozen=True)
@@ -208,6 +208,30 @@ def parse_campaign(text: str, source: str = "<string>", base_dir: Path | None = 
     """Parse campaign YAML text; see the module docstring for the keys."""
     data = parse_yaml(text, source, CampaignError)
     return _CampaignParser(source, base_dir).parse(data)
+
+
+# --------------------------------------------------------------------------- scenarios
+
+
+# Platforms by (spec, base_dir): a campaign's runs share one or two platforms, and parsing the
+# platform file (pure-Python YAML and the hover check) is most of the cost of parsing a scenario.
+_PLATFORMS: dict[tuple[str, str | None], Any] = {}
+_PLATFORM_CACHE_SIZE = 32
+
+
+def _parse_scenario(data: dict, source: str, base_dir: Path | None) -> Scenario:
+    """:meth:`Scenario.from_dict`, with the platform parsed once per process (the file's errors as usual)."""
+    spec = data.get("platform")
+    if isinstance(spec, str):
+        key = (spec, str(base_dir) if base_dir else None)
+        platform = _PLATFORMS.get(key)
+        if platform is None:
+            platform = Scenario.from_dict(data, source=source, base_dir=base_dir).platform
+            if len(_PLATFORMS) >= _PLATFORM_CACHE_SIZE:
+                _PLATFORMS.clear()
+            _PLATFORMS[key] = platform
+        data = {**data, "platform": platform}  # a shallow copy: the run's data (and its id) stay as written
+    return Scenario.from_dict(data, source=source, base_dir=base_dir)
 
 
 # --------------------------------------------------------------------------- dotted paths
@@ -353,7 +377,7 @@ class _CampaignParser:
     def check_scenario(self, data: dict, source: str, base_dir: Path | None, scenario_key: str, key: str) -> None:
         sentinel = "\x00campaign"
         try:
-            Scenario.from_dict(data, source=sentinel, base_dir=base_dir)
+            _parse_scenario(data, sentinel, base_dir)
         except PnmpcError as exc:
             raise self.fail(key, f"in scenario {source}: {_scenario_reason(exc, sentinel)}") from None
 
@@ -384,7 +408,7 @@ class _CampaignParser:
         label = ", ".join(f"{k}={short_repr(v)}" for k, v in axes.items())
         sentinel = "\x00campaign"
         try:
-            Scenario.from_dict(data, source=sentinel, base_dir=base_dir)
+            _parse_scenario(data, sentinel, base_dir)
         except PnmpcError as exc:
             raise self.fail("grid", f"the run {label or '(base)'}, seed {seed}: {_scenario_reason(exc, sentinel)}") from None
         fault = _fault_for(faults, axes, seed)
