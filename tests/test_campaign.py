@@ -251,3 +251,19 @@ def test_first_loss_reports_the_speed_reached_before_the_view_was_lost():
     got = first_loss(log, cos_alpha=0.75)
     assert got == {"first_loss_t_s": pytest.approx(0.3, abs=1e-15), "first_loss_marker_peak_speed_mps": 2.0}
     assert first_loss(log, cos_alpha=0.5) == {"first_loss_t_s": None, "first_loss_marker_peak_speed_mps": None}
+
+
+def test_cli_campaign_runs_and_reports(tmp_path, capsys):
+    from pnmpc.cli import main
+
+    path = _write(tmp_path, BASE.replace("duration_s: 1.0", "duration_s: 0.5") + "seeds: [0, 1]\n")
+    out = tmp_path / "out"
+    assert main(["campaign", str(path), "--out", str(out), "--workers", "1", "--quiet"]) == 0
+    text = capsys.readouterr().out
+    assert "2 runs (0 done before, 2 now" in text and "2 completed" in text
+    assert main(["campaign", str(path), "--out", str(out), "--workers", "1", "--quiet"]) == 2  # no --resume
+    assert "holds a campaign already" in capsys.readouterr().err
+    assert main(["campaign", str(path), "--out", str(out), "--quiet", "--resume"]) == 0  # nothing to do: no cluster
+    assert "2 done before, 0 now" in capsys.readouterr().out
+    assert main(["campaign", "report", str(out)]) == 0
+    assert (out / "report.md").is_file()

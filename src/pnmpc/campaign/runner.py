@@ -143,6 +143,9 @@ def _client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
         cluster = stack.enter_context(distributed.LocalCluster(
             n_workers=n, threads_per_worker=1, processes=True, silence_logs=logging.ERROR))
         client = distributed.Client(cluster)
+        from ._plugin import IgnoreInterrupt
+
+        client.register_plugin(IgnoreInterrupt())
         try:
             yield client
         finally:
