@@ -15,7 +15,15 @@ campaign needs the ``pnmpc[campaign]`` extra (``dask[distributed]``, ``pyarrow``
 
 from .identity import run_id_of
 from .runner import CampaignOutcome, local_client, require_dask, run_campaign
-from .spec import PERTURBATIONS, CampaignSpec, Fault, RunSpec, builtin_campaigns, load_campaign, parse_campaign
+from .spec import (
+    PERTURBATIONS,
+    CampaignSpec,
+    Fault,
+    RunSpec,
+    builtin_campaigns,
+    load_campaign,
+    parse_campaign,
+)
 from .table import METRIC_COLUMNS, read_table, table_rows, write_table
 from .worker import RunStatus, execute_run
 

@@ -17,6 +17,6 @@ class IgnoreInterrupt(WorkerPlugin):
 
     name = "pnmpc-ignore-sigint"
 
-    def setup(self, worker) -> None:  # noqa: D102 - distributed API
+    def setup(self, worker) -> None:
         with contextlib.suppress(ValueError):  # not the main thread: leave it
             signal.signal(signal.SIGINT, signal.SIG_IGN)

@@ -60,9 +60,9 @@ def _groups(rows: list[dict], axis: str) -> tuple[list[str], list[float] | None,
     numeric = all(n is not None for n in nums) and not all(isinstance(v, bool) for v in values)
     distinct = sorted({v for v in values if v is not None}, key=lambda v: (str(type(v)), v if numeric else str(v)))
     if numeric and len(distinct) > MAX_POINTS:
-        lo, hi = min(nums), max(nums)
-        edges = np.linspace(lo, hi, MAX_POINTS + 1)
-        idx = np.clip(np.searchsorted(edges, nums, side="right") - 1, 0, MAX_POINTS - 1)
+        x = np.array(nums, dtype=float)
+        edges = np.linspace(float(x.min()), float(x.max()), MAX_POINTS + 1)
+        idx = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, MAX_POINTS - 1)
         groups = [[r for r, i in zip(rows, idx) if i == b] for b in range(MAX_POINTS)]
         centres = list(0.5 * (edges[:-1] + edges[1:]))
         labels = [f"{edges[b]:.3g}..{edges[b + 1]:.3g}" for b in range(MAX_POINTS)]
@@ -155,9 +155,9 @@ def write_report(out_dir: str | Path) -> list[Path]:
     out = Path(out_dir)
     rows = read_table(out)
     counts = {s: sum(r.get("status") == s for r in rows) for s in ("completed", "diverged", "failed")}
-    md = [f"# Campaign report: {out}", "",
-          f"{len(rows)} runs: {counts['completed']} completed, {counts['diverged']} diverged, "
-          f"{counts['failed']} failed; {sum(success(r) for r in rows)} kept every feature in view.", ""]
+    headline = (f"{len(rows)} runs: {counts['completed']} completed, {counts['diverged']} diverged, "
+                f"{counts['failed']} failed; {sum(success(r) for r in rows)} kept every feature in view.")
+    md = [f"# Campaign report: {out}", "", headline, ""]
     md += _first_loss_lines(rows)
     written = []
     for axis in axis_columns(rows):

@@ -23,9 +23,10 @@ import os
 import sys
 import time
 import uuid
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any
 
 from ..errors import CampaignError
 from .spec import CampaignSpec, RunSpec
@@ -42,7 +43,7 @@ CAMPAIGN_MARK = "campaign.json"
 def require_dask():
     """Import ``dask.distributed``, or say which extra installs it."""
     try:
-        import distributed  # noqa: F401
+        import distributed
         import pyarrow  # noqa: F401
     except ImportError as exc:
         raise CampaignError(
@@ -211,13 +212,14 @@ def run_campaign(
     outcome = CampaignOutcome(out_dir=out, total=len(spec.runs), skipped=len(spec.runs) - len(todo))
     try:
         if todo:
-            with contextlib.nullcontext(client) if client is not None else _client(scheduler, workers) as client:
-                outcome.dashboard = client.dashboard_link
+            given = contextlib.nullcontext(client) if client is not None else None
+            with given or _client(scheduler, workers) as active:
+                outcome.dashboard = active.dashboard_link
                 say(f"campaign {spec.name}: {len(todo)} run(s) to do ({outcome.skipped} done already); "
                     f"dashboard {outcome.dashboard}")
                 if warm:
-                    outcome.warm_s = _warm(client, todo, say)
-                _execute(client, spec, todo, out, outcome, progress, on_result)
+                    outcome.warm_s = _warm(active, todo, say)
+                _execute(active, spec, todo, out, outcome, progress, on_result)
     finally:
         outcome.rows = write_table(spec, out)
     return outcome
@@ -245,7 +247,6 @@ def _execute(client, spec: CampaignSpec, todo: list[RunSpec], out: Path, outcome
              progress: bool, on_result) -> None:
     from distributed import as_completed
     from distributed.client import FutureCancelledError
-
     from tqdm import tqdm
 
     t0 = time.perf_counter()

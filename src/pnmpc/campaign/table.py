@@ -15,8 +15,9 @@ import csv
 import json
 import math
 import os
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 from ..sim.log import write_summary
 from .spec import CampaignSpec, RunSpec

@@ -9,15 +9,15 @@ raise for a run's own failure: the returned record says what happened.
 from __future__ import annotations
 
 import contextlib
-import math
 import os
 import signal
 import socket
 import sys
 import time
 import traceback
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 from .spec import Fault, RunSpec
 
@@ -75,7 +75,10 @@ def execute_run(run: RunSpec, out_dir: str | None, logs: bool = False, plots: bo
         ``record`` (status, error, timings, worker) and ``summary`` (the
         run's ``summary.json`` content, or None when the run produced none).
     """
-    from ..sim import SimulationDivergedError, simulate  # lazy: the client need not load acados
+    from ..sim import (  # lazy: the client need not load acados
+        SimulationDivergedError,
+        simulate,
+    )
 
     t0 = time.perf_counter()
     record: dict[str, Any] = {"run_id": run.run_id, "seed": run.seed, "worker": _where(), "error": ""}
@@ -125,7 +128,7 @@ def first_loss(log: dict, cos_alpha: float | None) -> dict[str, float | None]:
     import numpy as np
 
     P = len([c for c in log if c.startswith("cb") and c[2:].isdigit()])
-    none = {"first_loss_t_s": None, "first_loss_marker_peak_speed_mps": None}
+    none: dict[str, float | None] = {"first_loss_t_s": None, "first_loss_marker_peak_speed_mps": None}
     if not P or cos_alpha is None or not len(log["t"]):
         return none
     cb = np.column_stack([log[f"cb{j + 1}"] for j in range(P)])
