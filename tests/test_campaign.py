@@ -267,3 +267,19 @@ def test_cli_campaign_runs_and_reports(tmp_path, capsys):
     assert "2 done before, 0 now" in capsys.readouterr().out
     assert main(["campaign", "report", str(out)]) == 0
     assert (out / "report.md").is_file()
+
+
+def test_missing_extra_is_named(tmp_path, monkeypatch):
+    import sys
+
+    from pnmpc.campaign import read_table, run_campaign
+
+    spec = parse_campaign(BASE, source="c.yaml")
+    monkeypatch.setitem(sys.modules, "distributed", None)
+    with pytest.raises(CampaignError, match=r"dask\[distributed\] and pyarrow .*pip install 'pnmpc\[campaign\]'"):
+        run_campaign(spec, tmp_path / "out", progress=False)
+    assert not (tmp_path / "out").exists()  # refused before anything was written
+    monkeypatch.setitem(sys.modules, "pyarrow", None)
+    monkeypatch.setitem(sys.modules, "pyarrow.parquet", None)
+    with pytest.raises(CampaignError, match=r"pyarrow.*pnmpc\[campaign\]"):
+        read_table(tmp_path)

@@ -126,10 +126,21 @@ def _columns(spec: CampaignSpec) -> list[str]:
     return ["run_id", *spec.axis_keys, "seed", "status", "error", *METRIC_COLUMNS, *RECORD_COLUMNS]
 
 
+def _pyarrow():
+    """``(pyarrow, pyarrow.parquet)``, or say which extra installs them."""
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+    except ImportError:
+        from ..errors import CampaignError
+
+        raise CampaignError("campaign tables need pyarrow, which is missing: pip install 'pnmpc[campaign]'") from None
+    return pa, pq
+
+
 def write_table(spec: CampaignSpec, out_dir: Path) -> list[dict[str, Any]]:
     """Write ``campaign.parquet`` and ``campaign.csv`` from the records; returns the rows."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
+    pa, pq = _pyarrow()
 
     out_dir = Path(out_dir)
     rows = table_rows(spec, out_dir)
@@ -166,7 +177,7 @@ def _csv_text(v: Any) -> str:
 
 def read_table(out_dir: str | Path) -> list[dict[str, Any]]:
     """The rows of ``DIR/campaign.parquet`` as dicts."""
-    import pyarrow.parquet as pq
+    _, pq = _pyarrow()
 
     path = Path(out_dir) / "campaign.parquet"
     if not path.is_file():

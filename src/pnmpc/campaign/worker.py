@@ -168,27 +168,34 @@ def _c_stdout_to(path: str) -> Iterator[None]:
 
 
 def problem_key(run: RunSpec) -> str:
-    """What decides the run's solver: platform, feature count and controller arguments.
+    """What decides the run's solver, from the scenario mapping: platform, features and controller.
 
     Runs with one key share one generated solver; the campaign warms each
-    key's solver once before fanning out.
+    key's solver once before fanning out.  The key is conservative (any
+    controller key counts), so two keys may still share a solver: warming
+    the second is then a cache hit.
     """
     from .identity import canonical_json
 
-    scenario = run.scenario()
-    kwargs = scenario.controller.nmpc_kwargs(scenario.control_period_s, scenario.platform)
-    return canonical_json([repr(scenario.platform), scenario.n_features, {k: repr(v) for k, v in kwargs.items()}])
+    data = run.scenario_data
+    return canonical_json([data.get("platform"), len(data.get("features") or ()), data.get("controller"),
+                           data.get("control_rate_hz")])
 
 
 def warm_solver(run: RunSpec) -> dict[str, Any]:
-    """Build (or load) the solver of ``run``'s problem into the solver cache; returns timing and errors."""
+    """Build (or load) the solver of ``run``'s problem into the solver cache: one control step of the run.
+
+    Returns the wall time and the error (if any; the runs themselves report it).
+    """
+    from ..sim import simulate
+
     t0 = time.perf_counter()
     try:
-        from ..controller import NMPC
-
-        scenario = run.scenario()
-        NMPC(scenario.platform, n_features=scenario.n_features,
-             **scenario.controller.nmpc_kwargs(scenario.control_period_s, scenario.platform))
+        rate = float(run.scenario_data["control_rate_hz"])
+        one_step = RunSpec(run.run_id, run.axes, run.seed, {**run.scenario_data, "duration_s": 1.0 / rate},
+                           run.source, run.base_dir)
+        with _c_stdout_to(os.devnull):
+            simulate(one_step.scenario(), None, seed=run.seed, progress=False, plots=False)
         error = ""
     except Exception as exc:  # noqa: BLE001 - the runs themselves will report it
         error = _error_text(exc)
