@@ -283,8 +283,10 @@ def _execute(client, spec: CampaignSpec, todo: list[RunSpec], out: Path, outcome
                              f"(a crash such as a segfault, or out of memory); last worker {last}")
                 else:
                     error = f"{type(exc).__name__}: {exc}".replace("\n", " ")[:500]
+                # execute_run never raises for the run's own failure: this was the worker or the cluster,
+                # so --resume runs it again.
                 record = {"run_id": run.run_id, "seed": run.seed, "status": RunStatus.FAILED, "error": error,
-                          "lost_worker": lost}
+                          "lost_worker": lost, "rerun_on_resume": True}
                 summary = None
             record["attempts"] = attempt
             write_record(out, run, record, summary)

@@ -83,9 +83,9 @@ def read_record(out_dir: Path, run_id: str) -> tuple[dict | None, dict | None]:
 
 
 def is_finished(out_dir: Path, run_id: str) -> bool:
-    """Whether ``--resume`` may skip the run: it has a whole record, and did not die with its worker."""
+    """Whether ``--resume`` may skip the run: it has a whole record, not one of a dead worker or cluster."""
     record, _ = read_record(out_dir, run_id)
-    return record is not None and not record.get("lost_worker", False)
+    return record is not None and not record.get("rerun_on_resume", False)
 
 
 def _dig(summary: Mapping[str, Any], path: Sequence[str]) -> Any:
