@@ -283,3 +283,33 @@ def test_missing_extra_is_named(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "pyarrow.parquet", None)
     with pytest.raises(CampaignError, match=r"pyarrow.*pnmpc\[campaign\]"):
         read_table(tmp_path)
+
+
+def test_a_diverged_run_gets_its_metrics_from_a_second_pass_with_a_log(monkeypatch, tmp_path):
+    import numpy as np
+
+    import pnmpc.sim
+    from pnmpc.campaign import execute_run
+    from pnmpc.sim import SimulationDivergedError, write_summary
+
+    calls = []
+
+    def fake_simulate(scenario, out_dir=None, seed=None, progress=True, *, plots=True):
+        calls.append(out_dir)
+        if out_dir is not None:  # what the loop leaves next to a log when it diverges
+            out = Path(out_dir)
+            out.mkdir(parents=True, exist_ok=True)
+            (out / "log.csv").write_text("t,cb1,featv1_x,featv1_y,featv1_z,status\n"
+                                         "0,0.9,1.0,0,0,ok\n0.005,0.9,2.5,0,0,ok\n0.01,0.5,1.5,0,0,ok\n")
+            write_summary(out / "summary.json", {"status": "failed: diverged", "min_c_beta": 0.5, "cos_alpha": 0.766})
+        raise SimulationDivergedError("diverged at t = 0.015 s")
+
+    monkeypatch.setattr(pnmpc.sim, "simulate", fake_simulate)
+    run = parse_campaign(BASE, source="c.yaml").runs[0]
+    got = execute_run(run, str(tmp_path))
+    assert got["record"]["status"] == "diverged" and "diverged at t = 0.015 s" in got["record"]["error"]
+    assert len(calls) == 2 and calls[0] is None and not Path(calls[1]).exists()  # the scratch folder is gone
+    assert got["summary"]["min_c_beta"] == 0.5
+    assert got["record"]["first_loss_t_s"] == pytest.approx(0.01, abs=1e-15)
+    assert got["record"]["first_loss_marker_peak_speed_mps"] == 2.5
+    assert np.isfinite(got["record"]["rerun_wall_s"])

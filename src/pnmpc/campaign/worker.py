@@ -13,6 +13,7 @@ import os
 import signal
 import socket
 import sys
+import tempfile
 import time
 import traceback
 from collections.abc import Iterator
@@ -99,13 +100,23 @@ def execute_run(run: RunSpec, out_dir: str | None, logs: bool = False, plots: bo
             record.update(first_loss(result.log, summary.get("cos_alpha")))
             record["status"] = RunStatus.COMPLETED
         except SimulationDivergedError as exc:
+            sim_wall = time.perf_counter() - ts
             record["status"] = RunStatus.DIVERGED
             record["error"] = _error_text(exc)
-            if folder is not None and (folder / "summary.json").is_file():
-                import json
-
-                summary = json.loads((folder / "summary.json").read_text())
-        sim_wall = time.perf_counter() - ts
+            if folder is None and run.fault is None:
+                # The loop writes a failed run's summary only next to a log: run it again (it is
+                # deterministic) into a scratch folder, for its metrics up to the divergence.
+                tr = time.perf_counter()
+                with tempfile.TemporaryDirectory(prefix="pnmpc-diverged-") as scratch:
+                    summary, log = _diverged_record(simulate, SimulationDivergedError, scenario, Path(scratch),
+                                                    run.seed)
+                record["rerun_wall_s"] = time.perf_counter() - tr
+            else:
+                summary, log = _read_run(folder) if folder is not None else (None, None)
+            if summary is not None and log is not None:
+                record.update(first_loss(log, summary.get("cos_alpha")))
+        if sim_wall is None:
+            sim_wall = time.perf_counter() - ts
     except Exception as exc:  # noqa: BLE001 - a run's failure is data, not a campaign error
         record["status"] = RunStatus.FAILED
         tb = traceback.extract_tb(exc.__traceback__)
@@ -114,6 +125,31 @@ def execute_run(run: RunSpec, out_dir: str | None, logs: bool = False, plots: bo
     record["simulate_wall_s"] = sim_wall
     record["task_wall_s"] = time.perf_counter() - t0
     return {"record": record, "summary": summary}
+
+
+def _read_run(folder: Path) -> tuple[dict | None, dict | None]:
+    """``summary.json`` and ``log.csv`` of a run folder, each None if absent or unreadable."""
+    import json
+
+    from ..errors import LogFormatError
+    from ..sim import read_log
+
+    summary = log = None
+    with contextlib.suppress(OSError, ValueError):
+        summary = json.loads((folder / "summary.json").read_text())
+    with contextlib.suppress(OSError, LogFormatError):
+        log = read_log(folder / "log.csv")
+    return (summary if isinstance(summary, dict) else None), log
+
+
+def _diverged_record(simulate, diverged, scenario, scratch: Path, seed: int) -> tuple[dict | None, dict | None]:
+    """Run a diverging scenario again with its log into ``scratch``; its summary and log."""
+    with _c_stdout_to(os.devnull):
+        try:
+            simulate(scenario, scratch, seed=seed, progress=False, plots=False)
+        except diverged:
+            pass
+    return _read_run(scratch)
 
 
 def first_loss(log: dict, cos_alpha: float | None) -> dict[str, float | None]:
