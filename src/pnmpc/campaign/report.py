@@ -116,6 +116,10 @@ def _page(rows: list[dict], axis: str, path: Path, title: str) -> list[str]:
         if xs is None:
             for ax in axes:
                 ax.set_xticks(x, names)
+    cos_alpha = next((r["min_c_beta"] - r["c_beta_margin"] for r in rows
+                      if _number(r.get("min_c_beta")) is not None and _number(r.get("c_beta_margin")) is not None), None)
+    if cos_alpha is not None:
+        axes[1].axhline(cos_alpha, color="k", ls="--", lw=1, label="cos(alpha): edge of the view")
     axes[0].set_ylim(-0.05, 1.05)
     axes[0].set_ylabel("success rate (completed, always in view)")
     axes[1].set_ylabel("min c_beta (mean, range)")
