@@ -151,6 +151,11 @@ class _Stop(Exception):
     pass
 
 
+# One xdist worker runs every test of the shared cluster (make test: -n 2 --dist loadgroup).
+DASK = pytest.mark.xdist_group("campaign-dask")
+
+
+@DASK
 def test_campaign_on_two_workers_faults_interrupt_resume_and_table(client, tmp_path):
     from pnmpc.campaign import read_table, run_campaign
     from pnmpc.sim import simulate
@@ -214,6 +219,7 @@ def test_campaign_on_two_workers_faults_interrupt_resume_and_table(client, tmp_p
     assert len(read_table(out)) == 12
 
 
+@DASK
 def test_report_draws_every_axis(client, tmp_path):
     from pnmpc.campaign import run_campaign
     from pnmpc.campaign.report import write_report
@@ -253,6 +259,7 @@ def test_first_loss_reports_the_speed_reached_before_the_view_was_lost():
     assert first_loss(log, cos_alpha=0.5) == {"first_loss_t_s": None, "first_loss_marker_peak_speed_mps": None}
 
 
+@DASK
 def test_cli_campaign_runs_and_reports(tmp_path, capsys):
     from pnmpc.cli import main
 
