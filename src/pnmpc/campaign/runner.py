@@ -234,7 +234,7 @@ def _warm(client, todo: list[RunSpec], say) -> float:
             with contextlib.suppress(Exception):  # a run that cannot even parse reports it itself
                 firsts.setdefault(problem_key(run), run)
     futures = [client.submit(warm_solver, run, key=f"warm-{run.run_id}-{uuid.uuid4().hex[:8]}", pure=False)
-               for i, run in enumerate(firsts.values())]
+               for run in firsts.values()]
     for f in futures:
         with contextlib.suppress(Exception):
             f.result()
@@ -251,20 +251,21 @@ def _execute(client, spec: CampaignSpec, todo: list[RunSpec], out: Path, outcome
 
     t0 = time.perf_counter()
     by_key: dict[str, tuple[RunSpec, int]] = {}
-    futures = []
+    futures: dict[str, Any] = {}  # the unfinished ones: a finished result is dropped from the cluster at once
     # Keys unique to this call: a key just cancelled by an interrupted call may still be on the scheduler.
     token = uuid.uuid4().hex[:8]
     for run in todo:
         f = client.submit(execute_run, run, str(out), spec.logs, spec.plots, key=f"run-{run.run_id}-{token}",
                           pure=False)
         by_key[f.key] = (run, 1)
-        futures.append(f)
+        futures[f.key] = f
     bar = tqdm(total=len(todo), file=sys.stderr, unit="run", desc=spec.name, disable=not progress,
                dynamic_ncols=True)
-    pending = as_completed(futures)
+    pending = as_completed(list(futures.values()))
     try:
         for future in pending:
             run, attempt = by_key.pop(future.key)
+            futures.pop(future.key, None)
             try:
                 result = future.result()
                 record, summary = result["record"], result["summary"]
@@ -274,7 +275,7 @@ def _execute(client, spec: CampaignSpec, todo: list[RunSpec], out: Path, outcome
                     retry = client.submit(execute_run, run, str(out), spec.logs, spec.plots,
                                           key=f"run-{run.run_id}-{token}-attempt{attempt + 1}", pure=False)
                     by_key[retry.key] = (run, attempt + 1)
-                    futures.append(retry)
+                    futures[retry.key] = retry
                     pending.add(retry)
                     continue
                 if lost:
@@ -295,7 +296,7 @@ def _execute(client, spec: CampaignSpec, todo: list[RunSpec], out: Path, outcome
             if on_result is not None:
                 on_result(run, record)
     except (KeyboardInterrupt, FutureCancelledError):
-        for f in futures:
+        for f in futures.values():
             f.cancel()
         raise
     finally:
