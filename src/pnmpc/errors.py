@@ -16,6 +16,7 @@ from typing import Any
 __all__ = [
     "CameraConfigError",
     "CameraTimeError",
+    "CampaignError",
     "ConcurrentStepError",
     "ControllerArgumentError",
     "LogFormatError",
@@ -60,6 +61,10 @@ class PlatformError(PnmpcError, ValueError):
 
 class ScenarioError(PnmpcError, ValueError):
     """A scenario file or scenario option is malformed."""
+
+
+class CampaignError(PnmpcError, ValueError):
+    """A campaign file or campaign option is malformed, or a campaign folder cannot be used."""
 
 
 class CameraConfigError(PnmpcError, ValueError):
