@@ -44,7 +44,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Callable, Iterator, Sequence
 
-from . import _acados
+from . import _acados, _step_abi
 from .errors import SolverBuildError
 
 CACHE_ENV = "PNMPC_CACHE_DIR"
@@ -72,6 +72,7 @@ def formulation_digest() -> str:
     for name in _FORMULATION_SOURCES:
         h.update(name.encode())
         h.update((pkg / name).read_bytes())
+    h.update(_step_abi.c_header().encode())
     try:
         from importlib.metadata import version
 
@@ -108,6 +109,7 @@ def _render_helper(target: Path, model_name: str) -> tuple[str, str]:
         text = (pkg / name).read_text()
         text = text.replace("@MODEL_UPPER@", model_name.upper()).replace("@MODEL@", model_name)
         (target / name).write_text(text)
+    (target / _step_abi.HEADER_NAME).write_text(_step_abi.c_header())
     return str(target / "pnmpc_rti.c"), str(target / "pnmpc_rti.h")
 
 

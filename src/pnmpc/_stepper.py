@@ -5,7 +5,8 @@ solver's batched step through a function pointer, without ctypes (see its
 header for why).  It does not depend on the solver, so one build serves every
 controller: it lives in ``$PNMPC_CACHE_DIR/stepper/<key>``, keyed by its
 source, the interpreter's ABI and the numpy version, and is built with the
-same lock-and-rename scheme as the solvers, and verified against its
+same lock-and-rename scheme as the solvers (with the interface header
+that :mod:`pnmpc._step_abi` generates, also part of the key), and verified against its
 manifest before it is imported (a truncated or deleted library is rebuilt).
 
 Where the interpreter's C headers are missing (a Python without its ``-dev``
@@ -26,7 +27,7 @@ from importlib import resources
 from pathlib import Path
 from types import ModuleType
 
-from . import _solver_cache
+from . import _solver_cache, _step_abi
 from .errors import SolverBuildError
 
 _MODULE = "_pnmpc_stepper"
@@ -49,10 +50,11 @@ def _include_dirs() -> list[str]:
     return [python_include, np.get_include()]
 
 
-def _key(source: bytes) -> str:
+def _key(source: bytes, header: bytes) -> str:
     import numpy as np
 
     h = hashlib.sha256(source)
+    h.update(header)
     for part in (sysconfig.get_config_var("EXT_SUFFIX") or "", sys.version, np.__version__, " ".join(_CFLAGS)):
         h.update(part.encode())
     return h.hexdigest()[:20]
@@ -62,12 +64,14 @@ def _key(source: bytes) -> str:
 def load_stepper_module() -> ModuleType:
     """Build (once per cache) and import the ``_pnmpc_stepper`` extension."""
     source = (resources.files("pnmpc") / _SOURCE).read_bytes()
+    header = _step_abi.c_header().encode()
     includes = _include_dirs()
     suffix = sysconfig.get_config_var("EXT_SUFFIX") or ".so"
     filename = _MODULE + suffix
 
     def build(tmp: Path, final: Path) -> None:
         (tmp / "pnmpc_stepper.c").write_bytes(source)
+        (tmp / _step_abi.HEADER_NAME).write_bytes(header)
         cmd = ["gcc", *_CFLAGS, *(f"-I{d}" for d in includes), "pnmpc_stepper.c", "-o", filename]
         done = subprocess.run(cmd, cwd=tmp, capture_output=True, text=True)
         if done.returncode != 0:
@@ -76,7 +80,7 @@ def load_stepper_module() -> ModuleType:
                 + done.stderr[-3000:]
             )
 
-    root, key = _solver_cache.cache_root() / "stepper", _key(source)
+    root, key = _solver_cache.cache_root() / "stepper", _key(source, header)
     directory, _, _ = _solver_cache.atomic_build(root, key, build, (filename,))
     try:
         return _import(directory / filename)

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _acados, _solver_cache, _stepper
+from ._step_abi import Command, HeaderSlot, ReturnCode, Stat, StepLayout
 from .errors import ConcurrentStepError, ControllerArgumentError, SolverBuildError, short_repr
 from .model import FEATURE_DIM, REFERENCE_DIM, StateLayout, motor_command_function
 from .ocp import ParameterLayout, batched_step_sources, formulate_ocp, input_box, input_scale
@@ -70,9 +71,11 @@ __all__ = [
     "WarmStart",
 ]
 
-# Command bits of the C helper (pnmpc_rti.c).
-_CMD_PREPARE, _CMD_FEEDBACK, _CMD_SOLVE, _CMD_LOAD, _CMD_SHIFT, _CMD_WEIGHTS, _CMD_LEAN_RTI = 1, 2, 4, 8, 16, 32, 64
-_N_STATS = 9
+# The C step's command bits as plain ints: an IntFlag's `|` costs about a microsecond on the step's path.
+_CMD_PREPARE, _CMD_FEEDBACK, _CMD_SOLVE, _CMD_LOAD, _CMD_SHIFT, _CMD_WEIGHTS, _CMD_LEAN_RTI = (
+    int(Command.PREPARE), int(Command.FEEDBACK), int(Command.SOLVE), int(Command.LOAD), int(Command.SHIFT),
+    int(Command.WEIGHTS), int(Command.LEAN_RTI),
+)
 # The shooting interval T / N the controller accepts, s.
 MIN_SHOOTING_INTERVAL_S, MAX_SHOOTING_INTERVAL_S = 1e-3, 1.0
 MAX_HORIZON_S = 60.0
@@ -104,8 +107,9 @@ class Failure(enum.Enum):
 
 
 
-# Return codes of the C step (PNMPC_RC_* in pnmpc_rti.c)
-_RC_X0_NOT_FINITE, _RC_X0_OUT_OF_RANGE, _RC_PARAMS_NOT_FINITE = 1, 2, 3
+_RC_X0_NOT_FINITE, _RC_X0_OUT_OF_RANGE, _RC_PARAMS_NOT_FINITE = (
+    int(ReturnCode.X0_NOT_FINITE), int(ReturnCode.X0_OUT_OF_RANGE), int(ReturnCode.PARAMS_NOT_FINITE)
+)
 # acados return codes
 _ACADOS_SUCCESS, _ACADOS_NAN, _ACADOS_MAXITER, _ACADOS_MINSTEP, _ACADOS_QP_FAILURE = 0, 1, 2, 3, 4
 
@@ -178,23 +182,22 @@ class StepResult:
 
 
 class _StepBuffer:
-    """The one contiguous buffer shared with ``pnmpc_rti.c`` (same layout)."""
+    """The one contiguous buffer shared with ``pnmpc_rti.c`` (:class:`pnmpc._step_abi.StepLayout`)."""
 
     def __init__(self, nx: int, nu: int, n_params: int, N: int):
-        sizes = [2, nx, (N + 1) * n_params, (N + 1) * nx, N * nu, _N_STATS, nu, nu, nu, nu]
-        self.data = np.zeros(sum(sizes))
-        offsets = np.cumsum([0] + sizes)
-        view = lambda i: self.data[offsets[i] : offsets[i + 1]]  # noqa: E731
-        self.header = view(0)
-        self.x0 = view(1)
-        self.params = view(2).reshape(N + 1, n_params)
-        self.xs = view(3).reshape(N + 1, nx)
-        self.us = view(4).reshape(N, nu)
-        self.stats = view(5)
-        self.u0 = view(6)  # within the input box
-        self.gamma_next = view(7)
-        self.rotor_speed = view(8)
-        self.motor_torque = view(9)
+        layout = StepLayout(nx, nu, n_params, N)
+        self.data = np.zeros(layout.length)
+        view = lambda name: self.data[layout.slice(name)]  # noqa: E731
+        self.header = view("header")
+        self.x0 = view("x0")
+        self.params = view("params").reshape(N + 1, n_params)
+        self.xs = view("xs").reshape(N + 1, nx)
+        self.us = view("us").reshape(N, nu)
+        self.stats = view("stats")
+        self.u0 = view("gamma_dot")
+        self.gamma_next = view("gamma_next")
+        self.rotor_speed = view("rotor_speed")
+        self.motor_torque = view("motor_torque")
         self.pointer = self.data.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
         self.length = ctypes.c_int(self.data.size)
 
@@ -513,12 +516,13 @@ class NMPC:
             b.x0[:] = x
             if ref is not None:
                 self._fill_params(ref, feats)
-            b.header[0] = cmd
-            b.header[1] = self._shift_nodes
+            b.header[HeaderSlot.COMMAND] = cmd
+            b.header[HeaderSlot.SHIFT] = self._shift_nodes
             out = self._custom(self._capsule, b.pointer, b.length)
             st = b.stats.tolist()
-            if out == 0 and cmd & (_CMD_FEEDBACK | _CMD_SOLVE) and st[0] in (_ACADOS_SUCCESS, _ACADOS_MAXITER):
-                out = (int(st[0]), int(st[1]), st[2], st[5], st[7], st[8], b.u0.copy(), b.gamma_next.copy(),
+            if out == 0 and cmd & (_CMD_FEEDBACK | _CMD_SOLVE) and st[Stat.STATUS] in (_ACADOS_SUCCESS, _ACADOS_MAXITER):
+                out = (int(st[Stat.STATUS]), int(st[Stat.QP_ITER]), st[Stat.TIME_TOT], st[Stat.MAX_SLACK],
+                       st[Stat.TIME_FEEDBACK], st[Stat.TORQUE_EXCESS], b.u0.copy(), b.gamma_next.copy(),
                        b.rotor_speed.copy(), b.motor_torque.copy(), b.xs.copy(), b.us.copy())
         return out
 
@@ -554,7 +558,7 @@ class NMPC:
             return
         if self._invoke(self._buf.x0, ref, feats, _CMD_PREPARE | self._weights_flag | self._lean_flag) == _RC_PARAMS_NOT_FINITE:
             self._raise_not_finite()
-        self._prepare_time_ms = 1e3 * self._buf.stats[2]
+        self._prepare_time_ms = 1e3 * self._buf.stats[Stat.TIME_TOT]
         self._pending = None
         self._prepared = True
 
@@ -645,7 +649,7 @@ class NMPC:
             return self._fallback(np.asarray(x, dtype=float), failure, t0)
         # The solver ran and failed (the C step reports non-finite outputs as acados's NaN status).
         self._needs_init = False
-        status, _, time_tot = self._buf.stats[:3].tolist()
+        status, time_tot = float(self._buf.stats[Stat.STATUS]), float(self._buf.stats[Stat.TIME_TOT])
         failure = Failure.SOLVER_ERROR if rc != 0 else Failure.NAN if status == _ACADOS_NAN else Failure.QP_FAILURE
         return self._fallback(self._buf.x0.copy(), failure, t0, solve_ms=1e3 * time_tot)
 

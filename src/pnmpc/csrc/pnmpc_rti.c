@@ -8,21 +8,11 @@
  * RTI phases and turns the first input into motor commands.  A control step
  * therefore costs one call (see pnmpc_stepper.c) instead of 3 x (N+1) Python
  * set() calls.
- * It returns PNMPC_RC_OK, or a PNMPC_RC_* code before touching the solver.
+ * It returns PNMPC_RC_OK, or another PNMPC_RC_* code before touching the solver.
  *
- * The buffer layout (doubles) is mirrored by pnmpc.controller._StepBuffer:
- *
- *   [0]            command, a bit mask of PNMPC_CMD_*
- *   [1]            warm-start shift, in shooting nodes (may be fractional)
- *   [2, 2+NX)      in/out: x0 (its c_beta is recomputed from the pose)
- *   next (N+1)*NP  in/out: parameters of every node (the weights are written here)
- *   next (N+1)*NX  in/out: state trajectory
- *   next N*NU      in/out: input trajectory
- *   next 9         out: status, qp_iter, time_tot (s, all phases run), time_lin,
- *                       time_qp, max lower slack, sqp_iter, feedback-phase time,
- *                       how far the plan's first torque left the motor range (N m)
- *   next 4*NU      out: gamma_dot, gamma at the end of the period, rotor speed,
- *                       motor torque (always inside the motor's range)
+ * The buffer layout, the command bits, the statistic slots and the return
+ * codes are defined once, in pnmpc._step_abi, which writes them into the
+ * generated header pnmpc_step_abi.h.
  *
  * @MODEL@ is replaced by the acados model name when the file is rendered;
  * pnmpc_config.h holds the sizes, offsets and platform constants.
@@ -36,6 +26,7 @@
 #include "acados_solver_@MODEL@.h"
 #include "pnmpc_rti.h"
 #include "pnmpc_config.h"
+#include "pnmpc_step_abi.h"
 #include "pnmpc_lean_rti.c"
 /* CasADi-generated from pnmpc.model: @MODEL@_motor_command, @MODEL@_guess_input, and
  * @MODEL@_x0_c_beta with features */
@@ -45,29 +36,6 @@
 #define NU @MODEL_UPPER@_NU
 #define NP @MODEL_UPPER@_NP
 #define NN @MODEL_UPPER@_N
-#define N_STATS 9
-
-/* Return codes; the step has not touched the solver when it returns one. */
-enum {
-    PNMPC_RC_OK = 0,
-    PNMPC_RC_BUFFER = -1,         /* the buffer is shorter than the layout */
-    PNMPC_RC_X0_NOT_FINITE = 1,
-    PNMPC_RC_X0_OUT_OF_RANGE = 2, /* |x0| beyond PNMPC_X_LIMITS */
-    PNMPC_RC_PARAMS_NOT_FINITE = 3 /* reference or features */
-};
-
-enum {
-    PNMPC_CMD_PREPARE = 1,  /* set parameters, shift the iterate, RTI phase 1 */
-    PNMPC_CMD_FEEDBACK = 2, /* set x0, RTI phase 2, read the solution */
-    PNMPC_CMD_SOLVE = 4,    /* set parameters and x0, full solve (SQP), read */
-    PNMPC_CMD_LOAD = 8,     /* start from x0 at every node and the input that holds its forces */
-    PNMPC_CMD_SHIFT = 16,   /* shift the iterate before a SOLVE */
-    PNMPC_CMD_WEIGHTS = 32, /* evaluate the adaptive c_beta weights (eq. 12) */
-    PNMPC_CMD_LEAN_RTI = 64 /* RTI phases through pnmpc_lean_rti.c (not with LOAD or SOLVE) */
-};
-
-
-
 /* No mutable statics: controllers of the same problem share this library,
  * and each may step in its own thread (the C step runs without the GIL). */
 #define STAT_BUF 4096
@@ -227,13 +195,13 @@ static void read_solution(@MODEL@_solver_capsule *c, double *xs, double *us, dou
         blasfeo_unpack_dvec(ns, ux + k, dims->nu[k] + dims->nx[k], sl, 1); /* the lower slacks */
         for (int j = 0; j < ns; j++) if (sl[j] > max_slack) max_slack = sl[j];
     }
-    stats[0] = status;
-    stats[1] = qp_iter;
-    stats[2] = t_tot;
-    stats[3] = t_lin;
-    stats[4] = t_qp;
-    stats[5] = max_slack;
-    stats[6] = sqp_iter;
+    stats[PNMPC_STAT_STATUS] = status;
+    stats[PNMPC_STAT_QP_ITER] = qp_iter;
+    stats[PNMPC_STAT_TIME_TOT] = t_tot;
+    stats[PNMPC_STAT_TIME_LIN] = t_lin;
+    stats[PNMPC_STAT_TIME_QP] = t_qp;
+    stats[PNMPC_STAT_MAX_SLACK] = max_slack;
+    stats[PNMPC_STAT_SQP_ITER] = sqp_iter;
 }
 
 /* x0 at every node, and the input that holds x0's forces (@MODEL@_guess_input, in the solver's scale). */
@@ -276,16 +244,15 @@ static int check_inputs(int cmd, const double *x0, const double *params)
 
 int custom_update_function(@MODEL@_solver_capsule *capsule, double *data, int data_len)
 {
-    const int need = 2 + NX + (NN + 1) * NP + (NN + 1) * NX + NN * NU + N_STATS + 4 * NU;
-    if (data_len < need) return PNMPC_RC_BUFFER;
-    int cmd = (int)data[0];
-    double shift = data[1];
-    double *x0 = data + 2;
-    double *params = x0 + NX;
-    double *xs = params + (NN + 1) * NP;
-    double *us = xs + (NN + 1) * NX;
-    double *stats = us + NN * NU;
-    double *commands = stats + N_STATS;
+    if (data_len < PNMPC_BUFFER_LEN(NX, NU, NP, NN)) return PNMPC_RC_BUFFER;
+    int cmd = (int)data[PNMPC_OFF_HEADER(NX, NU, NP, NN) + PNMPC_HDR_COMMAND];
+    double shift = data[PNMPC_OFF_HEADER(NX, NU, NP, NN) + PNMPC_HDR_SHIFT];
+    double *x0 = data + PNMPC_OFF_X0(NX, NU, NP, NN);
+    double *params = data + PNMPC_OFF_PARAMS(NX, NU, NP, NN);
+    double *xs = data + PNMPC_OFF_XS(NX, NU, NP, NN);
+    double *us = data + PNMPC_OFF_US(NX, NU, NP, NN);
+    double *stats = data + PNMPC_OFF_STATS(NX, NU, NP, NN);
+    double *commands = data + PNMPC_OFF_GAMMA_DOT(NX, NU, NP, NN); /* the four command segments, in order */
     int status = 0;
     double t_prepare = 0.0;
     int rc = check_inputs(cmd, x0, params);
@@ -304,25 +271,26 @@ int custom_update_function(@MODEL@_solver_capsule *capsule, double *data, int da
         set_x0(capsule, x0);
         status = solve_phase(capsule, 0, cmd);
         read_solution(capsule, xs, us, stats, status);
-        stats[7] = stats[2] - stats[3]; /* what the feedback phase alone would take */
-        motor_commands(x0, us, commands, stats + 8);
+        /* what the feedback phase alone would take */
+        stats[PNMPC_STAT_TIME_FEEDBACK] = stats[PNMPC_STAT_TIME_TOT] - stats[PNMPC_STAT_TIME_LIN];
+        motor_commands(x0, us, commands, stats + PNMPC_STAT_TORQUE_EXCESS);
         return PNMPC_RC_OK;
     }
     if (cmd & PNMPC_CMD_PREPARE) {
         status = solve_phase(capsule, 1, cmd);
         ocp_nlp_get(capsule->nlp_config, capsule->nlp_solver, "time_tot", &t_prepare);
-        stats[0] = status;
-        stats[2] = t_prepare;
-        stats[7] = 0.0;
+        stats[PNMPC_STAT_STATUS] = status;
+        stats[PNMPC_STAT_TIME_TOT] = t_prepare;
+        stats[PNMPC_STAT_TIME_FEEDBACK] = 0.0;
     }
     if (cmd & (PNMPC_CMD_FEEDBACK | PNMPC_CMD_SOLVE)) {
         set_x0(capsule, x0);
         status = solve_phase(capsule, (cmd & PNMPC_CMD_SOLVE) ? 0 : 2, cmd);
         read_solution(capsule, xs, us, stats, status);
-        stats[7] = stats[2]; /* the phase that saw x0 */
-        stats[2] += t_prepare;
-        if (cmd & PNMPC_CMD_FEEDBACK) stats[3] = t_prepare; /* RTI: preparation = linearisation */
-        motor_commands(x0, us, commands, stats + 8);
+        stats[PNMPC_STAT_TIME_FEEDBACK] = stats[PNMPC_STAT_TIME_TOT]; /* the phase that saw x0 */
+        stats[PNMPC_STAT_TIME_TOT] += t_prepare;
+        if (cmd & PNMPC_CMD_FEEDBACK) stats[PNMPC_STAT_TIME_LIN] = t_prepare; /* RTI: preparation = linearisation */
+        motor_commands(x0, us, commands, stats + PNMPC_STAT_TORQUE_EXCESS);
     }
     return PNMPC_RC_OK;
 }

@@ -22,14 +22,13 @@
 #include <numpy/arrayobject.h>
 #include <string.h>
 
+#include "pnmpc_step_abi.h" /* generated from pnmpc._step_abi */
+
 typedef int (*step_function)(void *capsule, double *data, int data_len);
 
-/* The command bits of pnmpc_rti.c that produce a plan. */
-enum { PNMPC_CMD_FEEDBACK = 2, PNMPC_CMD_SOLVE = 4 };
-
-/* Offsets into the shared buffer, in doubles (see pnmpc.controller._StepBuffer). */
+/* Offsets into the shared buffer, in doubles (pnmpc._step_abi.SEGMENTS). */
 typedef struct {
-    Py_ssize_t x0, params, xs, us, stats, commands;
+    Py_ssize_t header, x0, params, xs, us, stats, commands, length;
 } BufferOffsets;
 
 typedef struct {
@@ -67,14 +66,16 @@ static int Stepper_init(Stepper *self, PyObject *args, PyObject *kwds)
         PyErr_SetString(PyExc_TypeError, "buffer must be a writeable C-contiguous float64 array");
         return -1;
     }
-    int N = self->horizon;
-    self->off.x0 = 2;
-    self->off.params = self->off.x0 + self->nx;
-    self->off.xs = self->off.params + (Py_ssize_t)(N + 1) * self->n_params;
-    self->off.us = self->off.xs + (Py_ssize_t)(N + 1) * self->nx;
-    self->off.stats = self->off.us + (Py_ssize_t)N * self->nu;
-    self->off.commands = self->off.stats + 9; /* N_STATS of pnmpc_rti.c */
-    if (PyArray_SIZE(arr) < self->off.commands + 4 * self->nu ||
+    const Py_ssize_t nx = self->nx, nu = self->nu, np_ = self->n_params, N = self->horizon;
+    self->off.header = PNMPC_OFF_HEADER(nx, nu, np_, N);
+    self->off.x0 = PNMPC_OFF_X0(nx, nu, np_, N);
+    self->off.params = PNMPC_OFF_PARAMS(nx, nu, np_, N);
+    self->off.xs = PNMPC_OFF_XS(nx, nu, np_, N);
+    self->off.us = PNMPC_OFF_US(nx, nu, np_, N);
+    self->off.stats = PNMPC_OFF_STATS(nx, nu, np_, N);
+    self->off.commands = PNMPC_OFF_GAMMA_DOT(nx, nu, np_, N); /* the four command segments, in order */
+    self->off.length = PNMPC_BUFFER_LEN(nx, nu, np_, N);
+    if (PyArray_SIZE(arr) < self->off.length ||
         self->feature_offset + self->feature_dim > self->n_params || self->ref_dim > self->n_params) {
         PyErr_SetString(PyExc_ValueError, "buffer layout does not match the sizes");
         return -1;
@@ -139,8 +140,8 @@ static PyObject *Stepper_run(Stepper *self, PyObject *const *args, Py_ssize_t na
     if (PyErr_Occurred()) return NULL;
 
     double *d = self->data;
-    d[0] = (double)command;
-    d[1] = shift;
+    d[self->off.header + PNMPC_HDR_COMMAND] = (double)command;
+    d[self->off.header + PNMPC_HDR_SHIFT] = shift;
     memmove(d + self->off.x0, x, (size_t)nx * sizeof(double)); /* x may be the buffer's own x0 */
     if (ref) {
         double *p = d + self->off.params;
@@ -156,7 +157,7 @@ static PyObject *Stepper_run(Stepper *self, PyObject *const *args, Py_ssize_t na
     rc = self->step(self->capsule, d, self->data_len);
     Py_END_ALLOW_THREADS
     const double *stats = d + self->off.stats;
-    int status = (int)stats[0];
+    int status = (int)stats[PNMPC_STAT_STATUS];
     if (rc != 0 || (status != self->status_success && status != self->status_max_iter)) return PyLong_FromLong(rc);
     if (!(command & (PNMPC_CMD_FEEDBACK | PNMPC_CMD_SOLVE))) return PyLong_FromLong(rc); /* no new plan */
 
@@ -176,8 +177,9 @@ static PyObject *Stepper_run(Stepper *self, PyObject *const *args, Py_ssize_t na
         }
     }
     /* "N" steals the references to the arrays */
-    return Py_BuildValue("(iiddddNNNNNN)", status, (int)stats[1], stats[2], stats[5], stats[7], stats[8], items[0],
-                         items[1], items[2], items[3], items[4], items[5]);
+    return Py_BuildValue("(iiddddNNNNNN)", status, (int)stats[PNMPC_STAT_QP_ITER], stats[PNMPC_STAT_TIME_TOT],
+                         stats[PNMPC_STAT_MAX_SLACK], stats[PNMPC_STAT_TIME_FEEDBACK], stats[PNMPC_STAT_TORQUE_EXCESS],
+                         items[0], items[1], items[2], items[3], items[4], items[5]);
 }
 
 static PyMethodDef Stepper_methods[] = {
