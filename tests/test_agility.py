@@ -26,6 +26,7 @@ from scipy.optimize import linprog
 from pnmpc import Platform
 from pnmpc.agility import TILT_ANGLE_RAD, Agility, check_scenario, scenario_demand, spin_time
 from pnmpc.cli import main
+from pnmpc.model import constant_thrust_rate_bounds
 from pnmpc.sim import Scenario
 
 G0 = 9.81
@@ -93,8 +94,8 @@ def test_x_quad_motor_figures():
     p = x_quad(**kw)
     ag = Agility.from_platform(p)
     w_h = math.sqrt(kw["mass"] * G0 / 4 / kw["c_f"])
-    # thrust-rate bounds: the Platform methods at hover (one fact in one place) ...
-    lo, hi = p.gamma_dot_bounds_constant()
+    # thrust-rate bounds: the motor model's at hover (one fact in one place) ...
+    lo, hi = constant_thrust_rate_bounds(p)
     assert_allclose(ag.gamma_dot_min_nps, lo, rtol=0, atol=0)
     assert_allclose(ag.gamma_dot_max_nps, hi, rtol=0, atol=0)
     # ... which are the CONVENTIONS formula 2 c_f w (tau - c_tau w^2) / J_r

@@ -17,6 +17,7 @@ import pytest
 
 from pnmpc import Platform, c_beta_from_pose, state_derivative
 from pnmpc.controller import SolverStatus
+from pnmpc.model import thrust_rate_values
 from pnmpc.sim import BackAndForthMotion, LogColumns, Scenario, read_log, simulate
 
 CONVENTION_COLUMNS_QUAD_P1 = (
@@ -104,7 +105,7 @@ def test_commanded_torques_and_thrusts_stay_within_the_limits(fast_run):
     # the logged gamma_dot is what the commanded torque gives at the logged forces (the motor model)
     u = np.column_stack([log[f"u{i + 1}"] for i in range(4)])
     for k in range(0, len(log["t"]), 37):
-        np.testing.assert_allclose(u[k], platform.gamma_dot_from_torque(cmd[k], f[k]), rtol=1e-8, atol=1e-6)
+        np.testing.assert_allclose(u[k], thrust_rate_values(platform, f[k], cmd[k]), rtol=1e-8, atol=1e-6)
     assert 0.0 <= fast_run.summary["thrust_peak_use"] <= 1.0
 
 

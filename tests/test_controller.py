@@ -18,7 +18,14 @@ from numpy.testing import assert_allclose
 import pnmpc
 from pnmpc import ControllerArgumentError, Platform
 from pnmpc.controller import Failure, SolverStatus
-from pnmpc.model import StateLayout, _numeric_functions, c_beta_from_pose, state_derivative
+from pnmpc.model import (
+    StateLayout,
+    _numeric_functions,
+    c_beta_from_pose,
+    motor_torque_values,
+    state_derivative,
+    thrust_rate_values,
+)
 from pnmpc.ocp import hover_state
 from pnmpc.options import (
     CBetaWeightLaw,
@@ -283,7 +290,7 @@ def test_eq9_holds_over_the_whole_planned_horizon(quad, variable):
         if variable is InputVariable.MOTOR_TORQUE:
             tau = res.predicted_input
         else:  # the torque each planned gamma_dot needs at the planned forces
-            tau = quad.torque_from_gamma_dot(res.predicted_input, res.predicted_x[:-1, ctrl.layout.gamma])
+            tau = motor_torque_values(quad, res.predicted_x[:-1, ctrl.layout.gamma], res.predicted_input)
         plans.append((tau.min(), tau.max(), res.torque_excess))
 
     # A 1 m climb step asks for more thrust rate than the motors can give.
@@ -338,7 +345,7 @@ def test_injected_failures_fall_back_then_recover(quad):
         assert np.all(r.motor_torque >= tau_lo - 1e-12) and np.all(r.motor_torque <= tau_hi + 1e-12)
         assert np.all(r.gamma_command >= g_lo - 1e-12) and np.all(r.gamma_command <= g_hi + 1e-12)
         # gamma_dot is what the commanded torque gives at the current forces
-        assert_allclose(r.u, quad.gamma_dot_from_torque(r.motor_torque, x[ctrl.layout.gamma]), rtol=1e-12, atol=1e-9)
+        assert_allclose(r.u, thrust_rate_values(quad, x[ctrl.layout.gamma], r.motor_torque), rtol=1e-12, atol=1e-9)
         if i == 0:  # the previous plan, shifted by one control period (0.2 of a node, rounds to 0)
             assert_allclose(r.motor_torque, np.clip(plan[0], u_lo, u_hi))
         assert r.consecutive_failures == i + 1

@@ -430,3 +430,41 @@ def test_public_names():
     assert pnmpc.state_derivative is state_derivative
     assert pnmpc.build_model is build_model
     assert pnmpc.StateLayout is StateLayout
+
+
+# --------------------------------------------------------------------- motor model and weight law, numeric
+def test_numeric_motor_model_broadcasts_and_inverts():
+    """The array wrappers evaluate the one symbolic motor model row by row, (K, n) in, (K, n) out."""
+    from pnmpc.model import motor_torque_values, thrust_rate_bounds, thrust_rate_values
+
+    p = Platform.preset("hex_tilted")
+    lo, hi = p.thrust_bounds
+    rng = np.random.default_rng(3)
+    gamma = lo + rng.uniform(0, 1, (5, p.n_rotors)) * (hi - lo)
+    u = rng.uniform(-300, 300, (5, p.n_rotors))
+    tau = motor_torque_values(p, gamma, u)
+    w = np.sqrt(gamma / p.thrust_coefficients)
+    # CONVENTIONS.md: tau_m = J_r u / (2 c_f w) + c_tau w^2, rounding only
+    assert_allclose(tau, p.rotor_inertias * u / (2 * p.thrust_coefficients * w) + p.drag_coefficients * w**2,
+                    rtol=1e-12)
+    assert_allclose(thrust_rate_values(p, gamma, tau), u, rtol=1e-12, atol=1e-9)
+    u_lo, u_hi = thrust_rate_bounds(p, gamma)
+    t_lo, t_hi = p.torque_bounds
+    assert_allclose(u_lo, thrust_rate_values(p, gamma, np.broadcast_to(t_lo, gamma.shape)), rtol=0, atol=0)
+    assert_allclose(u_hi[2], thrust_rate_values(p, gamma[2], t_hi), rtol=0, atol=0)
+    assert np.all(u_lo < 0) and np.all(u_hi > 0)
+
+
+def test_c_beta_weight_law_is_piecewise_linear():
+    """Eq. 12 / Fig. 2: high up to c_high, low from c_low, the straight line between (one definition)."""
+    from pnmpc.model import c_beta_weight_values
+    from pnmpc.options import CBetaWeightLaw
+
+    law = CBetaWeightLaw(low=2.0, high=400.0, high_until_fraction=0.3, low_from_fraction=0.8)
+    cos_alpha = 0.6
+    c_high, c_low = 0.6 + 0.3 * 0.4, 0.6 + 0.8 * 0.4
+    cb = np.array([[0.0, 0.6, c_high], [c_low, 0.99, 1.0]])
+    assert_allclose(c_beta_weight_values(law, cos_alpha, cb), [[400, 400, 400], [2, 2, 2]], rtol=0, atol=1e-12)
+    mid = np.array([c_high + 0.25 * (c_low - c_high), 0.5 * (c_high + c_low)])
+    assert_allclose(law(mid, cos_alpha), [400 - 0.25 * 398, 201.0], rtol=1e-12)
+    assert c_beta_weight_values(law, cos_alpha, np.zeros((0, 3))).shape == (0, 3)

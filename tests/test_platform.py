@@ -23,6 +23,7 @@ from scipy.optimize import linprog, lsq_linear
 
 import pnmpc
 from pnmpc import Platform, PlatformError, PnmpcError
+from pnmpc.model import constant_thrust_rate_bounds, motor_torque_values, thrust_rate_bounds, thrust_rate_values
 
 SQRT2 = math.sqrt(2.0)
 
@@ -389,12 +390,12 @@ def test_motor_conversions_round_trip(name, frac, u):
     # f -> w -> f: one sqrt and one square, rounding ~1e-16 relative
     assert_allclose(p.thrust_from_speed(w), gamma, rtol=1e-13)
 
-    tau = p.torque_from_gamma_dot(u, gamma)
+    tau = motor_torque_values(p, gamma, u)
     # tau_m = J_r u / (2 c_f w) + c_tau w^2 (CONVENTIONS.md); rounding only
     assert_allclose(tau, J_r * u / (2 * c_f * w) + c_tau * w**2, rtol=1e-12, atol=1e-15)
     # u -> tau -> u: |u| up to 500 N/s; the absolute error is ~eps * (|u| + 2 c_f w c_tau w^2/J_r)
     # where the second term is < 1e4 N/s, hence atol 1e-9 N/s.
-    assert_allclose(p.gamma_dot_from_torque(tau, gamma), u, rtol=1e-12, atol=1e-9)
+    assert_allclose(thrust_rate_values(p, gamma, tau), u, rtol=1e-12, atol=1e-9)
 
 
 @pytest.mark.parametrize("name", ["quad_x", "hex_tilted"])
@@ -405,14 +406,14 @@ def test_gamma_dot_bounds_formula(name):
     gamma = rng.uniform(lo, hi)
     c_f, c_tau, J_r = 6.5e-6, 1.1e-7, p.rotor_inertias
     w = np.sqrt(gamma / c_f)
-    u_lo, u_hi = p.gamma_dot_bounds(gamma)
+    u_lo, u_hi = thrust_rate_bounds(p, gamma)
     # eq. 9: u in 2 c_f w (tau_lim - c_tau w^2) / J_r ; torque limits [0, 0.2] N m
     assert_allclose(u_lo, 2 * c_f * w * (0.0 - c_tau * w**2) / J_r, rtol=1e-12)
     assert_allclose(u_hi, 2 * c_f * w * (0.2 - c_tau * w**2) / J_r, rtol=1e-12)
     assert np.all(u_lo < 0) and np.all(u_hi > 0)  # can speed up and slow down inside the box
     # constant bounds are eq. 9 at the hover forces
-    c_lo, c_hi = p.gamma_dot_bounds_constant()
-    h_lo, h_hi = p.gamma_dot_bounds(p.hover_thrusts())
+    c_lo, c_hi = constant_thrust_rate_bounds(p)
+    h_lo, h_hi = thrust_rate_bounds(p, p.hover_thrusts())
     assert_allclose(c_lo, h_lo, rtol=1e-14)
     assert_allclose(c_hi, h_hi, rtol=1e-14)
 
@@ -420,7 +421,7 @@ def test_gamma_dot_bounds_formula(name):
 def test_gamma_dot_upper_bound_vanishes_at_torque_limited_top_speed(hand_platform):
     # At w_upper = sqrt(tau_max / c_tau) the motor's full torque just balances the drag.
     _, hi = hand_platform.thrust_bounds
-    _, u_hi = hand_platform.gamma_dot_bounds(hi)
+    _, u_hi = thrust_rate_bounds(hand_platform, hi)
     # scale: 2 c_f w tau_max / J_r = 2e-5 * 866 * 0.15 / 2e-5 = 260 N/s; cancellation ~1e-13
     assert_allclose(u_hi, 0.0, atol=1e-9)
 
@@ -430,7 +431,7 @@ def test_hover_torque_is_drag_torque(name):
     p = PRESETS[name]
     gamma = p.hover_thrusts()
     w = np.sqrt(gamma / 6.5e-6)
-    tau = p.torque_from_gamma_dot(np.zeros(p.n_rotors), gamma)
+    tau = motor_torque_values(p, gamma, np.zeros(p.n_rotors))
     assert_allclose(tau, 1.1e-7 * w**2, rtol=1e-13)  # steady state: tau_m = c_tau w^2
     # i.e. kappa * f: 0.0169 m * 2.45 N for the quad
     assert_allclose(tau, (1.1e-7 / 6.5e-6) * gamma, rtol=1e-13)

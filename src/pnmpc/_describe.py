@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .agility import Agility
+from .model import constant_thrust_rate_bounds
 
 if TYPE_CHECKING:
     from .platform import Platform
@@ -26,7 +27,7 @@ def describe_platform(platform: "Platform") -> str:
     G = platform.allocation_matrix()
     hover = platform.hover_thrusts()
     g_lo, g_hi = platform.thrust_bounds
-    u_lo, u_hi = platform.gamma_dot_bounds_constant()
+    u_lo, u_hi = constant_thrust_rate_bounds(platform)
     w_lo, w_hi = platform.speed_bounds
     t_lo, t_hi = platform.torque_bounds
     s = platform.sensor

@@ -29,6 +29,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy.optimize import linprog, minimize_scalar
 
+from .model import constant_thrust_rate_bounds
+
 if TYPE_CHECKING:
     from .platform import Platform
     from .sim.scenario import Scenario
@@ -75,7 +77,7 @@ class Agility:
     gamma_dot_min_nps, gamma_dot_max_nps : ndarray, shape (n,)
         Thrust-rate bounds at the hover forces, N/s: the ``u`` that
         ``tau_min`` and ``tau_max`` give at the hover rotor speeds (eq. 9,
-        ``Platform.gamma_dot_bounds_constant``).
+        ``pnmpc.model.constant_thrust_rate_bounds``).
     motor_time_constant_s : ndarray, shape (n,)
         ``J_r / (2 c_tau w_hover)``, s: the time constant of the rotor speed
         linearised about hover, torque held.
@@ -146,7 +148,7 @@ class Agility:
         """
         hover = platform.hover_thrusts()
         w_hover = platform.speed_from_thrust(hover)
-        u_lo, u_hi = platform.gamma_dot_bounds_constant()
+        u_lo, u_hi = constant_thrust_rate_bounds(platform)
         c_tau = platform.drag_coefficients
         j_r = platform.rotor_inertias
         _, tau_hi = platform.torque_bounds

@@ -31,12 +31,18 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from .options import InputVariable
+from .options import CBetaWeightLaw, InputVariable
 from .platform import Platform
 
 __all__ = [
     "FEATURE_DIM",
     "InputVariable",
+    "c_beta_weight",
+    "c_beta_weight_values",
+    "constant_thrust_rate_bounds",
+    "motor_torque_values",
+    "thrust_rate_bounds",
+    "thrust_rate_values",
     "holding_torque",
     "motor_command_function",
     "rotor_speed",
@@ -212,6 +218,86 @@ def holding_torque(platform: Platform, gamma):
 
 def _clamp(v, lo, hi):
     return ca.fmin(ca.fmax(v, ca.DM(lo)), ca.DM(hi))
+
+
+@lru_cache(maxsize=32)
+def _motor_functions(platform: Platform) -> tuple[ca.Function, ca.Function]:
+    """``(gamma, tau) -> gamma_dot`` and ``(gamma, gamma_dot) -> tau`` of one rotor set, as CasADi functions."""
+    n = platform.n_rotors
+    gamma, v = ca.SX.sym("gamma", n), ca.SX.sym("v", n)
+    return (
+        ca.Function("thrust_rate", [gamma, v], [thrust_rate_from_torque(platform, gamma, v)]),
+        ca.Function("motor_torque", [gamma, v], [torque_from_thrust_rate(platform, gamma, v)]),
+    )
+
+
+def _rowwise(f: ca.Function, n: int, gamma, v) -> np.ndarray:
+    """``f(gamma, v)`` on every row of the broadcast ``(..., n)`` arrays, shape of the broadcast."""
+    g, v = np.broadcast_arrays(np.asarray(gamma, float), np.asarray(v, float))
+    if g.shape[-1:] != (n,):
+        raise ValueError(f"the last axis must have the {n} rotors, got shape {g.shape}")
+    rows = g.reshape(-1, n)
+    if rows.shape[0] == 0:
+        return np.zeros(g.shape)
+    out = f.map(rows.shape[0])(rows.T, v.reshape(-1, n).T)
+    return np.asarray(out).T.reshape(g.shape)
+
+
+def thrust_rate_values(platform: Platform, gamma, tau) -> np.ndarray:
+    """:func:`thrust_rate_from_torque` on arrays: ``gamma_dot`` (N/s) from forces (N) and torques (N m).
+
+    ``gamma`` and ``tau`` broadcast to shape ``(..., n)``; so does the result.
+    """
+    return _rowwise(_motor_functions(platform)[0], platform.n_rotors, gamma, tau)
+
+
+def motor_torque_values(platform: Platform, gamma, gamma_dot) -> np.ndarray:
+    """:func:`torque_from_thrust_rate` on arrays: motor torques (N m) from forces (N) and thrust rates (N/s)."""
+    return _rowwise(_motor_functions(platform)[1], platform.n_rotors, gamma, gamma_dot)
+
+
+def thrust_rate_bounds(platform: Platform, gamma) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. 9's state-dependent bounds on ``gamma_dot``, N/s, each of ``gamma``'s shape ``(..., n)``.
+
+    The thrust rates of the motor's least and greatest torque at the rotor
+    speeds of the forces ``gamma``.
+    """
+    t_lo, t_hi = platform.torque_bounds
+    return thrust_rate_values(platform, gamma, t_lo), thrust_rate_values(platform, gamma, t_hi)
+
+
+def constant_thrust_rate_bounds(platform: Platform) -> tuple[np.ndarray, np.ndarray]:
+    """The paper's constant bounds on ``gamma_dot`` (eq. 14f), N/s, each shape (n,).
+
+    Eq. 9 at the hover forces: exact near hover, where the vehicle spends its
+    time; away from hover ``InputBounds.MOTOR_TORQUE`` is exact.
+    """
+    return thrust_rate_bounds(platform, platform.hover_thrusts())
+
+
+def c_beta_weight(law: CBetaWeightLaw, cos_alpha: float, c_beta):
+    """The adaptive weight ``q(c_beta)`` of eq. 12 / Fig. 2 (SX/DM, elementwise).
+
+    ``law.high`` up to the breakpoint ``c_high``, ``law.low`` from ``c_low``
+    on, linear in between.  The C step compiles ``sqrt`` of it (see
+    :func:`pnmpc.ocp.batched_step_sources`); :func:`c_beta_weight_values`
+    evaluates it on arrays.
+    """
+    c_high, c_low = law.breakpoints(cos_alpha)
+    lo, hi = float(law.low), float(law.high)
+    ramp = hi + (lo - hi) * (c_beta - c_high) / (c_low - c_high)
+    return ca.if_else(c_beta <= c_high, hi, ca.if_else(c_beta >= c_low, lo, ramp))
+
+
+def c_beta_weight_values(law: CBetaWeightLaw, cos_alpha: float, c_beta) -> np.ndarray:
+    """:func:`c_beta_weight` on an array of cosines (any shape)."""
+    cb = np.asarray(c_beta, float)
+    flat = cb.reshape(-1)
+    if flat.size == 0:
+        return np.zeros(cb.shape)
+    sym = ca.SX.sym("c_beta")
+    f = ca.Function("q", [sym], [c_beta_weight(law, cos_alpha, sym)]).map(flat.size)
+    return np.asarray(f(flat[None, :])).reshape(cb.shape)
 
 
 def motor_command_function(

@@ -28,6 +28,8 @@ from .model import (
     StateLayout,
     SymbolicModel,
     build_model,
+    c_beta_weight,
+    constant_thrust_rate_bounds,
     discrete_step,
     holding_torque,
     motor_command_function,
@@ -99,7 +101,7 @@ def input_box(platform: Platform, options: NMPCOptions) -> tuple[np.ndarray, np.
     if options.decision_variable is InputVariable.MOTOR_TORQUE:
         return platform.torque_bounds
     if options.input_bounds is InputBounds.CONSTANT:
-        return platform.gamma_dot_bounds_constant()
+        return constant_thrust_rate_bounds(platform)
     box = np.full(platform.n_rotors, U_BOX_WITH_TORQUE_BOUNDS)
     return -box, box
 
@@ -344,7 +346,8 @@ def batched_step_sources(
     """CasADi functions and ``#define`` values that ``csrc/pnmpc_rti.c`` compiles with.
 
     The helper recomputes x0's ``c_beta`` in C from the same symbolic
-    expression as the model, evaluates the adaptive weight law, and turns the
+    expression as the model, evaluates the adaptive weight law
+    (:func:`pnmpc.model.c_beta_weight`), and turns the
     plan into motor commands with :func:`pnmpc.model.motor_command_function`,
     so the hot path needs no Python arithmetic.
     """
@@ -364,7 +367,11 @@ def batched_step_sources(
     if m.n_features:
         name = f"{model_name}_x0_c_beta"
         functions[name] = ca.Function(name, [m.x, m.features], [m.c_beta_algebraic])
-    c_high, c_low = options.c_beta_weight.breakpoints(platform.sensor.cos_fov)
+        # the residual's factor sqrt(q(c_beta)) of every feature at one node (eq. 12)
+        name = f"{model_name}_sqrt_weight"
+        cb = ca.SX.sym("c_beta", m.n_features)
+        q = c_beta_weight(options.c_beta_weight, platform.sensor.cos_fov, cb)
+        functions[name] = ca.Function(name, [cb], [ca.sqrt(q)])
     config = {
         "PNMPC_NCB": m.n_features,
         "PNMPC_CB_START": m.layout.c_beta.start,
@@ -377,10 +384,6 @@ def batched_step_sources(
         "PNMPC_INPUT_SCALE": desc.input_scale,
         "PNMPC_FN_SZ_W": max(f.sz_w() for f in functions.values()),
         "PNMPC_FN_SZ_IW": max(f.sz_iw() for f in functions.values()),
-        "PNMPC_WEIGHT_LOW": float(options.c_beta_weight.low),
-        "PNMPC_WEIGHT_HIGH": float(options.c_beta_weight.high),
-        "PNMPC_WEIGHT_C_HIGH": float(c_high),
-        "PNMPC_WEIGHT_C_LOW": float(c_low),
     }
     return functions, config
 

@@ -256,9 +256,10 @@ class CBetaWeightLaw:
         return cos_alpha + self.high_until_fraction * span, cos_alpha + self.low_from_fraction * span
 
     def __call__(self, c_beta: np.ndarray, cos_alpha: float) -> np.ndarray:
-        """Weights for an array of ``c_beta`` values (same shape)."""
-        c_high, c_low = self.breakpoints(cos_alpha)
-        return np.interp(c_beta, [c_high, c_low], [self.high, self.low])
+        """Weights for an array of ``c_beta`` values (same shape): :func:`pnmpc.model.c_beta_weight_values`."""
+        from .model import c_beta_weight_values  # the one definition of the law; model imports options
+
+        return c_beta_weight_values(self, cos_alpha, c_beta)
 
 
 # (lower bound, excluded; upper bound, included; unit) of every real-valued option: a

@@ -425,45 +425,6 @@ class Platform:
         """Propeller forces ``f = c_f w^2``, N, shape (n,)."""
         return self.thrust_coefficients * np.asarray(w, float) ** 2
 
-    def torque_from_gamma_dot(self, u: np.ndarray, gamma: np.ndarray) -> np.ndarray:
-        """Motor torques that realise ``u = gamma_dot`` at forces ``gamma``, N m.
-
-        ``tau_m = J_r u / (2 c_f w) + c_tau w^2``, with ``w`` from ``gamma``.
-        """
-        w = self.speed_from_thrust(gamma)
-        return self.rotor_inertias * np.asarray(u, float) / (
-            2.0 * self.thrust_coefficients * w
-        ) + self.drag_coefficients * w**2
-
-    def gamma_dot_from_torque(self, tau: np.ndarray, gamma: np.ndarray) -> np.ndarray:
-        """Inverse of :meth:`torque_from_gamma_dot`: ``u`` in N/s, shape (n,)."""
-        w = self.speed_from_thrust(gamma)
-        return (
-            2.0
-            * self.thrust_coefficients
-            * w
-            * (np.asarray(tau, float) - self.drag_coefficients * w**2)
-            / self.rotor_inertias
-        )
-
-    def gamma_dot_bounds(self, gamma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """State-dependent input bounds of eq. 9, N/s, each shape (n,).
-
-        The ``u`` reached with the minimum and the maximum motor torque at the
-        rotor speeds that correspond to ``gamma``.
-        """
-        tau_lo, tau_hi = self.torque_bounds
-        return self.gamma_dot_from_torque(tau_lo, gamma), self.gamma_dot_from_torque(tau_hi, gamma)
-
-    def gamma_dot_bounds_constant(self) -> tuple[np.ndarray, np.ndarray]:
-        """Constant input bounds (the paper's eq. 14f), N/s, each shape (n,).
-
-        The torque-derived bounds of eq. 9 evaluated at the hover forces:
-        exact near hover, which is where the vehicle spends its time.  Away
-        from hover the state-dependent option of the controller is exact.
-        """
-        return self.gamma_dot_bounds(self.hover_thrusts())
-
     # ------------------------------------------------------------ identity
     def fingerprint(self) -> str:
         """SHA-256 of every parameter that changes the model (hex string)."""

@@ -29,7 +29,7 @@
 #include "pnmpc_step_abi.h"
 #include "pnmpc_lean_rti.c"
 /* CasADi-generated from pnmpc.model: @MODEL@_motor_command, @MODEL@_guess_input, and
- * @MODEL@_x0_c_beta with features */
+ * @MODEL@_x0_c_beta and @MODEL@_sqrt_weight with features */
 #include "pnmpc_helpers.c"
 
 #define NX @MODEL_UPPER@_NX
@@ -109,23 +109,19 @@ static void recompute_c_beta(double *x0, const double *params0)
 #endif
 }
 
-/* sqrt(q(c_beta)) of eq. 12 / Fig. 2 at the iterate's c_beta of every node:
- * the previous solution's prediction, after the shift. */
+/* sqrt(q(c_beta)) of eq. 12 / Fig. 2 (@MODEL@_sqrt_weight, from pnmpc.model.c_beta_weight) at
+ * the iterate's c_beta of every node: the previous solution's prediction, after the shift. */
 static void adaptive_weights(@MODEL@_solver_capsule *c, double *params)
 {
 #if PNMPC_NCB > 0
     double xk[NX];
-    const double lo = PNMPC_WEIGHT_LOW, hi = PNMPC_WEIGHT_HIGH;
-    const double c_hi = PNMPC_WEIGHT_C_HIGH, c_lo = PNMPC_WEIGHT_C_LOW;
+    casadi_real w[PNMPC_FN_SZ_W + 1];
+    casadi_int iw[PNMPC_FN_SZ_IW + 1];
     for (int k = 0; k <= NN; k++) {
         get_x(c, k, xk);
-        for (int j = 0; j < PNMPC_NCB; j++) {
-            double cb = xk[PNMPC_CB_START + j], q;
-            if (cb <= c_hi) q = hi;
-            else if (cb >= c_lo) q = lo;
-            else q = hi + (lo - hi) * (cb - c_hi) / (c_lo - c_hi);
-            params[k * NP + PNMPC_SQRT_WEIGHT_OFFSET + j] = sqrt(q);
-        }
+        const casadi_real *arg[1] = {xk + PNMPC_CB_START};
+        casadi_real *res[1] = {params + k * NP + PNMPC_SQRT_WEIGHT_OFFSET};
+        @MODEL@_sqrt_weight(arg, res, iw, w, 0);
     }
 #else
     (void)c;

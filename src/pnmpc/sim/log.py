@@ -46,6 +46,7 @@ import numpy as np
 
 from .._yaml_io import read_text_file
 from ..errors import LogFormatError
+from ..model import constant_thrust_rate_bounds
 
 __all__ = ["LogColumns", "LogWriter", "RunLog", "read_log", "summarize", "write_summary"]
 
@@ -411,7 +412,7 @@ def summarize(
     u = np.column_stack([log[f"u{i + 1}"] for i in range(n)]) if K else np.zeros((0, n))
     g_lo, g_hi = platform.thrust_bounds
     t_lo, t_hi = platform.torque_bounds
-    u_lo, u_hi = platform.gamma_dot_bounds_constant()
+    u_lo, u_hi = constant_thrust_rate_bounds(platform)
     tol = 1e-9
     if K:
         f_use = (f - g_lo) / (g_hi - g_lo)

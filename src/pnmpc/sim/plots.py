@@ -29,6 +29,8 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
+from ..model import constant_thrust_rate_bounds, thrust_rate_bounds
+
 __all__ = ["compare_page", "timing_page", "tracking_page"]
 
 _AXES = ("x", "y", "z")
@@ -141,7 +143,7 @@ def tracking_page(log: Mapping[str, np.ndarray], platform, path: str | Path, tit
     ax_g.legend(ncol=min(n + 1, 7), fontsize=7, loc="upper left")
     ax_g.grid(alpha=0.3)
 
-    u_lo, u_hi = platform.gamma_dot_bounds_constant()
+    u_lo, u_hi = constant_thrust_rate_bounds(platform)
     u = _cols(log, [f"u{i + 1}" for i in range(n)]) if len(t) else np.zeros((0, n))
     share = None
     for i in range(n):
@@ -152,7 +154,7 @@ def tracking_page(log: Mapping[str, np.ndarray], platform, path: str | Path, tit
         if len(t):
             ax.set_xlim(float(t[0]), float(t[-1]))
         if len(t):
-            lo_k, hi_k = platform.gamma_dot_bounds(f)  # state-dependent, eq. 9, (K, n)
+            lo_k, hi_k = thrust_rate_bounds(platform, f)  # state-dependent, eq. 9, (K, n)
             ax.fill_between(t, lo_k[:, i], hi_k[:, i], color="0.88", label="eq. 9 at gamma")
         ax.plot(t, u[:, i], color="tab:purple", linewidth=0.8, label=f"u{i + 1}")
         ax.axhline(u_lo[i], **_BOUND)
