@@ -698,7 +698,7 @@ def test_controllers_of_one_problem_step_in_parallel_threads(quad):
 
 
 def test_lean_rti_driver_needs_sqp_rti_and_a_checked_libacados(tmp_path, monkeypatch):
-    from pnmpc.controller import _resolve_rti_driver
+    from pnmpc._solver_handle import resolve_rti_driver as _resolve_rti_driver
 
     call = 0x159
     assert _resolve_rti_driver(RTIDriver.AUTO, NLPSolver.SQP_RTI, call) is RTIDriver.LEAN

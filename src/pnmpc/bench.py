@@ -25,8 +25,8 @@ from pathlib import Path
 import numpy as np
 
 from .controller import NMPC, InputBounds, InputVariable, RTIDriver, StepBinding
-from .model import FEATURE_DIM, _numeric_functions, holding_torque
-from .ocp import hover_state
+from .model import FEATURE_DIM, _numeric_functions
+from .ocp import guess_input_function, hover_state
 from .platform import Platform
 
 __all__ = ["BenchResult", "run_benchmark", "main"]
@@ -236,11 +236,11 @@ class _NaiveLoop:
             guess = [x0] * (N + 1)
             for k in range(N + 1):
                 s.set(k, "x", x0)
-            hold = np.zeros(ctrl.layout.nu)
-            if ctrl.input_variable is InputVariable.MOTOR_TORQUE:  # as the C step's first guess
-                hold = np.asarray(holding_torque(ctrl.platform, x0[ctrl.layout.gamma])).ravel()
+            # the C step's first guess, from the same function
+            guess_u = guess_input_function(ctrl.platform, ctrl.input_variable, ctrl.input_scale)
+            hold = np.asarray(guess_u(x0[ctrl.layout.gamma])).ravel()
             for k in range(N):
-                s.set(k, "u", hold * ctrl.input_scale)
+                s.set(k, "u", hold)
             self.first = False
         else:  # shift by a fraction of a node, as the batched step does
             xs = [s.get(k, "x") for k in range(N + 1)]

@@ -5,29 +5,30 @@ whole horizon, the warm-start shift, the linearisation and the QP all run in
 a single call into the generated solver library (see ``csrc/pnmpc_rti.c``).
 The step never raises on a solver hiccup: a failure becomes a status, the
 shifted previous plan is applied, and after K consecutive failures a safe
-hover command takes over until the solver succeeds again.
+hover command takes over until the solver succeeds again
+(:mod:`pnmpc._fallback`).  The generated solver, its C entry points and the
+step's binding live in :mod:`pnmpc._solver_handle`; the interface of the C
+step in :mod:`pnmpc._step_abi`.
 """
 
 from __future__ import annotations
 
 import collections
-import ctypes
-import enum
 import functools
 import inspect
 import math
 import time
-import warnings
 from time import perf_counter
-from dataclasses import dataclass
 
 import numpy as np
 
-from . import _acados, _solver_cache, _stepper
-from ._step_abi import Command, HeaderSlot, ReturnCode, Stat, StepLayout
-from .errors import ConcurrentStepError, ControllerArgumentError, SolverBuildError, short_repr
-from .model import FEATURE_DIM, REFERENCE_DIM, StateLayout, motor_command_function
-from .ocp import ParameterLayout, batched_step_sources, formulate_ocp, input_box, input_scale
+from ._fallback import FallbackPolicy
+from ._results import Failure, SolverStatus, StepResult
+from ._solver_handle import ACADOS_MAXITER, ACADOS_NAN, ACADOS_SUCCESS, SolverHandle, apply_runtime_options
+from ._step_abi import Command, HeaderSlot, ReturnCode, Stat
+from .errors import ConcurrentStepError, ControllerArgumentError, short_repr
+from .model import FEATURE_DIM, REFERENCE_DIM, StateLayout
+from .ocp import ParameterLayout, input_box, input_scale
 from .options import (
     CBetaWeightLaw,
     CostModule,
@@ -79,142 +80,12 @@ _CMD_PREPARE, _CMD_FEEDBACK, _CMD_SOLVE, _CMD_LOAD, _CMD_SHIFT, _CMD_WEIGHTS, _C
 # The shooting interval T / N the controller accepts, s.
 MIN_SHOOTING_INTERVAL_S, MAX_SHOOTING_INTERVAL_S = 1e-3, 1.0
 MAX_HORIZON_S = 60.0
-# Time constant of the safe hover command that steers the forces to hover.
-_HOVER_RECOVERY_TIME_S = 0.05
-
-
-class SolverStatus(enum.Enum):
-    """Outcome of one step."""
-
-    SUCCESS = "success"  # the solver's plan is applied
-    MAX_ITERATIONS = "max_iterations"  # SQP stopped at its iteration limit; its plan is applied
-    FALLBACK_SHIFTED_PLAN = "fallback_shifted_plan"  # solver failed; previous plan, shifted
-    FALLBACK_HOVER = "fallback_hover"  # K failures in a row (or no plan yet): safe hover command
-
-
-class Failure(enum.Enum):
-    """Why a step fell back."""
-
-    NONE = "none"
-    QP_FAILURE = "qp_failure"
-    # RTI: the QP stopped at qp_solver_iter_max, which acados counts a success.  Such
-    # plans were garbage where it happened (tilts of 90-170 deg in later nodes of
-    # three-markers): the step falls back like after a QP failure.
-    QP_ITERATION_LIMIT = "qp_iteration_limit"
-    NAN = "nan"
-    STATE_OUT_OF_RANGE = "state_out_of_range"
-    SOLVER_ERROR = "solver_error"
-
-
 
 _RC_X0_NOT_FINITE, _RC_X0_OUT_OF_RANGE, _RC_PARAMS_NOT_FINITE = (
     int(ReturnCode.X0_NOT_FINITE), int(ReturnCode.X0_OUT_OF_RANGE), int(ReturnCode.PARAMS_NOT_FINITE)
 )
-# acados return codes
-_ACADOS_SUCCESS, _ACADOS_NAN, _ACADOS_MAXITER, _ACADOS_MINSTEP, _ACADOS_QP_FAILURE = 0, 1, 2, 3, 4
-
-
 # Module-level names for the per-step path: a global is cheaper to reach than an Enum member.
 _SUCCESS, _MAX_ITERATIONS, _NO_FAILURE = SolverStatus.SUCCESS, SolverStatus.MAX_ITERATIONS, Failure.NONE
-
-
-@dataclass(eq=False, slots=True)
-class StepResult:
-    """What one control step returns.
-
-    A plain record (not frozen: a frozen dataclass costs about 2 us more to
-    build, a measurable share of a step).  Its arrays are the caller's own.
-
-    Attributes
-    ----------
-    u : ndarray (n,)
-        ``gamma_dot`` that ``motor_torque`` gives at the current forces, N/s.
-    gamma_command : ndarray (n,)
-        Propeller forces at the end of the control period, N.
-    motor_torque : ndarray (n,)
-        The motor torques to apply over the control period, N m: always
-        finite and inside ``[torque_min, torque_max]``.
-    rotor_speed : ndarray (n,)
-        Rotor speeds at the current forces, rad/s.
-    predicted_x : ndarray (N+1, 12+n+P)
-    predicted_input : ndarray (N, n)
-        The plan of the decision variable (:attr:`NMPC.input_variable`):
-        motor torques in N m, or thrust rates ``gamma_dot`` in N/s.
-    status : SolverStatus
-    failure : Failure
-        Why the step fell back (``Failure.NONE`` on success).
-    qp_iterations : int
-    solve_time_ms : float
-        acados time of the step (preparation + feedback), ms.
-    feedback_time_ms : float
-        acados time of the feedback phase alone (QP with the new x0), ms.
-    step_time_ms : float
-        Wall time of the whole ``step()`` call, Python included, ms.
-    max_slack : float
-        Largest slack of the soft FoV constraint over the horizon.
-    consecutive_failures : int
-    torque_excess : float
-        How far the plan's own first torque lay outside the motor's range
-        before the guard clamped it, N m (0: the plan respected the motor).
-        Only ``InputBounds.CONSTANT`` plans leave the range by more than the
-        QP tolerance.
-    """
-
-    u: np.ndarray
-    gamma_command: np.ndarray
-    motor_torque: np.ndarray
-    rotor_speed: np.ndarray
-    predicted_x: np.ndarray
-    predicted_input: np.ndarray
-    status: SolverStatus
-    failure: Failure
-    qp_iterations: int
-    solve_time_ms: float
-    feedback_time_ms: float
-    step_time_ms: float
-    max_slack: float
-    consecutive_failures: int
-    torque_excess: float
-
-    @property
-    def ok(self) -> bool:
-        return self.failure is Failure.NONE
-
-
-class _StepBuffer:
-    """The one contiguous buffer shared with ``pnmpc_rti.c`` (:class:`pnmpc._step_abi.StepLayout`)."""
-
-    def __init__(self, nx: int, nu: int, n_params: int, N: int):
-        layout = StepLayout(nx, nu, n_params, N)
-        self.data = np.zeros(layout.length)
-        view = lambda name: self.data[layout.slice(name)]  # noqa: E731
-        self.header = view("header")
-        self.x0 = view("x0")
-        self.params = view("params").reshape(N + 1, n_params)
-        self.xs = view("xs").reshape(N + 1, nx)
-        self.us = view("us").reshape(N, nu)
-        self.stats = view("stats")
-        self.u0 = view("gamma_dot")
-        self.gamma_next = view("gamma_next")
-        self.rotor_speed = view("rotor_speed")
-        self.motor_torque = view("motor_torque")
-        self.pointer = self.data.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
-        self.length = ctypes.c_int(self.data.size)
-
-
-def _resolve_rti_driver(choice: RTIDriver, nlp_solver: NLPSolver, feedback_call: int) -> RTIDriver:
-    """The driver that runs: LEAN needs SQP_RTI and a checked libacados (``feedback_call`` > 0)."""
-    if choice is RTIDriver.ACADOS or nlp_solver is not NLPSolver.SQP_RTI:  # NMPCOptions refuses LEAN with SQP
-        return RTIDriver.ACADOS
-    if feedback_call:
-        return RTIDriver.LEAN
-    if choice is RTIDriver.LEAN:
-        raise SolverBuildError(
-            "rti_driver=RTIDriver.LEAN needs a libacados.so that pnmpc's lean RTI driver was checked against "
-            f"(comma-deps-acados 0.2.2.post92, linux x86_64); {_acados.acados_root() / 'lib' / 'libacados.so'} "
-            "is not one: use RTIDriver.AUTO or RTIDriver.ACADOS"
-        )
-    return RTIDriver.ACADOS
 
 
 def _exclusive(method):
@@ -349,104 +220,35 @@ class NMPC:
         self.input_variable = self.options.decision_variable
         self.u_bounds = input_box(platform, self.options)
         self.input_scale = input_scale(platform, self.options)  # the solver's u = input_scale * decision
-        self._hover_gamma = platform.hover_thrusts()
-        # The fallback's commands go through the same motor model as the C step's.
-        self._motor_command = motor_command_function(platform, self.input_variable, self.u_bounds, self.control_period)
-        self._motor_command_from_torque = motor_command_function(
-            platform, InputVariable.MOTOR_TORQUE, platform.torque_bounds, self.control_period
-        )
         self._full_sqp = self.options.nlp_solver is NLPSolver.SQP
         self._weights_flag = _CMD_WEIGHTS if (self.options.perception and self.n_features) else 0
         # acados's MAXITER is a success of RTI (one iteration by design), a status of full SQP
         self._max_iter_status = _MAX_ITERATIONS if self._full_sqp else _SUCCESS
         # the RTI step's one QP at its iteration limit (full SQP sums its QPs' iterations: not comparable)
         self._qp_iteration_limit = math.inf if self._full_sqp else self.options.qp_solver_iter_max
-        # Where the lean RTI driver finds acados's feedback step (0: it cannot run here).
-        self._rti_feedback_call = _acados.lean_rti_feedback_call()
-        self.rti_driver = _resolve_rti_driver(self.options.rti_driver, self.options.nlp_solver, self._rti_feedback_call)
+        handle = SolverHandle(self)
+        self.rti_driver = handle.rti_driver
         self._lean_flag = _CMD_LEAN_RTI if self.rti_driver is RTIDriver.LEAN else 0
-        self._load_solver()
-        self._buf = _StepBuffer(self.layout.nx, self.layout.nu, self.params.n_params, self.N)
-        self._stepper = self._bind_step()
+        self.model_name, self.cache_entry, self._solver = handle.model_name, handle.cache_entry, handle.solver
+        # the C entry points and the buffer, as attributes of their own: the step reaches them directly
+        self._capsule, self._custom, self._reset_fn = handle.capsule, handle.custom, handle.reset_fn
+        self._buf, self._stepper = handle.buffer, handle.stepper
         self.step_binding = StepBinding.CTYPES if self._stepper is None else StepBinding.EXTENSION
+        self._fallback_policy = FallbackPolicy(
+            platform, self.layout, self.N, self.input_variable, self.u_bounds, self.control_period,
+            self._shift_nodes, self.options.max_consecutive_failures,
+        )  # fmt: skip
+        self.failure_counts = self._fallback_policy.failure_counts
         self._idle = collections.deque((True,))  # one token, taken by step/prepare/feedback/reset (_exclusive)
-        self._last_plan_u: np.ndarray | None = None
-        self._steps_since_plan = 0
-        self._consecutive_failures = 0
         self._needs_init = True
         self._prepared = False
         self._pending = None
         self._prepare_time_ms = 0.0
-        self.failure_counts = {f: 0 for f in Failure if f is not Failure.NONE}
 
     # ------------------------------------------------------------------ build
-    def _problem_description(self) -> dict:
-        return {
-            "platform": self.platform.fingerprint(),
-            "n_features": self.n_features,
-            "N": self.N,
-            "T": self.T,
-            "options": self.options.code_key(),
-            "rti_feedback_call": self._rti_feedback_call,
-        }
-
-    def _load_solver(self) -> None:
-        key = _solver_cache.problem_key(self._problem_description())
-        self.model_name = f"pnmpc_{key[:12]}"
-
-        def make_ocp():
-            ocp, desc = formulate_ocp(self.platform, self.n_features, self.N, self.T, self.options, self.model_name)
-            functions, config = batched_step_sources(desc, self.model_name, self.options, self.control_period)
-            config["PNMPC_RTI_FEEDBACK_CALL"] = self._rti_feedback_call
-            return ocp, functions, config
-
-        self.cache_entry = _solver_cache.get_or_build(key, self.model_name, make_ocp)
-        self._solver = _solver_cache.load_solver(self.cache_entry)  # from the entry's own directory
-        lib = self._solver.shared_lib
-        self._capsule = ctypes.c_void_p(self._solver.capsule)
-        self._custom = getattr(lib, f"{self.model_name}_acados_custom_update")
-        self._custom.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_double), ctypes.c_int]
-        self._custom.restype = ctypes.c_int
-        self.apply_runtime_options(self._solver)
-        self._reset_fn = getattr(lib, f"{self.model_name}_acados_reset")
-        self._reset_fn.argtypes = [ctypes.c_void_p, ctypes.c_int]
-        self._reset_fn.restype = ctypes.c_int
-
-    def _bind_step(self):
-        """The CPython binding of the batched step, or None for ctypes."""
-        choice = self.options.step_binding
-        if choice is StepBinding.CTYPES:
-            return None
-        try:
-            module = _stepper.load_stepper_module()
-        except SolverBuildError as exc:  # StepperUnavailable, or no gcc for a solver that was cached
-            if choice is StepBinding.EXTENSION:
-                raise
-            warnings.warn(f"pnmpc: using the slower ctypes step binding: {exc}", RuntimeWarning, stacklevel=3)
-            return None
-        return module.Stepper(
-            ctypes.cast(self._custom, ctypes.c_void_p).value,
-            self._capsule.value,
-            self._buf.data,
-            self.layout.nx,
-            self.layout.nu,
-            self.N,
-            self.params.n_params,
-            REFERENCE_DIM,
-            self.params.features.start,
-            FEATURE_DIM * self.n_features,
-            _ACADOS_SUCCESS,
-            _ACADOS_MAXITER,
-        )
-
     def apply_runtime_options(self, solver) -> None:
-        """Set on ``solver`` the run-time options that acados_template does not expose."""
-        if self.options.qp_solver is not QPSolver.FULL_CONDENSING_QPOASES:
-            set_solver_option(solver, b"qp_mu0", ctypes.c_double(self.options.qp_mu0))
-        if self.options.qp_warm_start is QPWarmStart.PRIMAL_DUAL:
-            # acados cold-starts the first QP of every solve call, and with RTI
-            # every QP is the first one: without this the duals are never reused.
-            set_solver_option(solver, b"warm_start_first_qp", ctypes.c_int(1))
+        """Set on ``solver`` (an ``AcadosOcpSolver`` of this problem) the run-time options acados_template lacks."""
+        apply_runtime_options(solver, self.options)
 
     @property
     def acados_solver(self):
@@ -520,7 +322,7 @@ class NMPC:
             b.header[HeaderSlot.SHIFT] = self._shift_nodes
             out = self._custom(self._capsule, b.pointer, b.length)
             st = b.stats.tolist()
-            if out == 0 and cmd & (_CMD_FEEDBACK | _CMD_SOLVE) and st[Stat.STATUS] in (_ACADOS_SUCCESS, _ACADOS_MAXITER):
+            if out == 0 and cmd & (_CMD_FEEDBACK | _CMD_SOLVE) and st[Stat.STATUS] in (ACADOS_SUCCESS, ACADOS_MAXITER):
                 out = (int(st[Stat.STATUS]), int(st[Stat.QP_ITER]), st[Stat.TIME_TOT], st[Stat.MAX_SLACK],
                        st[Stat.TIME_FEEDBACK], st[Stat.TORQUE_EXCESS], b.u0.copy(), b.gamma_next.copy(),
                        b.rotor_speed.copy(), b.motor_torque.copy(), b.xs.copy(), b.us.copy())
@@ -535,8 +337,7 @@ class NMPC:
     def reset(self) -> None:
         """Forget the warm start and the failure history."""
         self._reset_fn(self._capsule, 1)
-        self._last_plan_u = None
-        self._consecutive_failures = 0
+        self._fallback_policy.reset()
         self._needs_init = True
         self._prepared = False
 
@@ -627,12 +428,13 @@ class NMPC:
             return self._fallback(xs[0].copy(), Failure.QP_ITERATION_LIMIT, t0, solve_ms=prepare_ms + 1e3 * time_tot,
                                   qp_iterations=qp_iterations)
         self._needs_init = False
-        self._consecutive_failures = 0
-        self._last_plan_u = us
-        self._steps_since_plan = 0
+        policy = self._fallback_policy
+        policy.consecutive_failures = 0
+        policy.last_plan_u = us
+        policy.steps_since_plan = 0
         return StepResult(
             u, gamma_next, torque, speed, xs, us,
-            _SUCCESS if status == _ACADOS_SUCCESS else self._max_iter_status, _NO_FAILURE,
+            _SUCCESS if status == ACADOS_SUCCESS else self._max_iter_status, _NO_FAILURE,
             qp_iterations, prepare_ms + 1e3 * time_tot, 1e3 * time_feedback, 1e3 * (perf_counter() - t0),
             max_slack, 0, excess,
         )  # fmt: skip
@@ -650,55 +452,16 @@ class NMPC:
         # The solver ran and failed (the C step reports non-finite outputs as acados's NaN status).
         self._needs_init = False
         status, time_tot = float(self._buf.stats[Stat.STATUS]), float(self._buf.stats[Stat.TIME_TOT])
-        failure = Failure.SOLVER_ERROR if rc != 0 else Failure.NAN if status == _ACADOS_NAN else Failure.QP_FAILURE
+        failure = Failure.SOLVER_ERROR if rc != 0 else Failure.NAN if status == ACADOS_NAN else Failure.QP_FAILURE
         return self._fallback(self._buf.x0.copy(), failure, t0, solve_ms=1e3 * time_tot)
 
     def _fallback(
         self, x0: np.ndarray, failure: Failure, t0: float, solve_ms: float = 0.0, *, qp_iterations: int = 0
     ) -> StepResult:
-        """The fallback command; the solver restarts from a guess around the current state."""
-        self._consecutive_failures += 1
-        self.failure_counts[failure] += 1
+        """The fallback command (:class:`pnmpc._fallback.FallbackPolicy`); the solver restarts around ``x0``."""
         self._reset_fn(self._capsule, 1)
         self._needs_init = True
-        L = self.layout
-        gamma = x0[L.gamma] if np.isfinite(x0[L.gamma]).all() else self._hover_gamma
-        self._steps_since_plan += 1
-        # the plan's interval that contains the current time
-        shift = int(self._steps_since_plan * self._shift_nodes + 1e-9)
-        plan = self._last_plan_u
-        if plan is not None and self._consecutive_failures <= self.options.max_consecutive_failures and shift < self.N:
-            status = SolverStatus.FALLBACK_SHIFTED_PLAN
-            motor = self._motor_command
-            u = plan[shift]
-            predicted_input = np.vstack([plan[shift:], np.repeat(plan[-1:], shift, axis=0)])
-        else:
-            status = SolverStatus.FALLBACK_HOVER
-            motor = self._motor_command_from_torque
-            u = self._hover_torque(gamma)
-            predicted_input = None
-        gamma_dot, gamma_next, w, tau, excess = (np.asarray(v).ravel() for v in motor(gamma, u))
-        if predicted_input is None:  # hold the hover command, in the decision variable's units
-            first = tau if self.input_variable is InputVariable.MOTOR_TORQUE else gamma_dot
-            predicted_input = np.repeat(first[None, :], self.N, axis=0)
-            excess = np.zeros(1)  # the hover law saturates on purpose: no plan left the range
-        return StepResult(
-            gamma_dot, gamma_next, tau, w, np.repeat(np.nan_to_num(x0)[None, :], self.N + 1, axis=0),
-            predicted_input, status, failure, qp_iterations, solve_ms, 0.0, 1e3 * (time.perf_counter() - t0), 0.0,
-            self._consecutive_failures, float(excess[0]),
-        )  # fmt: skip
-
-    def _hover_torque(self, gamma: np.ndarray) -> np.ndarray:
-        """Motor torques that steer the rotor speeds to hover in about ``_HOVER_RECOVERY_TIME_S``, N m.
-
-        ``tau = c_tau w_h^2 + J_r (w_h - w) / T``: the torque that holds the
-        hover speed plus a proportional term, finite from stopped rotors
-        (the motor-command function then clamps it into the motor's range).
-        """
-        p = self.platform
-        w = p.speed_from_thrust(np.clip(gamma, *self.gamma_bounds))
-        w_hover = p.speed_from_thrust(self._hover_gamma)
-        return p.drag_coefficients * w_hover**2 + p.rotor_inertias * (w_hover - w) / _HOVER_RECOVERY_TIME_S
+        return self._fallback_policy.command(x0, failure, t0, solve_ms, qp_iterations)
 
 
 def _as_float_array(value, name: str) -> np.ndarray:
@@ -709,11 +472,3 @@ def _as_float_array(value, name: str) -> np.ndarray:
         raise ControllerArgumentError(
             f"{name} must be an array of numbers, got {type(value).__name__} {short_repr(value)} ({exc})"
         ) from None
-
-
-def set_solver_option(solver, field: bytes, value) -> None:
-    """``ocp_nlp_solver_opts_set`` on an ``AcadosOcpSolver`` (value: a ctypes scalar)."""
-    fn = solver.shared_lib.ocp_nlp_solver_opts_set
-    fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_char_p, ctypes.c_void_p]
-    fn.restype = None
-    fn(solver.nlp_config, solver.nlp_opts, field, ctypes.byref(value))

@@ -40,8 +40,8 @@ from .model import (
 from .options import CostModule, FovConstraint, InputBounds, InputVariable, Integrator, NLPSolver, NMPCOptions
 from .platform import Platform
 
-__all__ = ["ParameterLayout", "OcpDescription", "batched_step_sources", "formulate_ocp", "hover_state", "input_box", "input_scale",
-           "state_range_limits"]
+__all__ = ["ParameterLayout", "OcpDescription", "batched_step_sources", "formulate_ocp", "guess_input_function",
+           "hover_state", "input_box", "input_scale", "state_range_limits"]
 
 # c_beta is a cosine; its upper box is never active but acados wants one.
 C_BETA_UPPER = 2.0
@@ -340,6 +340,23 @@ def formulate_ocp(
     return ocp, desc
 
 
+def guess_input_function(
+    platform: Platform, input_variable: InputVariable, scale: np.ndarray, name: str = "guess_input"
+) -> ca.Function:
+    """``gamma (n) -> u (n)``: the solver's input of the first guess, which holds the forces ``gamma``.
+
+    The motor torque that holds the (clamped) rotor speeds, clamped into the
+    motor's range, times ``scale`` (:func:`input_scale`); zero for the thrust
+    rate.  Zero torque would brake every rotor.
+    """
+    gamma = ca.SX.sym("gamma", platform.n_rotors)
+    g_lo, g_hi = platform.thrust_bounds
+    t_lo, t_hi = platform.torque_bounds
+    held = ca.fmin(ca.fmax(holding_torque(platform, ca.fmin(ca.fmax(gamma, g_lo), g_hi)), t_lo), t_hi)
+    hold = held if input_variable is InputVariable.MOTOR_TORQUE else ca.SX.zeros(platform.n_rotors)
+    return ca.Function(name, [gamma], [hold * ca.DM(scale)])
+
+
 def batched_step_sources(
     desc: OcpDescription, model_name: str, options: NMPCOptions, control_period_s: float
 ) -> tuple[dict, dict]:
@@ -356,14 +373,8 @@ def batched_step_sources(
     functions = {}
     name = f"{model_name}_motor_command"
     functions[name] = motor_command_function(platform, m.input_variable, desc.u_bounds, control_period_s, name)
-    # The first guess's input holds the current forces (zero torque would brake every rotor).
-    gamma = ca.SX.sym("gamma", m.layout.nu)
-    g_lo, g_hi = platform.thrust_bounds
-    t_lo, t_hi = platform.torque_bounds
-    held = ca.fmin(ca.fmax(holding_torque(platform, ca.fmin(ca.fmax(gamma, g_lo), g_hi)), t_lo), t_hi)
-    hold = held if m.input_variable is InputVariable.MOTOR_TORQUE else ca.SX.zeros(m.layout.nu)
     name = f"{model_name}_guess_input"
-    functions[name] = ca.Function(name, [gamma], [hold * ca.DM(desc.input_scale)])
+    functions[name] = guess_input_function(platform, m.input_variable, desc.input_scale, name)
     if m.n_features:
         name = f"{model_name}_x0_c_beta"
         functions[name] = ca.Function(name, [m.x, m.features], [m.c_beta_algebraic])
