@@ -9,8 +9,8 @@ Layout::
         solvers/<key>.tmp-*     a build in progress (renamed into place when complete)
 
 The key hashes everything that changes the generated code (the platform,
-P, N, T, the options, pnmpc's formulation sources and the acados/CasADi
-versions).  A build happens in a private temporary directory that is renamed
+P, N, T, the formulation options, pnmpc's formulation sources -- found by
+:func:`formulation_sources` -- and the acados/CasADi versions).  A build happens in a private temporary directory that is renamed
 into place only when it is complete, under an exclusive lock, so two
 processes that build the same solver at once neither corrupt nor duplicate
 each other, and an interrupted build leaves nothing that looks complete.
@@ -27,6 +27,7 @@ umask (``mkdtemp`` makes them private), so one user's cache can be shared;
 
 from __future__ import annotations
 
+import ast
 import contextlib
 import errno
 import fcntl
@@ -48,8 +49,9 @@ from . import _acados, _step_abi
 from .errors import SolverBuildError
 
 CACHE_ENV = "PNMPC_CACHE_DIR"
-_FORMULATION_SOURCES = ("platform.py", "model.py", "ocp.py", "options.py", "_solver_cache.py", "csrc/pnmpc_rti.c", "csrc/pnmpc_rti.h",
-                        "csrc/pnmpc_lean_rti.c")
+# The modules the solver is generated from: these and every pnmpc module they import (found by
+# formulation_sources) shape the generated code, and so does every C file of csrc/.
+_FORMULATION_ROOTS = ("_solver_handle", "ocp", "_solver_cache", "_step_abi")
 _COMPLETE_MARK = "pnmpc-build.json"  # the manifest; its presence marks a complete build
 _MANIFEST_VERSION = 1
 # A `<key>.tmp-*` directory of another key is removed when it is this old and its lock is free.
@@ -65,11 +67,92 @@ def cache_root() -> Path:
     return Path(base) / "pnmpc"
 
 
+def _import_time_statements(body: list) -> Iterator[ast.stmt]:
+    """The import statements that run when a module is imported (not in functions, not under TYPE_CHECKING)."""
+    for node in body:
+        if isinstance(node, (ast.Import, ast.ImportFrom)):
+            yield node
+        elif isinstance(node, ast.If):
+            test = node.test
+            name = test.id if isinstance(test, ast.Name) else test.attr if isinstance(test, ast.Attribute) else ""
+            if name != "TYPE_CHECKING":
+                yield from _import_time_statements(node.body)
+            yield from _import_time_statements(node.orelse)
+        elif isinstance(node, ast.Try):
+            for part in (node.body, *(h.body for h in node.handlers), node.orelse, node.finalbody):
+                yield from _import_time_statements(part)
+        elif isinstance(node, ast.ClassDef):
+            yield from _import_time_statements(node.body)
+
+
+def _local_imports(source: str, module: str) -> set[str]:
+    """The pnmpc modules (dotted, relative to the package) that importing ``module`` imports.
+
+    Module-level imports only: a function's own import runs when it is
+    called, and the modules generation calls are reached at module level too.
+    """
+    package = module.split(".")[:-1]  # the module's own package, relative to pnmpc
+    found = set()
+    for node in _import_time_statements(ast.parse(source).body):
+        if isinstance(node, ast.ImportFrom):
+            if node.level:
+                if node.level - 1 > len(package):
+                    continue
+                base = package[: len(package) - (node.level - 1)]
+                parts = node.module.split(".") if node.module else []
+            elif node.module and (node.module == "pnmpc" or node.module.startswith("pnmpc.")):
+                base, parts = [], node.module.split(".")[1:]
+            else:
+                continue
+            stem = [*base, *parts]
+            if stem:
+                found.add(".".join(stem))
+            for alias in node.names:  # `from . import x` imports modules; `from .m import x` may too
+                found.add(".".join([*stem, alias.name]))
+        else:
+            for alias in node.names:
+                if alias.name.startswith("pnmpc."):
+                    found.add(alias.name[len("pnmpc.") :])
+    return found
+
+
+def formulation_sources() -> list[str]:
+    """The package files the generated code depends on, relative to the package, sorted.
+
+    Every module reachable by imports from the modules the solver is
+    generated from (``_FORMULATION_ROOTS``), found by parsing their sources,
+    and every ``.c``/``.h`` file of ``csrc/``.  Nothing is listed by hand, so
+    a module split out of one of these is covered as soon as it is imported.
+    """
+    pkg = resources.files("pnmpc")
+
+    def source_file(module: str) -> str | None:
+        path = module.replace(".", "/")
+        for candidate in (f"{path}.py", f"{path}/__init__.py"):
+            if (pkg / candidate).is_file():
+                return candidate
+        return None
+
+    seen: dict[str, str] = {}
+    todo = list(_FORMULATION_ROOTS)
+    while todo:
+        module = todo.pop()
+        if module in seen:
+            continue
+        name = source_file(module)
+        if name is None:  # a name imported from a module, not a module
+            continue
+        seen[module] = name
+        todo.extend(_local_imports((pkg / name).read_text(), module))
+    csrc = [f"csrc/{f.name}" for f in (pkg / "csrc").iterdir() if f.name.endswith((".c", ".h"))]
+    return sorted(set(seen.values()) | set(csrc))
+
+
 def formulation_digest() -> str:
     """Hash of the sources that shape the generated code, and of the toolchain versions."""
     h = hashlib.sha256()
     pkg = resources.files("pnmpc")
-    for name in _FORMULATION_SOURCES:
+    for name in formulation_sources():
         h.update(name.encode())
         h.update((pkg / name).read_bytes())
     h.update(_step_abi.c_header().encode())

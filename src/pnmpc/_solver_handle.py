@@ -125,7 +125,9 @@ class SolverHandle:
         c = self._ctrl
         key = _solver_cache.problem_key(self.problem_description())
         self.model_name = f"pnmpc_{key[:12]}"
-        platform, n_features, N, T, options, period = c.platform, c.n_features, c.N, c.T, c.options, c.control_period
+        # the formulation record alone: what the generated code may depend on is what the key covers
+        platform, n_features, N, T, period = c.platform, c.n_features, c.N, c.T, c.control_period
+        options = c.options.formulation
         feedback_call, name = self.rti_feedback_call, self.model_name
 
         def make_ocp():
@@ -141,7 +143,7 @@ class SolverHandle:
         self.custom = getattr(lib, f"{self.model_name}_acados_custom_update")
         self.custom.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_double), ctypes.c_int]
         self.custom.restype = ctypes.c_int
-        apply_runtime_options(self.solver, options)
+        apply_runtime_options(self.solver, c.options)
         self.reset_fn = getattr(lib, f"{self.model_name}_acados_reset")
         self.reset_fn.argtypes = [ctypes.c_void_p, ctypes.c_int]
         self.reset_fn.restype = ctypes.c_int

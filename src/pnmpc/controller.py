@@ -37,6 +37,7 @@ from .options import (
     HPIPMMode,
     InputBounds,
     InputVariable,
+    FormulationOptions,
     Integrator,
     NLPSolver,
     NMPCOptions,
@@ -44,6 +45,7 @@ from .options import (
     QPWarmStart,
     RiccatiAlgorithm,
     RTIDriver,
+    RuntimeOptions,
     StepBinding,
     WarmStart,
 )
@@ -54,6 +56,7 @@ __all__ = [
     "CostModule",
     "CostWeights",
     "Failure",
+    "FormulationOptions",
     "FovConstraint",
     "HPIPMMode",
     "InputBounds",
@@ -66,6 +69,7 @@ __all__ = [
     "QPWarmStart",
     "RiccatiAlgorithm",
     "RTIDriver",
+    "RuntimeOptions",
     "SolverStatus",
     "StepBinding",
     "StepResult",
@@ -145,11 +149,17 @@ class NMPC:
         Shooting intervals ``N`` (default 20).
     horizon_s : float
         Horizon ``T`` in s (default 1.0).
-    **options
-        Fields of :class:`NMPCOptions`, e.g. ``qp_solver=QPSolver.FULL_CONDENSING_QPOASES``,
+    options : NMPCOptions, FormulationOptions, RuntimeOptions or a tuple of the two records, optional
+        The options as records: what shapes the generated solver
+        (:class:`~pnmpc.options.FormulationOptions`, the cache key) and what
+        is read at run time (:class:`~pnmpc.options.RuntimeOptions`).  The
+        defaults where omitted.
+    **fields
+        Fields of either record, a shorthand that changes single fields of
+        ``options``, e.g. ``qp_solver=QPSolver.FULL_CONDENSING_QPOASES``,
         ``nlp_solver=NLPSolver.SQP``, ``input_bounds=InputBounds.CONSTANT``,
         ``input_variable=InputVariable.THRUST_RATE``, ``fov_constraint=FovConstraint.HARD``,
-        ``perception=False``.
+        ``perception=False``, ``max_consecutive_failures=3``.
 
     Attributes
     ----------
@@ -186,7 +196,8 @@ class NMPC:
         n_features: int = 1,
         horizon_steps: int = 20,
         horizon_s: float = 1.0,
-        **options,
+        options: "NMPCOptions | FormulationOptions | RuntimeOptions | tuple | None" = None,
+        **fields,
     ):
         if not isinstance(platform, Platform):
             raise ControllerArgumentError(f"platform must be a pnmpc.Platform, got {type(platform).__name__}")
@@ -210,7 +221,7 @@ class NMPC:
         self.n_features = int(n_features)
         self.N = int(horizon_steps)
         self.T = float(horizon_s)
-        self.options = NMPCOptions.from_kwargs(options)
+        self.options = NMPCOptions.build(options, fields)
         self.layout = StateLayout(platform.n_rotors, self.n_features)
         self.params = ParameterLayout(self.n_features)
         self.dt = self.T / self.N
@@ -218,8 +229,8 @@ class NMPC:
         self._shift_nodes = self.control_period / self.dt if self.options.warm_start is WarmStart.SHIFT else 0.0
         self.gamma_bounds = platform.thrust_bounds
         self.input_variable = self.options.decision_variable
-        self.u_bounds = input_box(platform, self.options)
-        self.input_scale = input_scale(platform, self.options)  # the solver's u = input_scale * decision
+        self.u_bounds = input_box(platform, self.options.formulation)
+        self.input_scale = input_scale(platform, self.options.formulation)  # the solver's u = input_scale * decision
         self._full_sqp = self.options.nlp_solver is NLPSolver.SQP
         self._weights_flag = _CMD_WEIGHTS if (self.options.perception and self.n_features) else 0
         # acados's MAXITER is a success of RTI (one iteration by design), a status of full SQP

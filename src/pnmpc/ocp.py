@@ -37,7 +37,7 @@ from .model import (
     rk4_substeps,
     torque_from_thrust_rate,
 )
-from .options import CostModule, FovConstraint, InputBounds, InputVariable, Integrator, NLPSolver, NMPCOptions
+from .options import CostModule, FormulationOptions, FovConstraint, InputBounds, InputVariable, Integrator, NLPSolver
 from .platform import Platform
 
 __all__ = ["ParameterLayout", "OcpDescription", "batched_step_sources", "formulate_ocp", "guess_input_function",
@@ -90,7 +90,7 @@ class OcpDescription:
         return self.horizon_s / self.horizon_steps
 
 
-def input_box(platform: Platform, options: NMPCOptions) -> tuple[np.ndarray, np.ndarray]:
+def input_box(platform: Platform, options: FormulationOptions) -> tuple[np.ndarray, np.ndarray]:
     """The box on the decision variable ``u``, each shape (n,).
 
     * motor torque as ``u`` (the default): the motor's torque range, N m (eq. 9);
@@ -106,7 +106,7 @@ def input_box(platform: Platform, options: NMPCOptions) -> tuple[np.ndarray, np.
     return -box, box
 
 
-def input_scale(platform: Platform, options: NMPCOptions) -> np.ndarray:
+def input_scale(platform: Platform, options: FormulationOptions) -> np.ndarray:
     """Factor from the decision variable to the solver's ``u``, shape (n,).
 
     For the motor torque, ``2 c_f w_hover / J_r`` (N/s per N m): the solver
@@ -140,7 +140,7 @@ def tilt_excess(x_eta: ca.SX, limit: float) -> ca.SX:
     return ca.fmax(0.0, math.cos(limit) - ca.cos(x_eta[0]) * ca.cos(x_eta[1]))
 
 
-def state_range_limits(platform: Platform, n_features: int, options: NMPCOptions) -> np.ndarray:
+def state_range_limits(platform: Platform, n_features: int, options: FormulationOptions) -> np.ndarray:
     """Bounds on ``|x|`` beyond which a measured state is out of range, shape (nx,).
 
     The step falls back instead of solving from such a state; NaN fails too.
@@ -175,7 +175,7 @@ class StateBoxes:
     n_fov_slacks: int
 
 
-def state_boxes(platform: Platform, n_features: int, options: NMPCOptions) -> StateBoxes:
+def state_boxes(platform: Platform, n_features: int, options: FormulationOptions) -> StateBoxes:
     """The state boxes of the OCP (see :class:`StateBoxes`)."""
     layout = StateLayout(platform.n_rotors, n_features)
     g_lo, g_hi = platform.thrust_bounds
@@ -202,7 +202,7 @@ def formulate_ocp(
     n_features: int,
     horizon_steps: int,
     horizon_s: float,
-    options: NMPCOptions,
+    options: FormulationOptions,
     name: str,
 ):
     """Build the acados OCP of eq. (14).
@@ -302,20 +302,20 @@ def formulate_ocp(
 
     # --- solver -------------------------------------------------------------
     so = ocp.solver_options
-    so.qp_solver = options.qp_solver.value
+    so.qp_solver = options.qp_solver.name  # acados's spelling
     so.hessian_approx = "GAUSS_NEWTON"
-    so.nlp_solver_type = options.nlp_solver.value
+    so.nlp_solver_type = options.nlp_solver.name
     if options.integrator is Integrator.DISCRETE_RK4:
         so.integrator_type = "DISCRETE"
     else:
         so.integrator_type = "ERK"
         so.sim_method_num_stages = 4
         so.sim_method_num_steps = rk4_substeps(platform, dt, options.decision_variable)
-    if options.qp_solver.value.startswith("PARTIAL"):
+    if options.qp_solver.name.startswith("PARTIAL"):
         cond_n = options.qp_solver_cond_n or partial_condensing_blocks(horizon_steps)
         so.qp_solver_cond_N = int(min(max(cond_n, 1), horizon_steps))
     so.qp_solver_iter_max = options.qp_solver_iter_max
-    so.hpipm_mode = options.hpipm_mode.value
+    so.hpipm_mode = options.hpipm_mode.name
     so.qp_solver_warm_start = options.qp_warm_start.value
     so.qp_tol = options.qp_tol
     so.qp_solver_ric_alg = options.qp_ric_alg.value
@@ -358,7 +358,7 @@ def guess_input_function(
 
 
 def batched_step_sources(
-    desc: OcpDescription, model_name: str, options: NMPCOptions, control_period_s: float
+    desc: OcpDescription, model_name: str, options: FormulationOptions, control_period_s: float
 ) -> tuple[dict, dict]:
     """CasADi functions and ``#define`` values that ``csrc/pnmpc_rti.c`` compiles with.
 

@@ -1,8 +1,14 @@
 """Options of the NMPC: cost weights, the adaptive perception weight, solver choices.
 
-Every choice is an Enum and every option a frozen dataclass field, so that an
-options object is hashable and its ``repr`` is a stable key of the generated
-solver code.
+Every choice is an Enum and every option a frozen dataclass field.  The
+options are two records, split by what a change costs:
+:class:`FormulationOptions` shapes the generated solver (its fields are the
+cache key's part), :class:`RuntimeOptions` is read at run time;
+:class:`NMPCOptions` holds one of each.
+
+In files a choice is spelled by :func:`choice_text` (its lower-case value,
+e.g. ``qp_solver: partial_condensing_hpipm``); :func:`parse_choice` also
+reads the member names of earlier files (``PARTIAL_CONDENSING_HPIPM``).
 """
 
 from __future__ import annotations
@@ -11,7 +17,7 @@ import enum
 import math
 import re
 from dataclasses import dataclass, field, fields, replace
-from typing import Any, Mapping
+from typing import Any, Mapping, TypeVar
 
 import numpy as np
 
@@ -28,57 +34,64 @@ __all__ = [
     "HPIPMMode",
     "Integrator",
     "NLPSolver",
+    "FormulationOptions",
     "NMPCOptions",
     "QPSolver",
     "QPWarmStart",
     "RiccatiAlgorithm",
     "RTIDriver",
+    "RuntimeOptions",
     "StepBinding",
     "WarmStart",
+    "choice_text",
+    "parse_choice",
 ]
+
+
+E = TypeVar("E", bound=enum.Enum)
 
 
 class NLPSolver(enum.Enum):
     """Outer NLP method."""
 
-    SQP_RTI = "SQP_RTI"  # one SQP iteration per control step (real-time iteration)
-    SQP = "SQP"  # iterate to convergence: the reference solution
+    SQP_RTI = "sqp_rti"  # one SQP iteration per control step (real-time iteration)
+    SQP = "sqp"  # iterate to convergence: the reference solution
 
 
 class QPSolver(enum.Enum):
     """QP solver of each SQP iteration."""
 
-    PARTIAL_CONDENSING_HPIPM = "PARTIAL_CONDENSING_HPIPM"
-    FULL_CONDENSING_HPIPM = "FULL_CONDENSING_HPIPM"
-    FULL_CONDENSING_QPOASES = "FULL_CONDENSING_QPOASES"  # the paper's MATMPC + qpOASES set-up
+    PARTIAL_CONDENSING_HPIPM = "partial_condensing_hpipm"
+    FULL_CONDENSING_HPIPM = "full_condensing_hpipm"
+    FULL_CONDENSING_QPOASES = "full_condensing_qpoases"  # the paper's MATMPC + qpOASES set-up
 
 
 class HPIPMMode(enum.Enum):
     """HPIPM's preset of its interior-point settings (speed against robustness)."""
 
-    SPEED_ABS = "SPEED_ABS"  # absolute formulation; exits on the duality measure alone
-    SPEED = "SPEED"
-    BALANCE = "BALANCE"
-    ROBUST = "ROBUST"
+    SPEED_ABS = "speed_abs"  # absolute formulation; exits on the duality measure alone
+    SPEED = "speed"
+    BALANCE = "balance"
+    ROBUST = "robust"
 
 
 class StepBinding(enum.Enum):
     """How :meth:`pnmpc.NMPC.step` calls the batched C step (no effect on the numbers)."""
 
-    AUTO = "AUTO"  # EXTENSION, or CTYPES with a warning where it cannot be built
-    EXTENSION = "EXTENSION"  # the CPython extension csrc/pnmpc_stepper.c; an error where it cannot be built
-    CTYPES = "CTYPES"  # ctypes (libffi) and numpy copies: the portable binding, slower by tens of us
+    AUTO = "auto"  # EXTENSION, or CTYPES with a warning where it cannot be built
+    EXTENSION = "extension"  # the CPython extension csrc/pnmpc_stepper.c; an error where it cannot be built
+    CTYPES = "ctypes"  # ctypes (libffi) and numpy copies: the portable binding, slower by tens of us
 
 
 class RTIDriver(enum.Enum):
     """What runs the RTI phases inside the C step (no effect on the numbers)."""
 
-    AUTO = "AUTO"  # LEAN where the installed libacados is a checked build, else ACADOS
+    AUTO = "auto"  # LEAN where the installed libacados is a checked build, else ACADOS
     # pnmpc's driver (csrc/pnmpc_lean_rti.c): acados's own phases without re-casting the
     # solver workspace at every call, about 12 % faster; bit-identical results; an error
     # where libacados is not a build it was checked against, or with NLPSolver.SQP.
-    LEAN = "LEAN"
-    ACADOS = "ACADOS"  # acados's ocp_nlp_sqp_rti() for every call
+    LEAN = "lean"
+    ACADOS = "acados"  # acados's ocp_nlp_sqp_rti() for every call
 
 
 class QPWarmStart(enum.Enum):
@@ -105,10 +118,10 @@ class Integrator(enum.Enum):
     # the compiled Jacobian of the RK4 step is cheaper than ERK's forward
     # sensitivities, the features move at constant velocity inside the step,
     # and c_beta is integrated exactly (see pnmpc.model.discrete_step).
-    DISCRETE_RK4 = "DISCRETE_RK4"
+    DISCRETE_RK4 = "discrete_rk4"
     # acados ERK, 4 stages, 1 step: the same scheme; the features are held at
     # their node position within the interval (acados gives no stage time).
-    ERK = "ERK"
+    ERK = "erk"
 
 
 class WarmStart(enum.Enum):
@@ -122,10 +135,10 @@ class CostModule(enum.Enum):
     """How the least-squares cost (14a) reaches acados."""
 
     # acados NONLINEAR_LS: acados forms J^T W J with dense BLASFEO products.
-    NONLINEAR_LS = "NONLINEAR_LS"
+    NONLINEAR_LS = "nonlinear_ls"
     # The same cost 0.5 r^T W r as acados EXTERNAL with the Gauss-Newton
     # Hessian J^T W J written out by CasADi, which exploits J's sparsity.
-    EXTERNAL_GAUSS_NEWTON = "EXTERNAL_GAUSS_NEWTON"
+    EXTERNAL_GAUSS_NEWTON = "external_gauss_newton"
 
 
 class InputVariable(enum.Enum):
@@ -159,6 +172,34 @@ class FovConstraint(enum.Enum):
     SOFT = "soft"
     # Eq. 14g as written: an infeasible QP is a QP failure (status and fallback).
     HARD = "hard"
+
+
+def choice_text(member: enum.Enum) -> str:
+    """How ``member`` is spelled in files: its value when that is text (all lower case), else its lower-case name."""
+    return member.value if isinstance(member.value, str) else member.name.lower()
+
+
+def parse_choice(kind: type[E], text: Any) -> E:
+    """The member of the Enum ``kind`` that ``text`` names, in any letter case.
+
+    Reads the spelling of :func:`choice_text` (``constant``,
+    ``partial_condensing_hpipm``) and the member names that earlier files
+    used (``PARTIAL_CONDENSING_HPIPM``); a member passes through.
+
+    Raises
+    ------
+    ValueError
+        ``text`` names no member; the message lists the spellings allowed.
+    """
+    if isinstance(text, kind):
+        return text
+    if isinstance(text, str):
+        wanted = text.strip().lower()
+        for member in kind:
+            if wanted in (choice_text(member), member.name.lower()):
+                return member
+    allowed = ", ".join(choice_text(m) for m in kind)
+    raise ValueError(f"must be one of {allowed}, got {short_repr(text)}")
 
 
 @dataclass(frozen=True)
@@ -282,8 +323,14 @@ _COMPILE_FLAGS = re.compile(r"-[A-Za-z0-9=._+-]+( -[A-Za-z0-9=._+-]+)*")
 
 
 @dataclass(frozen=True)
-class NMPCOptions:
-    """Everything that configures :class:`pnmpc.NMPC` besides platform, P, N and T."""
+class FormulationOptions:
+    """What shapes the generated solver: every field is part of its cache key.
+
+    The OCP's cost and constraints, the QP and NLP solvers' compiled
+    settings, the guards compiled into the C step (the state range, the
+    control period of the motor commands).  Changing any of them builds (or
+    loads) another solver.
+    """
 
     weights: CostWeights = field(default_factory=CostWeights)
     c_beta_weight: CBetaWeightLaw = field(default_factory=CBetaWeightLaw)
@@ -314,22 +361,17 @@ class NMPCOptions:
     # 3 IPM iterations a step where 1e-6 takes 4, with the same closed loop.
     qp_tol: float = 1e-4
     qp_warm_start: QPWarmStart = QPWarmStart.PRIMAL
-    # HPIPM's initial barrier parameter: 1e2 takes 4 IPM iterations a step
-    # where acados's default takes 6 on the quadrotor benchmark.
-    qp_mu0: float = 1e2
     compile_flags: str = "-O2"  # for the generated CasADi functions
     qp_ric_alg: RiccatiAlgorithm = RiccatiAlgorithm.SQUARE_ROOT
     sqp_max_iter: int = 100  # only for NLPSolver.SQP
     sqp_tol: float = 1e-8  # only for NLPSolver.SQP
     levenberg_marquardt: float = 0.0  # Hessian regularisation mu*I; the GN Hessian is already PD
-    warm_start: WarmStart = WarmStart.SHIFT
-    control_period_s: float | None = None  # warm-start shift; None = one shooting interval
-    max_consecutive_failures: int = 5  # K: then the safe hover command
+    # The control period, s: the motor commands' gamma_next (compiled) and the warm-start
+    # shift; None = one shooting interval.
+    control_period_s: float | None = None
     max_abs_attitude_rad: float = 1.45  # a state beyond this is out of range (Euler singularity)
     max_speed_mps: float = 50.0
     max_rate_radps: float = 60.0
-    step_binding: StepBinding = StepBinding.AUTO  # run time only: not part of the solver's cache key
-    rti_driver: RTIDriver = RTIDriver.AUTO  # run time only: not part of the solver's cache key
 
     @property
     def decision_variable(self) -> InputVariable:
@@ -339,20 +381,117 @@ class NMPCOptions:
         return InputVariable.MOTOR_TORQUE if self.input_bounds is InputBounds.MOTOR_TORQUE else InputVariable.THRUST_RATE
 
     def code_key(self) -> str:
-        """A stable text of the fields that change the generated solver (the cache key's part)."""
-        return repr(replace(self, step_binding=StepBinding.AUTO, rti_driver=RTIDriver.AUTO,
-                            input_variable=self.decision_variable))
+        """A stable text of every field (with the decision variable resolved): the cache key's part."""
+        return repr(replace(self, input_variable=self.decision_variable))
+
+
+@dataclass(frozen=True)
+class RuntimeOptions:
+    """What the controller reads at run time: none of it is part of the solver's cache key.
+
+    The warm-start policy, HPIPM's initial barrier (set on the loaded
+    solver), the fallback's patience and how the step reaches the C code.
+    """
+
+    # HPIPM's initial barrier parameter: 1e2 takes 4 IPM iterations a step
+    # where acados's default takes 6 on the quadrotor benchmark.
+    qp_mu0: float = 1e2
+    warm_start: WarmStart = WarmStart.SHIFT
+    max_consecutive_failures: int = 5  # K: then the safe hover command
+    step_binding: StepBinding = StepBinding.AUTO
+    rti_driver: RTIDriver = RTIDriver.AUTO
+
+
+_RECORDS = (FormulationOptions, RuntimeOptions)
+_FIELD_RECORD = {f.name: kind for kind in _RECORDS for f in fields(kind)}
+
+
+@dataclass(frozen=True)
+class NMPCOptions:
+    """Everything that configures :class:`pnmpc.NMPC` besides platform, P, N and T.
+
+    Two records, split by what a change costs: :attr:`formulation` (the
+    generated code and its cache key) and :attr:`runtime` (read at run time).
+    Every field of either reads as an attribute of the options, e.g.
+    ``options.qp_solver`` or ``options.max_consecutive_failures``.
+
+    Attributes
+    ----------
+    formulation : FormulationOptions
+    runtime : RuntimeOptions
+    """
+
+    formulation: FormulationOptions = field(default_factory=FormulationOptions)
+    runtime: RuntimeOptions = field(default_factory=RuntimeOptions)
+
+    def __getattr__(self, name: str) -> Any:
+        # only for names that are not attributes of the options themselves: the records' fields
+        kind = _FIELD_RECORD.get(name)
+        if kind is FormulationOptions:
+            return getattr(self.formulation, name)
+        if kind is RuntimeOptions:
+            return getattr(self.runtime, name)
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
+    @property
+    def decision_variable(self) -> InputVariable:
+        """The OCP's ``u`` (:attr:`FormulationOptions.decision_variable`)."""
+        return self.formulation.decision_variable
+
+    def code_key(self) -> str:
+        """A stable text of what changes the generated solver: the formulation record's fields."""
+        return self.formulation.code_key()
+
+    def replace(self, **changes: Any) -> "NMPCOptions":
+        """A copy with fields of either record changed (by field name), validated."""
+        return NMPCOptions.from_kwargs(changes, base=self)
 
     @classmethod
-    def from_kwargs(cls, kwargs: Mapping[str, Any]) -> "NMPCOptions":
-        """Build from keyword arguments; unknown names raise ControllerArgumentError."""
-        names = {f.name for f in fields(cls)}
-        unknown = sorted(set(kwargs) - names)
+    def build(cls, options: Any = None, kwargs: Mapping[str, Any] | None = None) -> "NMPCOptions":
+        """The options of ``NMPC(platform, options=..., **kwargs)``.
+
+        ``options`` is None, an :class:`NMPCOptions`, one record or a tuple of
+        records (:class:`FormulationOptions`, :class:`RuntimeOptions`);
+        ``kwargs`` then change single fields (see :meth:`from_kwargs`).
+        """
+        base = cls()
+        records = options if isinstance(options, (tuple, list)) else () if options is None else (options,)
+        for record in records:
+            if isinstance(record, NMPCOptions):
+                base = record
+            elif isinstance(record, FormulationOptions):
+                base = cls(record, base.runtime)
+            elif isinstance(record, RuntimeOptions):
+                base = cls(base.formulation, record)
+            else:
+                raise ControllerArgumentError(
+                    "options must be a pnmpc.options.NMPCOptions, FormulationOptions, RuntimeOptions or a tuple of "
+                    f"them, got {type(record).__name__}"
+                )
+        return cls.from_kwargs(kwargs or {}, base=base)
+
+    @classmethod
+    def from_kwargs(cls, kwargs: Mapping[str, Any], base: "NMPCOptions | None" = None) -> "NMPCOptions":
+        """Build from keyword arguments (fields of either record); unknown names raise ControllerArgumentError.
+
+        ``formulation=`` and ``runtime=`` pass whole records; other names
+        change single fields of them (of ``base``, or the defaults).
+        """
+        kwargs = dict(kwargs)
+        base = base if base is not None else cls()
+        formulation = kwargs.pop("formulation", base.formulation)
+        runtime = kwargs.pop("runtime", base.runtime)
+        for value, kind, name in ((formulation, FormulationOptions, "formulation"), (runtime, RuntimeOptions, "runtime")):
+            if not isinstance(value, kind):
+                raise ControllerArgumentError(
+                    f"option {name!r} must be a pnmpc.options.{kind.__name__}, got {type(value).__name__}"
+                )
+        unknown = sorted(set(kwargs) - set(_FIELD_RECORD))
         if unknown:
-            raise ControllerArgumentError(
-                f"unknown NMPC option {unknown[0]!r}; allowed: {', '.join(sorted(names))}"
-            )
-        opts = replace(cls(), **dict(kwargs))
+            allowed = ", ".join(sorted([*_FIELD_RECORD, "formulation", "runtime"]))
+            raise ControllerArgumentError(f"unknown NMPC option {unknown[0]!r}; allowed: {allowed}")
+        split = {kind: {k: v for k, v in kwargs.items() if _FIELD_RECORD[k] is kind} for kind in _RECORDS}
+        opts = cls(replace(formulation, **split[FormulationOptions]), replace(runtime, **split[RuntimeOptions]))
         opts.validate()
         return opts
 

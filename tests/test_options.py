@@ -1,0 +1,115 @@
+"""The options split by what they change: the formulation record is the cache key, the run-time record is not.
+
+Also: one spelling of every choice in files, with the old one still read, and the cache key's sources
+found from the imports (platform.py among them) rather than from a hand-kept list.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import fields
+
+import pytest
+
+import pnmpc
+from pnmpc import ControllerArgumentError, Platform
+from pnmpc import options as opts
+from pnmpc._solver_cache import formulation_sources
+from pnmpc.options import (
+    CBetaWeightLaw,
+    FormulationOptions,
+    InputBounds,
+    NMPCOptions,
+    QPSolver,
+    RuntimeOptions,
+    StepBinding,
+    WarmStart,
+    choice_text,
+    parse_choice,
+)
+
+CHOICES = [v for v in vars(opts).values() if isinstance(v, type) and issubclass(v, enum.Enum) and v.__module__ == opts.__name__]
+
+
+def test_every_field_belongs_to_exactly_one_record():
+    form = {f.name for f in fields(FormulationOptions)}
+    run = {f.name for f in fields(RuntimeOptions)}
+    assert not form & run
+    # what the brief calls run time: none of it reaches the generated code
+    assert run == {"qp_mu0", "warm_start", "max_consecutive_failures", "step_binding", "rti_driver"}
+
+
+@pytest.mark.parametrize(
+    "change", [{"max_consecutive_failures": 2}, {"step_binding": StepBinding.CTYPES}, {"qp_mu0": 10.0},
+               {"warm_start": WarmStart.PREVIOUS}],
+)
+def test_run_time_fields_leave_the_key_alone(change):
+    assert NMPCOptions.build(None, change).code_key() == NMPCOptions().code_key()
+
+
+@pytest.mark.parametrize(
+    "change", [{"slack_l1": 100.0}, {"qp_solver": QPSolver.FULL_CONDENSING_HPIPM}, {"control_period_s": 0.01},
+               {"c_beta_weight": CBetaWeightLaw(low=1.0)}, {"max_speed_mps": 20.0}],
+)
+def test_formulation_fields_change_the_key(change):
+    assert NMPCOptions.build(None, change).code_key() != NMPCOptions().code_key()
+
+
+def test_records_keywords_and_their_mix_give_the_same_options():
+    form = FormulationOptions(slack_l1=150.0, input_bounds=InputBounds.CONSTANT)
+    run = RuntimeOptions(max_consecutive_failures=3)
+    by_kwargs = NMPCOptions.build(None, {"slack_l1": 150.0, "input_bounds": InputBounds.CONSTANT,
+                                         "max_consecutive_failures": 3})
+    assert NMPCOptions.build((form, run)) == by_kwargs
+    assert NMPCOptions.build(NMPCOptions(form, run)) == by_kwargs
+    assert NMPCOptions.build(form, {"max_consecutive_failures": 3}) == by_kwargs
+    assert by_kwargs.slack_l1 == 150.0 and by_kwargs.max_consecutive_failures == 3  # flat reads
+    assert by_kwargs.replace(slack_l1=100.0).formulation.slack_l1 == 100.0
+    with pytest.raises(ControllerArgumentError, match="unknown NMPC option 'slack'"):
+        NMPCOptions.build(None, {"slack": 1.0})
+    with pytest.raises(ControllerArgumentError, match="options must be"):
+        NMPCOptions.build({"slack_l1": 1.0})
+    with pytest.raises(ControllerArgumentError, match="'max_consecutive_failures' must be an integer in \\[1, 1000\\]"):
+        NMPCOptions.build(run, {"max_consecutive_failures": 0})
+
+
+def test_scenario_keywords_still_build_the_options():
+    from pnmpc.sim import Scenario
+
+    sc = Scenario.load("increasing-speed")
+    kw = sc.controller.nmpc_kwargs(sc.control_period_s, Platform.preset("quad_x"))
+    kw.pop("horizon_steps"), kw.pop("horizon_s")
+    o = NMPCOptions.build(None, kw)
+    assert o.control_period_s == sc.control_period_s and o.perception is sc.controller.perception
+
+
+@pytest.mark.parametrize("kind", CHOICES, ids=lambda k: k.__name__)
+def test_one_spelling_in_files_and_the_old_one_still_read(kind):
+    for member in kind:
+        text = choice_text(member)
+        assert text == text.lower() and text == (member.value if isinstance(member.value, str) else member.name.lower())
+        assert parse_choice(kind, text) is member
+        assert parse_choice(kind, member.name) is member  # the spelling of earlier files
+        assert parse_choice(kind, member) is member
+    with pytest.raises(ValueError, match="must be one of"):
+        parse_choice(kind, "no_such_choice")
+    with pytest.raises(ValueError, match="must be one of"):
+        parse_choice(kind, 3.5)
+
+
+def test_cache_key_sources_are_found_from_the_imports():
+    sources = formulation_sources()
+    for name in ("platform.py", "model.py", "ocp.py", "options.py", "_step_abi.py", "_solver_cache.py",
+                 "csrc/pnmpc_rti.c", "csrc/pnmpc_rti.h", "csrc/pnmpc_lean_rti.c"):
+        assert name in sources
+    # the step and the closed loop do not shape the generated code
+    assert "controller.py" not in sources and not any(s.startswith("sim/") for s in sources)
+
+
+def test_a_run_time_change_loads_the_same_solver():
+    quad = Platform.preset("quad_x")
+    a = pnmpc.NMPC(quad, n_features=1, control_period_s=0.01)
+    b = pnmpc.NMPC(quad, n_features=1, control_period_s=0.01, options=RuntimeOptions(max_consecutive_failures=2),
+                   warm_start=WarmStart.PREVIOUS)
+    assert b.cache_entry.directory == a.cache_entry.directory and not b.cache_entry.built_now
+    assert b.options.max_consecutive_failures == 2 and b._shift_nodes == 0.0
