@@ -30,6 +30,7 @@ from pnmpc.ocp import hover_state
 from pnmpc.options import (
     CBetaWeightLaw,
     CostModule,
+    CostWeights,
     HPIPMMode,
     InputBounds,
     InputVariable,
@@ -386,11 +387,15 @@ def test_split_rti_equals_step(quad):
         x = ra.predicted_x[1].copy()
 
 
-def test_external_gauss_newton_cost_gives_the_nonlinear_ls_steps(quad):
+@pytest.mark.parametrize("weights", [None, CostWeights(position=(600.0, 20.0, 80.0), input_rate=1e-3, terminal_scale=5.0)])
+def test_external_gauss_newton_cost_gives_the_nonlinear_ls_steps(quad, weights):
     # The default cost module hands acados the Gauss-Newton Hessian written out
     # by CasADi; it must be the same QP as acados's own NONLINEAR_LS module.
-    a = pnmpc.NMPC(quad, n_features=1, control_period_s=CONTROL_PERIOD)
-    b = pnmpc.NMPC(quad, n_features=1, control_period_s=CONTROL_PERIOD, cost_module=CostModule.NONLINEAR_LS)
+    # The weights are run-time options, read from the parameters by the one and
+    # set as W on the loaded solver for the other: other weights, the same QP.
+    kw = {} if weights is None else {"weights": weights}
+    a = pnmpc.NMPC(quad, n_features=1, control_period_s=CONTROL_PERIOD, **kw)
+    b = pnmpc.NMPC(quad, n_features=1, control_period_s=CONTROL_PERIOD, cost_module=CostModule.NONLINEAR_LS, **kw)
     assert a.options.cost_module is CostModule.EXTERNAL_GAUSS_NEWTON
     x, ref, feats = fixed_problem(quad, a)
     for _ in range(6):

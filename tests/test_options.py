@@ -17,6 +17,7 @@ from pnmpc import options as opts
 from pnmpc._solver_cache import formulation_sources
 from pnmpc.options import (
     CBetaWeightLaw,
+    CostWeights,
     FormulationOptions,
     InputBounds,
     NMPCOptions,
@@ -36,35 +37,37 @@ def test_every_field_belongs_to_exactly_one_record():
     run = {f.name for f in fields(RuntimeOptions)}
     assert not form & run
     # what the brief calls run time: none of it reaches the generated code
-    assert run == {"qp_mu0", "warm_start", "max_consecutive_failures", "step_binding", "rti_driver"}
+    assert run == {"qp_mu0", "warm_start", "max_consecutive_failures", "step_binding", "rti_driver",
+                   "weights", "c_beta_weight", "slack_l1", "slack_l2"}
 
 
 @pytest.mark.parametrize(
     "change", [{"max_consecutive_failures": 2}, {"step_binding": StepBinding.CTYPES}, {"qp_mu0": 10.0},
-               {"warm_start": WarmStart.PREVIOUS}],
+               {"warm_start": WarmStart.PREVIOUS}, {"slack_l1": 100.0}, {"c_beta_weight": CBetaWeightLaw(low=1.0)},
+               {"weights": CostWeights(position=(1.0, 2.0, 3.0))}],
 )
 def test_run_time_fields_leave_the_key_alone(change):
     assert NMPCOptions.build(None, change).code_key() == NMPCOptions().code_key()
 
 
 @pytest.mark.parametrize(
-    "change", [{"slack_l1": 100.0}, {"qp_solver": QPSolver.FULL_CONDENSING_HPIPM}, {"control_period_s": 0.01},
-               {"c_beta_weight": CBetaWeightLaw(low=1.0)}, {"max_speed_mps": 20.0}],
+    "change", [{"tilt_weight": 1e4}, {"qp_solver": QPSolver.FULL_CONDENSING_HPIPM}, {"control_period_s": 0.01},
+               {"perception": False}, {"max_speed_mps": 20.0}],
 )
 def test_formulation_fields_change_the_key(change):
     assert NMPCOptions.build(None, change).code_key() != NMPCOptions().code_key()
 
 
 def test_records_keywords_and_their_mix_give_the_same_options():
-    form = FormulationOptions(slack_l1=150.0, input_bounds=InputBounds.CONSTANT)
+    form = FormulationOptions(tilt_weight=2e4, input_bounds=InputBounds.CONSTANT)
     run = RuntimeOptions(max_consecutive_failures=3)
-    by_kwargs = NMPCOptions.build(None, {"slack_l1": 150.0, "input_bounds": InputBounds.CONSTANT,
+    by_kwargs = NMPCOptions.build(None, {"tilt_weight": 2e4, "input_bounds": InputBounds.CONSTANT,
                                          "max_consecutive_failures": 3})
     assert NMPCOptions.build((form, run)) == by_kwargs
     assert NMPCOptions.build(NMPCOptions(form, run)) == by_kwargs
     assert NMPCOptions.build(form, {"max_consecutive_failures": 3}) == by_kwargs
-    assert by_kwargs.slack_l1 == 150.0 and by_kwargs.max_consecutive_failures == 3  # flat reads
-    assert by_kwargs.replace(slack_l1=100.0).formulation.slack_l1 == 100.0
+    assert by_kwargs.tilt_weight == 2e4 and by_kwargs.max_consecutive_failures == 3  # flat reads
+    assert by_kwargs.replace(slack_l1=100.0).runtime.slack_l1 == 100.0
     with pytest.raises(ControllerArgumentError, match="unknown NMPC option 'slack'"):
         NMPCOptions.build(None, {"slack": 1.0})
     with pytest.raises(ControllerArgumentError, match="options must be"):
@@ -113,3 +116,36 @@ def test_a_run_time_change_loads_the_same_solver():
                    warm_start=WarmStart.PREVIOUS)
     assert b.cache_entry.directory == a.cache_entry.directory and not b.cache_entry.built_now
     assert b.options.max_consecutive_failures == 2 and b._shift_nodes == 0.0
+
+
+def test_a_weight_sweep_builds_one_solver_and_the_weights_act():
+    """Cost weights, the c_beta law's levels and the slack weights are run-time parameters (issue #14 item 5)."""
+    import numpy as np
+
+    from pnmpc.model import c_beta_from_pose
+
+    quad = Platform.preset("quad_x")
+    base = pnmpc.NMPC(quad, n_features=1, control_period_s=0.01)
+    stiff = pnmpc.NMPC(quad, n_features=1, control_period_s=0.01,
+                       weights=CostWeights(position=(6e3, 6e3, 8e3)), slack_l1=50.0, slack_l2=1.0,
+                       c_beta_weight=CBetaWeightLaw(low=50.0, high=50.0))
+    assert stiff.cache_entry.directory == base.cache_entry.directory and not stiff.cache_entry.built_now
+    # the weights each node's cost reads: 100 x the position weight, the terminal scaled
+    w = stiff.node_cost_weights()
+    assert np.array_equal(w[0, :3], [6e3, 6e3, 8e3]) and np.array_equal(w[-1, :3], 2.0 * np.array([6e3, 6e3, 8e3]))
+    assert np.array_equal(stiff._buf.params[:, stiff.params.cost_weights], w)
+
+    x = np.zeros(17)
+    x[12:16] = quad.hover_thrusts()
+    x[0] = 0.5  # 0.5 m off the reference
+    x[16:] = c_beta_from_pose(quad, x, np.zeros(6))
+    ref = base.hover_reference((0.0, 0.0, 0.0))
+    feats = np.zeros((base.N + 1, 1, 6))
+    for _ in range(3):
+        rb, rs = base.step(x, ref, feats), stiff.step(x, ref, feats)
+    assert rb.ok and rs.ok
+    # the law with equal levels writes sqrt(50) at every node, whatever c_beta is
+    assert np.allclose(stiff._buf.params[:, stiff.params.sqrt_weight], np.sqrt(50.0), rtol=0, atol=1e-15)
+    # 100 x the position weight: the plan closes more of the 0.5 m offset by mid-horizon
+    mid = base.N // 2
+    assert abs(rs.predicted_x[mid, 0]) < 0.8 * abs(rb.predicted_x[mid, 0])

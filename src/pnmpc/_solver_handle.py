@@ -20,7 +20,7 @@ from ._step_abi import StepLayout
 from .errors import SolverBuildError
 from .model import FEATURE_DIM, REFERENCE_DIM
 from .ocp import batched_step_sources, formulate_ocp
-from .options import NLPSolver, QPSolver, QPWarmStart, RTIDriver, StepBinding
+from .options import CostModule, NLPSolver, QPSolver, QPWarmStart, RTIDriver, StepBinding
 
 __all__ = ["SolverHandle", "StepBuffer", "resolve_rti_driver", "set_solver_option"]
 
@@ -45,6 +45,7 @@ class StepBuffer:
         self.gamma_next = view("gamma_next")
         self.rotor_speed = view("rotor_speed")
         self.motor_torque = view("motor_torque")
+        self.weight_law = view("weight_law")
         self.pointer = self.data.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
         self.length = ctypes.c_int(self.data.size)
 
@@ -143,7 +144,6 @@ class SolverHandle:
         self.custom = getattr(lib, f"{self.model_name}_acados_custom_update")
         self.custom.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_double), ctypes.c_int]
         self.custom.restype = ctypes.c_int
-        apply_runtime_options(self.solver, c.options)
         self.reset_fn = getattr(lib, f"{self.model_name}_acados_reset")
         self.reset_fn.argtypes = [ctypes.c_void_p, ctypes.c_int]
         self.reset_fn.restype = ctypes.c_int
@@ -176,8 +176,32 @@ class SolverHandle:
         )
 
 
-def apply_runtime_options(solver, options) -> None:
-    """Set on ``solver`` the run-time options of ``options`` that acados_template does not expose."""
+def apply_runtime_options(solver, options, slacks=None, weights: tuple | None = None) -> None:
+    """Set on ``solver`` the run-time options that are not parameters of the C step.
+
+    Parameters
+    ----------
+    solver : AcadosOcpSolver
+    options : NMPCOptions
+    slacks : tuple of ndarray (ns,), optional
+        The soft boxes' ``(l1, l2)`` penalties (:func:`pnmpc.ocp.slack_weights`),
+        set on nodes 1..N.
+    weights : (ndarray (N, ny), ndarray (ny_e,)), optional
+        For ``CostModule.NONLINEAR_LS``: the diagonals of ``W`` of the stages
+        and of the terminal node (:func:`pnmpc.ocp.node_cost_weights`); the
+        EXTERNAL cost reads them from the parameters instead.
+    """
+    N = solver.N
+    if slacks is not None:
+        l1, l2 = slacks
+        for k in range(1, N + 1):
+            for name, value in (("zl", l1), ("zu", l1), ("Zl", l2), ("Zu", l2)):
+                solver.cost_set(k, name, value)
+    if weights is not None and options.cost_module is CostModule.NONLINEAR_LS:
+        stages, terminal = weights
+        for k in range(N):
+            solver.cost_set(k, "W", np.diag(stages[k]))
+        solver.cost_set(N, "W", np.diag(terminal))
     if options.qp_solver is not QPSolver.FULL_CONDENSING_QPOASES:
         set_solver_option(solver, b"qp_mu0", ctypes.c_double(options.qp_mu0))
     if options.qp_warm_start is QPWarmStart.PRIMAL_DUAL:

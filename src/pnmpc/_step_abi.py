@@ -111,6 +111,7 @@ SEGMENTS: tuple[Segment, ...] = (
     Segment("gamma_next", "1", "nu", "out: forces at the end of the control period, N"),
     Segment("rotor_speed", "1", "nu", "out: rotor speeds, rad/s"),
     Segment("motor_torque", "1", "nu", "out: motor torques, always inside the motor's range, N m"),
+    Segment("weight_law", "1", 4, "in: the c_beta weight law, [low, high, c_high, c_low] (pnmpc.model)"),
 )
 
 

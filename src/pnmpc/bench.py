@@ -258,11 +258,13 @@ class _NaiveLoop:
         # eq. 12 at the shifted previous prediction
         cb = np.array([g[ctrl.layout.c_beta] for g in guess])
         q = ctrl.options.c_beta_weight(cb, ctrl.platform.sensor.cos_fov)
+        weights = ctrl.node_cost_weights()
         for k in range(N + 1):
             p = np.zeros(P.n_params)
             p[P.reference] = ref[k]
             p[P.features] = feats[k].ravel()
             p[P.sqrt_weight] = np.sqrt(q[k])
+            p[P.cost_weights] = weights[k]
             s.set(k, "p", p)
         s.constraints_set(0, "lbx", x0)
         s.constraints_set(0, "ubx", x0)

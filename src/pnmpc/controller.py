@@ -27,8 +27,8 @@ from ._results import Failure, SolverStatus, StepResult
 from ._solver_handle import ACADOS_MAXITER, ACADOS_NAN, ACADOS_SUCCESS, SolverHandle, apply_runtime_options
 from ._step_abi import Command, HeaderSlot, ReturnCode, Stat
 from .errors import ConcurrentStepError, ControllerArgumentError, short_repr
-from .model import FEATURE_DIM, REFERENCE_DIM, StateLayout
-from .ocp import ParameterLayout, input_box, input_scale
+from .model import FEATURE_DIM, REFERENCE_DIM, StateLayout, c_beta_weight_levels
+from .ocp import ParameterLayout, input_box, input_scale, node_cost_weights, slack_weights
 from .options import (
     CBetaWeightLaw,
     CostModule,
@@ -223,7 +223,7 @@ class NMPC:
         self.T = float(horizon_s)
         self.options = NMPCOptions.build(options, fields)
         self.layout = StateLayout(platform.n_rotors, self.n_features)
-        self.params = ParameterLayout(self.n_features)
+        self.params = ParameterLayout(self.n_features, platform.n_rotors)
         self.dt = self.T / self.N
         self.control_period = self.options.control_period_s or self.dt
         self._shift_nodes = self.control_period / self.dt if self.options.warm_start is WarmStart.SHIFT else 0.0
@@ -244,6 +244,7 @@ class NMPC:
         # the C entry points and the buffer, as attributes of their own: the step reaches them directly
         self._capsule, self._custom, self._reset_fn = handle.capsule, handle.custom, handle.reset_fn
         self._buf, self._stepper = handle.buffer, handle.stepper
+        self._set_weights()
         self.step_binding = StepBinding.CTYPES if self._stepper is None else StepBinding.EXTENSION
         self._fallback_policy = FallbackPolicy(
             platform, self.layout, self.N, self.input_variable, self.u_bounds, self.control_period,
@@ -257,9 +258,26 @@ class NMPC:
         self._prepare_time_ms = 0.0
 
     # ------------------------------------------------------------------ build
+    def _set_weights(self) -> None:
+        """The run-time weights into the step's buffer (cost weights, the weight law) and the solver (slacks)."""
+        self._buf.params[:, self.params.cost_weights] = self.node_cost_weights()
+        self._buf.weight_law[:] = c_beta_weight_levels(self.options.c_beta_weight, self.platform.sensor.cos_fov)
+        self.apply_runtime_options(self._solver)
+
+    def node_cost_weights(self) -> np.ndarray:
+        """The cost weights of every node (the diagonals of ``W``), shape (N+1, 18 + P + 1 + n)."""
+        return node_cost_weights(self.params, self.N, self.options.weights)
+
     def apply_runtime_options(self, solver) -> None:
-        """Set on ``solver`` (an ``AcadosOcpSolver`` of this problem) the run-time options acados_template lacks."""
-        apply_runtime_options(solver, self.options)
+        """Set on ``solver`` (an ``AcadosOcpSolver`` of this problem) the run-time options it holds itself.
+
+        HPIPM's settings that acados_template lacks, the slack weights and,
+        for ``CostModule.NONLINEAR_LS``, the weight matrices.
+        """
+        slacks = slack_weights(self.platform, self.n_features, self.options.formulation, self.options.runtime)
+        w = self.node_cost_weights()
+        terminal = w[-1, : REFERENCE_DIM + self.n_features + 1]  # no input term (node_cost_weights)
+        apply_runtime_options(solver, self.options, slacks, (w[:-1], terminal))
 
     @property
     def acados_solver(self):

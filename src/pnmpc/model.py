@@ -38,6 +38,8 @@ __all__ = [
     "FEATURE_DIM",
     "InputVariable",
     "c_beta_weight",
+    "c_beta_weight_levels",
+    "c_beta_weight_of_levels",
     "c_beta_weight_values",
     "constant_thrust_rate_bounds",
     "motor_torque_values",
@@ -275,18 +277,29 @@ def constant_thrust_rate_bounds(platform: Platform) -> tuple[np.ndarray, np.ndar
     return thrust_rate_bounds(platform, platform.hover_thrusts())
 
 
-def c_beta_weight(law: CBetaWeightLaw, cos_alpha: float, c_beta):
-    """The adaptive weight ``q(c_beta)`` of eq. 12 / Fig. 2 (SX/DM, elementwise).
-
-    ``law.high`` up to the breakpoint ``c_high``, ``law.low`` from ``c_low``
-    on, linear in between.  The C step compiles ``sqrt`` of it (see
-    :func:`pnmpc.ocp.batched_step_sources`); :func:`c_beta_weight_values`
-    evaluates it on arrays.
-    """
+def c_beta_weight_levels(law: CBetaWeightLaw, cos_alpha: float) -> np.ndarray:
+    """``[low, high, c_high, c_low]``: the numbers that define the weight law for a FoV of ``cos_alpha``."""
     c_high, c_low = law.breakpoints(cos_alpha)
-    lo, hi = float(law.low), float(law.high)
+    return np.array([law.low, law.high, c_high, c_low], dtype=float)
+
+
+def c_beta_weight_of_levels(levels, c_beta):
+    """The adaptive weight ``q(c_beta)`` of eq. 12 / Fig. 2 for ``levels = [low, high, c_high, c_low]``.
+
+    ``high`` up to the breakpoint ``c_high``, ``low`` from ``c_low`` on,
+    linear in between; elementwise in ``c_beta``.  ``levels`` may be symbols:
+    the C step compiles ``sqrt`` of it with the levels as an input, read
+    from the step buffer (see :func:`pnmpc.ocp.batched_step_sources`), so a
+    change of the law builds no new solver.
+    """
+    lo, hi, c_high, c_low = (levels[i] for i in range(4))
     ramp = hi + (lo - hi) * (c_beta - c_high) / (c_low - c_high)
     return ca.if_else(c_beta <= c_high, hi, ca.if_else(c_beta >= c_low, lo, ramp))
+
+
+def c_beta_weight(law: CBetaWeightLaw, cos_alpha: float, c_beta):
+    """:func:`c_beta_weight_of_levels` of ``law`` (SX/DM, elementwise)."""
+    return c_beta_weight_of_levels([float(v) for v in c_beta_weight_levels(law, cos_alpha)], c_beta)
 
 
 def c_beta_weight_values(law: CBetaWeightLaw, cos_alpha: float, c_beta) -> np.ndarray:

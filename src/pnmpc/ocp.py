@@ -7,11 +7,14 @@ into an :class:`AcadosOcp`.  Code generation, compilation and caching live in
 Per-node data travel in one parameter vector per shooting node, so that the
 whole horizon is uploaded in one call::
 
-    p_k = [y_ref,k (18), features_k (6P), sqrt(q_cbeta,k) (P)]
+    p_k = [y_ref,k (18), features_k (6P), sqrt(q_cbeta,k) (P), w_k (18 + P + 1 + n)]
 
 The reference sits inside the residual, ``r = h(x, u) - y_ref``, and the
-adaptive perception weight scales its residual, ``sqrt(q) (c_beta - 1)``,
-so the weight matrix ``W`` is constant and never re-uploaded.
+adaptive perception weight scales its residual, ``sqrt(q) (c_beta - 1)``.
+The cost weights ``w_k`` (the diagonal of ``W``; see :func:`node_cost_weights`)
+are parameters too, written once by the controller: a change of the weights
+builds no new solver (nor does one of the slack weights, set on the loaded
+solver by :func:`slack_weights`, or of the weight law, read by the C step).
 """
 
 from __future__ import annotations
@@ -28,7 +31,7 @@ from .model import (
     StateLayout,
     SymbolicModel,
     build_model,
-    c_beta_weight,
+    c_beta_weight_of_levels,
     constant_thrust_rate_bounds,
     discrete_step,
     holding_torque,
@@ -37,7 +40,17 @@ from .model import (
     rk4_substeps,
     torque_from_thrust_rate,
 )
-from .options import CostModule, FormulationOptions, FovConstraint, InputBounds, InputVariable, Integrator, NLPSolver
+from .options import (
+    CostModule,
+    CostWeights,
+    FormulationOptions,
+    FovConstraint,
+    InputBounds,
+    InputVariable,
+    Integrator,
+    NLPSolver,
+    RuntimeOptions,
+)
 from .platform import Platform
 
 __all__ = ["ParameterLayout", "OcpDescription", "batched_step_sources", "formulate_ocp", "guess_input_function",
@@ -54,6 +67,7 @@ class ParameterLayout:
     """Index ranges of the per-node parameter vector."""
 
     n_features: int
+    n_rotors: int
 
     @property
     def reference(self) -> slice:
@@ -69,8 +83,18 @@ class ParameterLayout:
         return slice(start, start + self.n_features)
 
     @property
+    def cost_weights(self) -> slice:
+        """The diagonal of the stage cost's ``W``: ``[w_ref (18), 1 (P), 1 (tilt), w_input (n)]``."""
+        start = REFERENCE_DIM + (FEATURE_DIM + 1) * self.n_features
+        return slice(start, start + self.n_cost_weights)
+
+    @property
+    def n_cost_weights(self) -> int:
+        return REFERENCE_DIM + self.n_features + 1 + self.n_rotors
+
+    @property
     def n_params(self) -> int:
-        return REFERENCE_DIM + (FEATURE_DIM + 1) * self.n_features
+        return self.cost_weights.stop
 
 
 @dataclass(frozen=True)
@@ -191,10 +215,42 @@ def state_boxes(platform: Platform, n_features: int, options: FormulationOptions
         if options.fov_constraint is FovConstraint.SOFT:
             n_fov = n_features
             soft.append(np.arange(start, start + n_features))
-            l1.append(np.full(n_features, options.slack_l1))
-            l2.append(np.full(n_features, options.slack_l2))
+            # placeholders: the weights are run-time options (slack_weights)
+            l1.append(np.full(n_features, RuntimeOptions().slack_l1))
+            l2.append(np.full(n_features, RuntimeOptions().slack_l2))
     cat = lambda parts, kind=float: np.concatenate(parts).astype(kind) if parts else np.zeros(0, kind)  # noqa: E731
     return StateBoxes(cat(index, int), cat(lower), cat(upper), cat(soft, int), cat(l1), cat(l2), n_fov)
+
+
+def node_cost_weights(plyt: ParameterLayout, horizon_steps: int, weights: CostWeights) -> np.ndarray:
+    """The cost weights of every node (the ``cost_weights`` parameters), shape (N+1, 18 + P + 1 + n).
+
+    Stages: ``[Q (18), 1 (P; the adaptive sqrt(q) scales the residual), 1
+    (tilt; its weight is inside the residual), input_rate (n)]``.  The
+    terminal node: ``terminal_scale`` times the first ``18 + P + 1`` of them
+    (no input), zeros after.
+    """
+    w_ref = weights.reference_diagonal()
+    stage = np.concatenate([w_ref, np.ones(plyt.n_features), [1.0], np.full(plyt.n_rotors, weights.input_rate)])
+    terminal = np.zeros(plyt.n_cost_weights)
+    terminal[: REFERENCE_DIM + plyt.n_features + 1] = weights.terminal_scale * np.concatenate(
+        [w_ref, np.ones(plyt.n_features), [1.0]]
+    )
+    out = np.repeat(stage[None, :], horizon_steps + 1, axis=0)
+    out[-1] = terminal
+    return out
+
+
+def slack_weights(platform: Platform, n_features: int, options: FormulationOptions, runtime: RuntimeOptions):
+    """The exact and quadratic penalties ``(l1, l2)`` of the soft boxes (each (ns,)), or None without any.
+
+    Set on the loaded solver (``zl``, ``zu``, ``Zl``, ``Zu`` of nodes 1..N),
+    so that they are run-time options.
+    """
+    boxes = state_boxes(platform, n_features, options)
+    if not boxes.soft.size:
+        return None
+    return np.full(boxes.soft.size, float(runtime.slack_l1)), np.full(boxes.soft.size, float(runtime.slack_l2))
 
 
 def formulate_ocp(
@@ -216,7 +272,7 @@ def formulate_ocp(
     at = acados_template()
     model = build_model(platform, n_features, options.decision_variable)
     layout = model.layout
-    plyt = ParameterLayout(n_features)
+    plyt = ParameterLayout(n_features, platform.n_rotors)
     p = ca.SX.sym("p", plyt.n_params)
     feats = p[plyt.features]
     dt = horizon_s / horizon_steps
@@ -261,23 +317,26 @@ def formulate_ocp(
     ocp.model = am
     ocp.dims.N = horizon_steps
     ocp.solver_options.tf = horizon_s
-    ocp.parameter_values = _default_parameters(plyt, platform)
+    # Placeholders until the controller sets its own (the weights are run-time options).
+    placeholder = node_cost_weights(plyt, horizon_steps, CostWeights())
+    ocp.parameter_values = _default_parameters(plyt, platform, placeholder[0])
 
-    weights = options.weights
-    w_ref = weights.reference_diagonal()
-    w = np.concatenate([w_ref, np.ones(n_features), [1.0], np.full(layout.nu, weights.input_rate)])
-    w_e = weights.terminal_scale * np.concatenate([w_ref, np.ones(n_features), [1.0]])
     if options.cost_module is CostModule.NONLINEAR_LS:
         am.cost_y_expr, am.cost_y_expr_e = residual, residual_e
         ocp.cost.cost_type = ocp.cost.cost_type_e = "NONLINEAR_LS"
+        # W is set on the loaded solver (slack_weights' companion, stage_weight_matrices)
+        w, w_e = placeholder[0], placeholder[-1][: residual_e.numel()]
         ocp.cost.W, ocp.cost.W_e = np.diag(w), np.diag(w_e)
         ocp.cost.yref, ocp.cost.yref_e = np.zeros(w.size), np.zeros(w_e.size)
     else:
         ocp.cost.cost_type = ocp.cost.cost_type_e = "EXTERNAL"
+        w = p[plyt.cost_weights]
         am.cost_expr_ext_cost, am.cost_expr_ext_cost_custom_hess = _gauss_newton_cost(
             residual, w, ca.vertcat(u_solver, model.x)
         )
-        am.cost_expr_ext_cost_e, am.cost_expr_ext_cost_custom_hess_e = _gauss_newton_cost(residual_e, w_e, model.x)
+        am.cost_expr_ext_cost_e, am.cost_expr_ext_cost_custom_hess_e = _gauss_newton_cost(
+            residual_e, w[: residual_e.numel()], model.x
+        )
 
     # --- constraints --------------------------------------------------------
     c = ocp.constraints
@@ -364,7 +423,7 @@ def batched_step_sources(
 
     The helper recomputes x0's ``c_beta`` in C from the same symbolic
     expression as the model, evaluates the adaptive weight law
-    (:func:`pnmpc.model.c_beta_weight`), and turns the
+    (:func:`pnmpc.model.c_beta_weight_of_levels`), and turns the
     plan into motor commands with :func:`pnmpc.model.motor_command_function`,
     so the hot path needs no Python arithmetic.
     """
@@ -379,10 +438,10 @@ def batched_step_sources(
         name = f"{model_name}_x0_c_beta"
         functions[name] = ca.Function(name, [m.x, m.features], [m.c_beta_algebraic])
         # the residual's factor sqrt(q(c_beta)) of every feature at one node (eq. 12)
+        # at the levels of the step buffer's weight_law segment (c_beta_weight_levels)
         name = f"{model_name}_sqrt_weight"
-        cb = ca.SX.sym("c_beta", m.n_features)
-        q = c_beta_weight(options.c_beta_weight, platform.sensor.cos_fov, cb)
-        functions[name] = ca.Function(name, [cb], [ca.sqrt(q)])
+        cb, levels = ca.SX.sym("c_beta", m.n_features), ca.SX.sym("levels", 4)
+        functions[name] = ca.Function(name, [cb, levels], [ca.sqrt(c_beta_weight_of_levels(levels, cb))])
     config = {
         "PNMPC_NCB": m.n_features,
         "PNMPC_CB_START": m.layout.c_beta.start,
@@ -399,10 +458,9 @@ def batched_step_sources(
     return functions, config
 
 
-def _gauss_newton_cost(residual: ca.SX, w: np.ndarray, wrt: ca.SX) -> tuple[ca.SX, ca.SX]:
+def _gauss_newton_cost(residual: ca.SX, w: ca.SX, wrt: ca.SX) -> tuple[ca.SX, ca.SX]:
     """``0.5 r^T diag(w) r`` and its Gauss-Newton Hessian ``J^T diag(w) J``, J = dr/d(wrt)."""
     J = ca.jacobian(residual, wrt)
-    w = ca.DM(w)
     return 0.5 * ca.dot(residual, w * residual), ca.mtimes([J.T, ca.diag(w), J])
 
 
@@ -415,9 +473,10 @@ def hover_state(platform: Platform, n_features: int) -> np.ndarray:
     return x
 
 
-def _default_parameters(plyt: ParameterLayout, platform: Platform) -> np.ndarray:
-    """A harmless parameter vector: features far along the optical axis."""
+def _default_parameters(plyt: ParameterLayout, platform: Platform, weights: np.ndarray) -> np.ndarray:
+    """A harmless parameter vector: features far along the optical axis, the cost ``weights``."""
     p = np.zeros(plyt.n_params)
+    p[plyt.cost_weights] = weights
     feats = p[plyt.features].reshape(-1, FEATURE_DIM)
     feats[:, 0:3] = platform.sensor.position + 10.0 * platform.sensor.optical_axis
     p[plyt.features] = feats.ravel()

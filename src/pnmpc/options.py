@@ -332,16 +332,11 @@ class FormulationOptions:
     loads) another solver.
     """
 
-    weights: CostWeights = field(default_factory=CostWeights)
-    c_beta_weight: CBetaWeightLaw = field(default_factory=CBetaWeightLaw)
     perception: bool = True  # False drops the FoV constraint and its cost term (ablation)
     input_bounds: InputBounds = InputBounds.MOTOR_TORQUE
     # The decision variable; None: MOTOR_TORQUE with motor-torque bounds, THRUST_RATE with constant ones.
     input_variable: InputVariable | None = None
     fov_constraint: FovConstraint = FovConstraint.SOFT
-    # Exact L1 penalty (must exceed the constraint's multiplier) plus a small L2 term.
-    slack_l1: float = 200.0
-    slack_l2: float = 10.0
     # Tilt beyond tilt_limit_rad is penalised (an exterior penalty on cos(tilt),
     # pnmpc.ocp.tilt_excess): when the reference or the marker asks more than the
     # platform can do, the vehicle stays upright and tracking degrades; it also keeps
@@ -389,9 +384,18 @@ class FormulationOptions:
 class RuntimeOptions:
     """What the controller reads at run time: none of it is part of the solver's cache key.
 
-    The warm-start policy, HPIPM's initial barrier (set on the loaded
-    solver), the fallback's patience and how the step reaches the C code.
+    The cost weights (parameters of the generated solver), the ``c_beta``
+    weight law (read by the C step) and the slack weights (set on the loaded
+    solver): a sweep over them builds one solver.  The warm-start policy,
+    HPIPM's initial barrier (set on the loaded solver), the fallback's
+    patience and how the step reaches the C code.
     """
+
+    weights: CostWeights = field(default_factory=CostWeights)
+    c_beta_weight: CBetaWeightLaw = field(default_factory=CBetaWeightLaw)
+    # Exact L1 penalty (must exceed the constraint's multiplier) plus a small L2 term.
+    slack_l1: float = 200.0
+    slack_l2: float = 10.0
 
     # HPIPM's initial barrier parameter: 1e2 takes 4 IPM iterations a step
     # where acados's default takes 6 on the quadrotor benchmark.

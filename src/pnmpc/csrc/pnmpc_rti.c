@@ -109,9 +109,10 @@ static void recompute_c_beta(double *x0, const double *params0)
 #endif
 }
 
-/* sqrt(q(c_beta)) of eq. 12 / Fig. 2 (@MODEL@_sqrt_weight, from pnmpc.model.c_beta_weight) at
- * the iterate's c_beta of every node: the previous solution's prediction, after the shift. */
-static void adaptive_weights(@MODEL@_solver_capsule *c, double *params)
+/* sqrt(q(c_beta)) of eq. 12 / Fig. 2 (@MODEL@_sqrt_weight, from pnmpc.model.c_beta_weight_of_levels)
+ * at the iterate's c_beta of every node: the previous solution's prediction, after the shift.
+ * `levels` = [low, high, c_high, c_low], from the buffer: the law is a run-time option. */
+static void adaptive_weights(@MODEL@_solver_capsule *c, double *params, const double *levels)
 {
 #if PNMPC_NCB > 0
     double xk[NX];
@@ -119,13 +120,14 @@ static void adaptive_weights(@MODEL@_solver_capsule *c, double *params)
     casadi_int iw[PNMPC_FN_SZ_IW + 1];
     for (int k = 0; k <= NN; k++) {
         get_x(c, k, xk);
-        const casadi_real *arg[1] = {xk + PNMPC_CB_START};
+        const casadi_real *arg[2] = {xk + PNMPC_CB_START, levels};
         casadi_real *res[1] = {params + k * NP + PNMPC_SQRT_WEIGHT_OFFSET};
         @MODEL@_sqrt_weight(arg, res, iw, w, 0);
     }
 #else
     (void)c;
     (void)params;
+    (void)levels;
 #endif
 }
 
@@ -249,6 +251,7 @@ int custom_update_function(@MODEL@_solver_capsule *capsule, double *data, int da
     double *us = data + PNMPC_OFF_US(NX, NU, NP, NN);
     double *stats = data + PNMPC_OFF_STATS(NX, NU, NP, NN);
     double *commands = data + PNMPC_OFF_GAMMA_DOT(NX, NU, NP, NN); /* the four command segments, in order */
+    const double *law = data + PNMPC_OFF_WEIGHT_LAW(NX, NU, NP, NN);
     int status = 0;
     double t_prepare = 0.0;
     int rc = check_inputs(cmd, x0, params);
@@ -258,7 +261,7 @@ int custom_update_function(@MODEL@_solver_capsule *capsule, double *data, int da
     if (cmd & PNMPC_CMD_LOAD) load_guess(capsule, x0);
     if (cmd & (PNMPC_CMD_PREPARE | PNMPC_CMD_SOLVE)) {
         if ((cmd & PNMPC_CMD_PREPARE) || (cmd & PNMPC_CMD_SHIFT)) shift_iterate(capsule, shift);
-        if (cmd & PNMPC_CMD_WEIGHTS) adaptive_weights(capsule, params);
+        if (cmd & PNMPC_CMD_WEIGHTS) adaptive_weights(capsule, params, law);
         for (int k = 0; k <= NN; k++) @MODEL@_acados_update_params(capsule, k, params + k * NP, NP);
     }
     if ((cmd & PNMPC_CMD_PREPARE) && (cmd & PNMPC_CMD_FEEDBACK)) {
