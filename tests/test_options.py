@@ -29,7 +29,8 @@ from pnmpc.options import (
     parse_choice,
 )
 
-CHOICES = [v for v in vars(opts).values() if isinstance(v, type) and issubclass(v, enum.Enum) and v.__module__ == opts.__name__]
+CHOICES = [v for v in vars(opts).values() if isinstance(v, type) and issubclass(v, enum.Enum)]
+assert len(CHOICES) >= 13  # every choice of pnmpc.options (defined in pnmpc._choices)
 
 
 def test_every_field_belongs_to_exactly_one_record():
