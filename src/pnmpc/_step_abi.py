@@ -5,7 +5,7 @@
 :func:`c_header` writes from these definitions when they are built
 (``pnmpc_step_abi.h``, beside the generated code and in the binding's build
 directory; its text is part of both cache keys), and
-the controller's step buffer reads the buffer through
+:class:`pnmpc._solver_handle.StepBuffer` reads the buffer through
 :class:`StepLayout`.  No slot number is written anywhere else.
 
 The buffer is one contiguous array of doubles, its segments in the order of

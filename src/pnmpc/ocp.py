@@ -324,7 +324,7 @@ def formulate_ocp(
     if options.cost_module is CostModule.NONLINEAR_LS:
         am.cost_y_expr, am.cost_y_expr_e = residual, residual_e
         ocp.cost.cost_type = ocp.cost.cost_type_e = "NONLINEAR_LS"
-        # W is set on the loaded solver (slack_weights' companion, stage_weight_matrices)
+        # placeholders: NMPC.apply_runtime_options sets W on the loaded solver
         w, w_e = placeholder[0], placeholder[-1][: residual_e.numel()]
         ocp.cost.W, ocp.cost.W_e = np.diag(w), np.diag(w_e)
         ocp.cost.yref, ocp.cost.yref_e = np.zeros(w.size), np.zeros(w_e.size)
