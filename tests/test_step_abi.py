@@ -78,7 +78,7 @@ def test_layout_tiles_the_buffer_without_gaps():
 def test_c_sources_index_the_buffer_by_name_only(name):
     """No literal slot number or size of the interface is left in the C sources."""
     text = (resources.files("pnmpc") / "csrc" / name).read_text()
-    code = re.sub(r"/\*.*?\*/", "", text, flags=re.S)
+    code = re.sub(r"/\*.*?\*/", "", text, flags=re.DOTALL)
     assert not re.search(r"\b(stats|data|d|header)\s*\[\s*\d", code), "a statistic or buffer slot by number"
     assert not re.search(r"\bPNMPC_CMD_\w+\s*=", code), "a command bit defined outside pnmpc._step_abi"
     assert not re.search(r"\bPNMPC_RC_\w+\s*=", code), "a return code defined outside pnmpc._step_abi"

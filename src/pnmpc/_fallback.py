@@ -20,7 +20,7 @@ from .model import StateLayout, motor_command_function
 from .options import InputVariable
 from .platform import Platform
 
-__all__ = ["FallbackPolicy", "HOVER_RECOVERY_TIME_S"]
+__all__ = ["HOVER_RECOVERY_TIME_S", "FallbackPolicy"]
 
 # Time constant of the safe hover command that steers the forces to hover.
 HOVER_RECOVERY_TIME_S = 0.05
@@ -77,7 +77,7 @@ class FallbackPolicy:
         self._motor_command_from_torque = motor_command_function(
             platform, InputVariable.MOTOR_TORQUE, platform.torque_bounds, control_period_s
         )
-        self.failure_counts = {f: 0 for f in Failure if f is not Failure.NONE}
+        self.failure_counts: dict[Failure, int] = {f: 0 for f in Failure if f is not Failure.NONE}
         self.reset()
 
     def reset(self) -> None:

@@ -20,7 +20,14 @@ from ._step_abi import StepLayout
 from .errors import SolverBuildError
 from .model import FEATURE_DIM, REFERENCE_DIM
 from .ocp import batched_step_sources, formulate_ocp
-from .options import CostModule, NLPSolver, QPSolver, QPWarmStart, RTIDriver, StepBinding
+from .options import (
+    CostModule,
+    NLPSolver,
+    QPSolver,
+    QPWarmStart,
+    RTIDriver,
+    StepBinding,
+)
 
 __all__ = ["SolverHandle", "StepBuffer", "resolve_rti_driver", "set_solver_option"]
 
@@ -34,7 +41,7 @@ class StepBuffer:
     def __init__(self, nx: int, nu: int, n_params: int, N: int):
         layout = StepLayout(nx, nu, n_params, N)
         self.data = np.zeros(layout.length)
-        view = lambda name: self.data[layout.slice(name)]  # noqa: E731
+        view = lambda name: self.data[layout.slice(name)]
         self.header = view("header")
         self.x0 = view("x0")
         self.params = view("params").reshape(N + 1, n_params)

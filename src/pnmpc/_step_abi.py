@@ -19,7 +19,7 @@ from __future__ import annotations
 import enum
 from dataclasses import dataclass
 
-__all__ = ["Command", "HeaderSlot", "ReturnCode", "SEGMENTS", "Segment", "Stat", "StepLayout", "c_header"]
+__all__ = ["SEGMENTS", "Command", "HeaderSlot", "ReturnCode", "Segment", "Stat", "StepLayout", "c_header"]
 
 HEADER_NAME = "pnmpc_step_abi.h"
 
@@ -176,7 +176,7 @@ def c_header() -> str:
     enum_block("Header slots (pnmpc._step_abi.HeaderSlot)", "PNMPC_HDR_", HeaderSlot)
     lines.append("/* Buffer segments in order, offsets in doubles, of (nx, nu, np, n = N):")
     for seg in SEGMENTS:
-        lines.append(f" *   {seg.name:<13} {seg.rows:>3} x {str(seg.width):<3} {seg.doc}")
+        lines.append(f" *   {seg.name:<13} {seg.rows:>3} x {seg.width!s:<3} {seg.doc}")
     lines.append(" */")
     previous = "0"
     for seg in SEGMENTS:
