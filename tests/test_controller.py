@@ -18,11 +18,19 @@ from numpy.testing import assert_allclose
 import pnmpc
 from pnmpc import ControllerArgumentError, Platform
 from pnmpc.controller import Failure, SolverStatus
-from pnmpc.model import StateLayout, _numeric_functions, c_beta_from_pose, state_derivative
+from pnmpc.model import (
+    StateLayout,
+    _numeric_functions,
+    c_beta_from_pose,
+    motor_torque_values,
+    state_derivative,
+    thrust_rate_values,
+)
 from pnmpc.ocp import hover_state
 from pnmpc.options import (
     CBetaWeightLaw,
     CostModule,
+    CostWeights,
     HPIPMMode,
     InputBounds,
     InputVariable,
@@ -283,7 +291,7 @@ def test_eq9_holds_over_the_whole_planned_horizon(quad, variable):
         if variable is InputVariable.MOTOR_TORQUE:
             tau = res.predicted_input
         else:  # the torque each planned gamma_dot needs at the planned forces
-            tau = quad.torque_from_gamma_dot(res.predicted_input, res.predicted_x[:-1, ctrl.layout.gamma])
+            tau = motor_torque_values(quad, res.predicted_x[:-1, ctrl.layout.gamma], res.predicted_input)
         plans.append((tau.min(), tau.max(), res.torque_excess))
 
     # A 1 m climb step asks for more thrust rate than the motors can give.
@@ -338,7 +346,7 @@ def test_injected_failures_fall_back_then_recover(quad):
         assert np.all(r.motor_torque >= tau_lo - 1e-12) and np.all(r.motor_torque <= tau_hi + 1e-12)
         assert np.all(r.gamma_command >= g_lo - 1e-12) and np.all(r.gamma_command <= g_hi + 1e-12)
         # gamma_dot is what the commanded torque gives at the current forces
-        assert_allclose(r.u, quad.gamma_dot_from_torque(r.motor_torque, x[ctrl.layout.gamma]), rtol=1e-12, atol=1e-9)
+        assert_allclose(r.u, thrust_rate_values(quad, x[ctrl.layout.gamma], r.motor_torque), rtol=1e-12, atol=1e-9)
         if i == 0:  # the previous plan, shifted by one control period (0.2 of a node, rounds to 0)
             assert_allclose(r.motor_torque, np.clip(plan[0], u_lo, u_hi))
         assert r.consecutive_failures == i + 1
@@ -379,11 +387,15 @@ def test_split_rti_equals_step(quad):
         x = ra.predicted_x[1].copy()
 
 
-def test_external_gauss_newton_cost_gives_the_nonlinear_ls_steps(quad):
+@pytest.mark.parametrize("weights", [None, CostWeights(position=(600.0, 20.0, 80.0), input_rate=1e-3, terminal_scale=5.0)])
+def test_external_gauss_newton_cost_gives_the_nonlinear_ls_steps(quad, weights):
     # The default cost module hands acados the Gauss-Newton Hessian written out
     # by CasADi; it must be the same QP as acados's own NONLINEAR_LS module.
-    a = pnmpc.NMPC(quad, n_features=1, control_period_s=CONTROL_PERIOD)
-    b = pnmpc.NMPC(quad, n_features=1, control_period_s=CONTROL_PERIOD, cost_module=CostModule.NONLINEAR_LS)
+    # The weights are run-time options, read from the parameters by the one and
+    # set as W on the loaded solver for the other: other weights, the same QP.
+    kw = {} if weights is None else {"weights": weights}
+    a = pnmpc.NMPC(quad, n_features=1, control_period_s=CONTROL_PERIOD, **kw)
+    b = pnmpc.NMPC(quad, n_features=1, control_period_s=CONTROL_PERIOD, cost_module=CostModule.NONLINEAR_LS, **kw)
     assert a.options.cost_module is CostModule.EXTERNAL_GAUSS_NEWTON
     x, ref, feats = fixed_problem(quad, a)
     for _ in range(6):
@@ -691,7 +703,7 @@ def test_controllers_of_one_problem_step_in_parallel_threads(quad):
 
 
 def test_lean_rti_driver_needs_sqp_rti_and_a_checked_libacados(tmp_path, monkeypatch):
-    from pnmpc.controller import _resolve_rti_driver
+    from pnmpc._solver_handle import resolve_rti_driver as _resolve_rti_driver
 
     call = 0x159
     assert _resolve_rti_driver(RTIDriver.AUTO, NLPSolver.SQP_RTI, call) is RTIDriver.LEAN

@@ -1,13 +1,18 @@
 """Options of the NMPC: cost weights, the adaptive perception weight, solver choices.
 
-Every choice is an Enum and every option a frozen dataclass field, so that an
-options object is hashable and its ``repr`` is a stable key of the generated
-solver code.
+Every choice is an Enum and every option a frozen dataclass field.  The
+options are two records, split by what a change costs:
+:class:`FormulationOptions` shapes the generated solver (its fields are the
+cache key's part), :class:`RuntimeOptions` is read at run time;
+:class:`NMPCOptions` holds one of each.
+
+In files a choice is spelled by :func:`choice_text` (its lower-case value,
+e.g. ``qp_solver: partial_condensing_hpipm``); :func:`parse_choice` also
+reads the member names of earlier files (``PARTIAL_CONDENSING_HPIPM``).
 """
 
 from __future__ import annotations
 
-import enum
 import math
 import re
 from dataclasses import dataclass, field, fields, replace
@@ -16,6 +21,23 @@ from typing import Any, Mapping
 import numpy as np
 
 from ._bounds import checked_field
+from ._choices import (
+    CostModule,
+    FovConstraint,
+    HPIPMMode,
+    InputBounds,
+    InputVariable,
+    Integrator,
+    NLPSolver,
+    QPSolver,
+    QPWarmStart,
+    RiccatiAlgorithm,
+    RTIDriver,
+    StepBinding,
+    WarmStart,
+    choice_text,
+    parse_choice,
+)
 from .errors import ControllerArgumentError, short_repr
 
 __all__ = [
@@ -28,137 +50,18 @@ __all__ = [
     "HPIPMMode",
     "Integrator",
     "NLPSolver",
+    "FormulationOptions",
     "NMPCOptions",
     "QPSolver",
     "QPWarmStart",
     "RiccatiAlgorithm",
     "RTIDriver",
+    "RuntimeOptions",
     "StepBinding",
     "WarmStart",
+    "choice_text",
+    "parse_choice",
 ]
-
-
-class NLPSolver(enum.Enum):
-    """Outer NLP method."""
-
-    SQP_RTI = "SQP_RTI"  # one SQP iteration per control step (real-time iteration)
-    SQP = "SQP"  # iterate to convergence: the reference solution
-
-
-class QPSolver(enum.Enum):
-    """QP solver of each SQP iteration."""
-
-    PARTIAL_CONDENSING_HPIPM = "PARTIAL_CONDENSING_HPIPM"
-    FULL_CONDENSING_HPIPM = "FULL_CONDENSING_HPIPM"
-    FULL_CONDENSING_QPOASES = "FULL_CONDENSING_QPOASES"  # the paper's MATMPC + qpOASES set-up
-
-
-class HPIPMMode(enum.Enum):
-    """HPIPM's preset of its interior-point settings (speed against robustness)."""
-
-    SPEED_ABS = "SPEED_ABS"  # absolute formulation; exits on the duality measure alone
-    SPEED = "SPEED"
-    BALANCE = "BALANCE"
-    ROBUST = "ROBUST"
-
-
-class StepBinding(enum.Enum):
-    """How :meth:`pnmpc.NMPC.step` calls the batched C step (no effect on the numbers)."""
-
-    AUTO = "AUTO"  # EXTENSION, or CTYPES with a warning where it cannot be built
-    EXTENSION = "EXTENSION"  # the CPython extension csrc/pnmpc_stepper.c; an error where it cannot be built
-    CTYPES = "CTYPES"  # ctypes (libffi) and numpy copies: the portable binding, slower by tens of us
-
-
-class RTIDriver(enum.Enum):
-    """What runs the RTI phases inside the C step (no effect on the numbers)."""
-
-    AUTO = "AUTO"  # LEAN where the installed libacados is a checked build, else ACADOS
-    # pnmpc's driver (csrc/pnmpc_lean_rti.c): acados's own phases without re-casting the
-    # solver workspace at every call, about 12 % faster; bit-identical results; an error
-    # where libacados is not a build it was checked against, or with NLPSolver.SQP.
-    LEAN = "LEAN"
-    ACADOS = "ACADOS"  # acados's ocp_nlp_sqp_rti() for every call
-
-
-class QPWarmStart(enum.Enum):
-    """What HPIPM starts its iterations from."""
-
-    COLD = 0
-    PRIMAL = 1  # the previous QP's primal solution
-    # Primal and dual: about one IPM iteration fewer a step, but only with
-    # HPIPMMode.SPEED or safer (docs/design.md); refused with SPEED_ABS.
-    PRIMAL_DUAL = 2
-
-
-class RiccatiAlgorithm(enum.Enum):
-    """HPIPM's Riccati recursion (also used by the partial condensing)."""
-
-    CLASSICAL = 0
-    SQUARE_ROOT = 1  # needs a positive-definite Hessian, which Gauss-Newton gives
-
-
-class Integrator(enum.Enum):
-    """Discretisation of the dynamics over one shooting interval."""
-
-    # Explicit RK4 written in CasADi and handed to acados as DISCRETE dynamics:
-    # the compiled Jacobian of the RK4 step is cheaper than ERK's forward
-    # sensitivities, the features move at constant velocity inside the step,
-    # and c_beta is integrated exactly (see pnmpc.model.discrete_step).
-    DISCRETE_RK4 = "DISCRETE_RK4"
-    # acados ERK, 4 stages, 1 step: the same scheme; the features are held at
-    # their node position within the interval (acados gives no stage time).
-    ERK = "ERK"
-
-
-class WarmStart(enum.Enum):
-    """Initial guess of each step."""
-
-    SHIFT = "shift"  # the previous solution moved forward by one control period
-    PREVIOUS = "previous"  # the previous solution as it is (repeated steps on a fixed problem)
-
-
-class CostModule(enum.Enum):
-    """How the least-squares cost (14a) reaches acados."""
-
-    # acados NONLINEAR_LS: acados forms J^T W J with dense BLASFEO products.
-    NONLINEAR_LS = "NONLINEAR_LS"
-    # The same cost 0.5 r^T W r as acados EXTERNAL with the Gauss-Newton
-    # Hessian J^T W J written out by CasADi, which exploits J's sparsity.
-    EXTERNAL_GAUSS_NEWTON = "EXTERNAL_GAUSS_NEWTON"
-
-
-class InputVariable(enum.Enum):
-    """The OCP's decision variable ``u`` (one per rotor)."""
-
-    # The motor torque tau_m itself, N m: gamma_dot = 2 c_f w (tau - c_tau w^2) / J_r
-    # enters the dynamics, and the motor's torque range (eq. 9) is a plain box on u.
-    MOTOR_TORQUE = "motor_torque"
-    # The paper's u = gamma_dot (eq. 4), N/s; eq. 9 is then a nonlinear constraint.
-    THRUST_RATE = "thrust_rate"
-
-
-class InputBounds(enum.Enum):
-    """What bounds the thrust rates ``gamma_dot``."""
-
-    # Eq. 9: the motor's torque range at the current rotor speed.  With
-    # InputVariable.MOTOR_TORQUE (the default) a box on u; with THRUST_RATE a
-    # nonlinear constraint on tau_m(u, gamma).
-    MOTOR_TORQUE = "motor_torque"
-    # Eq. 14f: constant gamma_dot bounds, eq. 9 frozen at hover (needs THRUST_RATE).
-    # Wrong away from hover in both directions: commands can leave the torque range.
-    CONSTANT = "constant"
-
-
-class FovConstraint(enum.Enum):
-    """How the conic field-of-view constraint (eq. 11 / 14g) enters the OCP."""
-
-    # Exact L1 penalty (slack_l1 above the constraint's multiplier) plus an L2
-    # term: the constraint holds whenever it can, and a QP stays feasible when
-    # the marker cannot be kept in view.
-    SOFT = "soft"
-    # Eq. 14g as written: an infeasible QP is a QP failure (status and fallback).
-    HARD = "hard"
 
 
 @dataclass(frozen=True)
@@ -256,9 +159,10 @@ class CBetaWeightLaw:
         return cos_alpha + self.high_until_fraction * span, cos_alpha + self.low_from_fraction * span
 
     def __call__(self, c_beta: np.ndarray, cos_alpha: float) -> np.ndarray:
-        """Weights for an array of ``c_beta`` values (same shape)."""
-        c_high, c_low = self.breakpoints(cos_alpha)
-        return np.interp(c_beta, [c_high, c_low], [self.high, self.low])
+        """Weights for an array of ``c_beta`` values (same shape): :func:`pnmpc.model.c_beta_weight_values`."""
+        from .model import c_beta_weight_values  # the one definition of the law; model imports options
+
+        return c_beta_weight_values(self, cos_alpha, c_beta)
 
 
 # (lower bound, excluded; upper bound, included; unit) of every real-valued option: a
@@ -281,19 +185,20 @@ _COMPILE_FLAGS = re.compile(r"-[A-Za-z0-9=._+-]+( -[A-Za-z0-9=._+-]+)*")
 
 
 @dataclass(frozen=True)
-class NMPCOptions:
-    """Everything that configures :class:`pnmpc.NMPC` besides platform, P, N and T."""
+class FormulationOptions:
+    """What shapes the generated solver: every field is part of its cache key.
 
-    weights: CostWeights = field(default_factory=CostWeights)
-    c_beta_weight: CBetaWeightLaw = field(default_factory=CBetaWeightLaw)
+    The OCP's cost and constraints, the QP and NLP solvers' compiled
+    settings, the guards compiled into the C step (the state range, the
+    control period of the motor commands).  Changing any of them builds (or
+    loads) another solver.
+    """
+
     perception: bool = True  # False drops the FoV constraint and its cost term (ablation)
     input_bounds: InputBounds = InputBounds.MOTOR_TORQUE
     # The decision variable; None: MOTOR_TORQUE with motor-torque bounds, THRUST_RATE with constant ones.
     input_variable: InputVariable | None = None
     fov_constraint: FovConstraint = FovConstraint.SOFT
-    # Exact L1 penalty (must exceed the constraint's multiplier) plus a small L2 term.
-    slack_l1: float = 200.0
-    slack_l2: float = 10.0
     # Tilt beyond tilt_limit_rad is penalised (an exterior penalty on cos(tilt),
     # pnmpc.ocp.tilt_excess): when the reference or the marker asks more than the
     # platform can do, the vehicle stays upright and tracking degrades; it also keeps
@@ -313,22 +218,17 @@ class NMPCOptions:
     # 3 IPM iterations a step where 1e-6 takes 4, with the same closed loop.
     qp_tol: float = 1e-4
     qp_warm_start: QPWarmStart = QPWarmStart.PRIMAL
-    # HPIPM's initial barrier parameter: 1e2 takes 4 IPM iterations a step
-    # where acados's default takes 6 on the quadrotor benchmark.
-    qp_mu0: float = 1e2
     compile_flags: str = "-O2"  # for the generated CasADi functions
     qp_ric_alg: RiccatiAlgorithm = RiccatiAlgorithm.SQUARE_ROOT
     sqp_max_iter: int = 100  # only for NLPSolver.SQP
     sqp_tol: float = 1e-8  # only for NLPSolver.SQP
     levenberg_marquardt: float = 0.0  # Hessian regularisation mu*I; the GN Hessian is already PD
-    warm_start: WarmStart = WarmStart.SHIFT
-    control_period_s: float | None = None  # warm-start shift; None = one shooting interval
-    max_consecutive_failures: int = 5  # K: then the safe hover command
+    # The control period, s: the motor commands' gamma_next (compiled) and the warm-start
+    # shift; None = one shooting interval.
+    control_period_s: float | None = None
     max_abs_attitude_rad: float = 1.45  # a state beyond this is out of range (Euler singularity)
     max_speed_mps: float = 50.0
     max_rate_radps: float = 60.0
-    step_binding: StepBinding = StepBinding.AUTO  # run time only: not part of the solver's cache key
-    rti_driver: RTIDriver = RTIDriver.AUTO  # run time only: not part of the solver's cache key
 
     @property
     def decision_variable(self) -> InputVariable:
@@ -338,20 +238,126 @@ class NMPCOptions:
         return InputVariable.MOTOR_TORQUE if self.input_bounds is InputBounds.MOTOR_TORQUE else InputVariable.THRUST_RATE
 
     def code_key(self) -> str:
-        """A stable text of the fields that change the generated solver (the cache key's part)."""
-        return repr(replace(self, step_binding=StepBinding.AUTO, rti_driver=RTIDriver.AUTO,
-                            input_variable=self.decision_variable))
+        """A stable text of every field (with the decision variable resolved): the cache key's part."""
+        return repr(replace(self, input_variable=self.decision_variable))
+
+
+@dataclass(frozen=True)
+class RuntimeOptions:
+    """What the controller reads at run time: none of it is part of the solver's cache key.
+
+    The cost weights (parameters of the generated solver), the ``c_beta``
+    weight law (read by the C step) and the slack weights (set on the loaded
+    solver): a sweep over them builds one solver.  The warm-start policy,
+    HPIPM's initial barrier (set on the loaded solver), the fallback's
+    patience and how the step reaches the C code.
+    """
+
+    weights: CostWeights = field(default_factory=CostWeights)
+    c_beta_weight: CBetaWeightLaw = field(default_factory=CBetaWeightLaw)
+    # Exact L1 penalty (must exceed the constraint's multiplier) plus a small L2 term.
+    slack_l1: float = 200.0
+    slack_l2: float = 10.0
+
+    # HPIPM's initial barrier parameter: 1e2 takes 4 IPM iterations a step
+    # where acados's default takes 6 on the quadrotor benchmark.
+    qp_mu0: float = 1e2
+    warm_start: WarmStart = WarmStart.SHIFT
+    max_consecutive_failures: int = 5  # K: then the safe hover command
+    step_binding: StepBinding = StepBinding.AUTO
+    rti_driver: RTIDriver = RTIDriver.AUTO
+
+
+_RECORDS = (FormulationOptions, RuntimeOptions)
+_FIELD_RECORD = {f.name: kind for kind in _RECORDS for f in fields(kind)}
+
+
+@dataclass(frozen=True)
+class NMPCOptions:
+    """Everything that configures :class:`pnmpc.NMPC` besides platform, P, N and T.
+
+    Two records, split by what a change costs: :attr:`formulation` (the
+    generated code and its cache key) and :attr:`runtime` (read at run time).
+    Every field of either reads as an attribute of the options, e.g.
+    ``options.qp_solver`` or ``options.max_consecutive_failures``.
+
+    Attributes
+    ----------
+    formulation : FormulationOptions
+    runtime : RuntimeOptions
+    """
+
+    formulation: FormulationOptions = field(default_factory=FormulationOptions)
+    runtime: RuntimeOptions = field(default_factory=RuntimeOptions)
+
+    def __getattr__(self, name: str) -> Any:
+        # only for names that are not attributes of the options themselves: the records' fields
+        kind = _FIELD_RECORD.get(name)
+        if kind is FormulationOptions:
+            return getattr(self.formulation, name)
+        if kind is RuntimeOptions:
+            return getattr(self.runtime, name)
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
+    @property
+    def decision_variable(self) -> InputVariable:
+        """The OCP's ``u`` (:attr:`FormulationOptions.decision_variable`)."""
+        return self.formulation.decision_variable
+
+    def code_key(self) -> str:
+        """A stable text of what changes the generated solver: the formulation record's fields."""
+        return self.formulation.code_key()
+
+    def replace(self, **changes: Any) -> "NMPCOptions":
+        """A copy with fields of either record changed (by field name), validated."""
+        return NMPCOptions.from_kwargs(changes, base=self)
 
     @classmethod
-    def from_kwargs(cls, kwargs: Mapping[str, Any]) -> "NMPCOptions":
-        """Build from keyword arguments; unknown names raise ControllerArgumentError."""
-        names = {f.name for f in fields(cls)}
-        unknown = sorted(set(kwargs) - names)
+    def build(cls, options: Any = None, kwargs: Mapping[str, Any] | None = None) -> "NMPCOptions":
+        """The options of ``NMPC(platform, options=..., **kwargs)``.
+
+        ``options`` is None, an :class:`NMPCOptions`, one record or a tuple of
+        records (:class:`FormulationOptions`, :class:`RuntimeOptions`);
+        ``kwargs`` then change single fields (see :meth:`from_kwargs`).
+        """
+        base = cls()
+        records = options if isinstance(options, (tuple, list)) else () if options is None else (options,)
+        for record in records:
+            if isinstance(record, NMPCOptions):
+                base = record
+            elif isinstance(record, FormulationOptions):
+                base = cls(record, base.runtime)
+            elif isinstance(record, RuntimeOptions):
+                base = cls(base.formulation, record)
+            else:
+                raise ControllerArgumentError(
+                    "options must be a pnmpc.options.NMPCOptions, FormulationOptions, RuntimeOptions or a tuple of "
+                    f"them, got {type(record).__name__}"
+                )
+        return cls.from_kwargs(kwargs or {}, base=base)
+
+    @classmethod
+    def from_kwargs(cls, kwargs: Mapping[str, Any], base: "NMPCOptions | None" = None) -> "NMPCOptions":
+        """Build from keyword arguments (fields of either record); unknown names raise ControllerArgumentError.
+
+        ``formulation=`` and ``runtime=`` pass whole records; other names
+        change single fields of them (of ``base``, or the defaults).
+        """
+        kwargs = dict(kwargs)
+        base = base if base is not None else cls()
+        formulation = kwargs.pop("formulation", base.formulation)
+        runtime = kwargs.pop("runtime", base.runtime)
+        for value, kind, name in ((formulation, FormulationOptions, "formulation"), (runtime, RuntimeOptions, "runtime")):
+            if not isinstance(value, kind):
+                raise ControllerArgumentError(
+                    f"option {name!r} must be a pnmpc.options.{kind.__name__}, got {type(value).__name__}"
+                )
+        unknown = sorted(set(kwargs) - set(_FIELD_RECORD))
         if unknown:
-            raise ControllerArgumentError(
-                f"unknown NMPC option {unknown[0]!r}; allowed: {', '.join(sorted(names))}"
-            )
-        opts = replace(cls(), **dict(kwargs))
+            allowed = ", ".join(sorted([*_FIELD_RECORD, "formulation", "runtime"]))
+            raise ControllerArgumentError(f"unknown NMPC option {unknown[0]!r}; allowed: {allowed}")
+        split = {kind: {k: v for k, v in kwargs.items() if _FIELD_RECORD[k] is kind} for kind in _RECORDS}
+        opts = cls(replace(formulation, **split[FormulationOptions]), replace(runtime, **split[RuntimeOptions]))
         opts.validate()
         return opts
 
