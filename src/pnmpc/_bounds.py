@@ -108,6 +108,7 @@ _SCENARIO = {
     "camera.pixel_noise": Bound(0.0, 100.0, "px"),
     "camera.dropout": Bound(0.0, 1.0, "", hi_open=True),
     "camera.tag_size_m": Bound(1e-3, 10.0, "m"),
+    "camera.render_scale": Bound(0.05, 4.0, ""),
     "feature_count": Bound(1, 16, "features", integer=True),
     # feature motions (pnmpc.sim.motions), per key of a `features` entry
     "features.position": Bound(-1e3, 1e3, "m"),

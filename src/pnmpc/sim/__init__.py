@@ -18,6 +18,7 @@ from .motions import (
     StaticMotion,
     motion_from_spec,
 )
+from .parts import CameraModel, FeatureMeasurement, FeatureSource, PinholeSource, PlantEngine, PlantProtocol
 from .plant import EstimateNoise, Gust, Plant, PlantDisturbances, PlantStep
 from .reference import FollowCentroidReference, FollowFeatureReference, HoverReference, ReferenceType
 from .scenario import (
@@ -34,9 +35,12 @@ from .simulate import PlotKind, SimulationDivergedError, SimulationResult, simul
 __all__ = [
     "BackAndForthMotion",
     "CameraConfig",
+    "CameraModel",
     "CircleMotion",
     "ControllerConfig",
     "EstimateNoise",
+    "FeatureMeasurement",
+    "FeatureSource",
     "FigureEightMotion",
     "FollowCentroidReference",
     "FollowFeatureReference",
@@ -46,9 +50,12 @@ __all__ = [
     "LogColumns",
     "Motion",
     "MotionType",
+    "PinholeSource",
     "Plant",
     "PlantConfig",
     "PlantDisturbances",
+    "PlantEngine",
+    "PlantProtocol",
     "PlantStep",
     "PlotKind",
     "PredictorConfig",

@@ -63,10 +63,16 @@ _BODY = ("px", "py", "pz", "vx", "vy", "vz", "roll", "pitch", "yaw", "wx", "wy",
 
 @dataclass(frozen=True)
 class LogColumns:
-    """Column names of ``log.csv`` for ``n`` rotors and ``P`` features."""
+    """Column names of ``log.csv`` for ``n`` rotors and ``P`` features.
+
+    ``source`` names the feature source's own columns
+    (:attr:`pnmpc.sim.parts.FeatureSource.log_columns`, e.g. the rendered
+    camera's per-frame detection record), appended last.
+    """
 
     n_rotors: int
     n_features: int
+    source: tuple[str, ...] = ()
 
     @cached_property
     def core(self) -> tuple[str, ...]:
@@ -96,6 +102,7 @@ class LogColumns:
         cols += ["ref_vx", "ref_vy", "ref_vz"]
         cols += ["feedback_ms", "step_ms", "qp_iter", "slack", "fallback", "n_meas"]
         cols += [f"meas_age{j + 1}" for j in range(P)]
+        cols += list(self.source)
         return tuple(cols)
 
     @cached_property

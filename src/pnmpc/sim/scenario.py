@@ -15,7 +15,8 @@ Keys (optional ones with their defaults)::
     duration_s: 20.0                  # (0, 3600] s, and duration_s * control_rate_hz <= 1e6 steps
     control_rate_hz: 200              # [10, 2000] Hz
     seed: 0                           # optional integer >= 0
-    camera: {rate_hz: 60, latency_s: 0.0, pixel_noise: 0.5, dropout: 0.0, tag_size_m: 0.1}
+    camera: {rate_hz: 60, latency_s: 0.0, pixel_noise: 0.5, dropout: 0.0, tag_size_m: 0.1,
+             model: pinhole, render_scale: 1.0}   # model: rendered (needs plant.engine: mujoco)
     features:                         # one or more motion specs (pnmpc.sim.motions)
       - {motion: back_and_forth, start: [0, 0, 0], end: [2, 0, 0], speed_start_mps: 0.3, speed_end_mps: 3.0}
     reference: {type: follow_feature, offset: [0, 0, 1.5], yaw: 0.0}   # or yaw_deg; feature: j (0-based)
@@ -43,6 +44,7 @@ Keys (optional ones with their defaults)::
     predictor: {model: constant_acceleration, process_noise: 100.0, initial_position_std_m: 1.0,
                 lost_after_s: 0.25, preview_s: 0.4}
     plant:                            # all optional; the defaults are the nominal plant
+      engine: builtin                 # or mujoco (pnmpc.sim.mujoco_plant; the [mujoco] extra)
       substep_s: 0.001
       mass_scale: 1.0
       inertia_scale: 1.0              # one value or three
@@ -74,6 +76,7 @@ from ..options import CBetaWeightLaw, CostWeights, FovConstraint, InputBounds, I
 from ..perception import MotionModel
 from ..platform import Platform, PlatformPreset
 from .motions import Motion, motion_from_spec
+from .parts import CameraModel, PlantEngine
 from .plant import DEFAULT_SUBSTEP_S, EstimateNoise, Gust, PlantDisturbances
 from .reference import FollowCentroidReference, FollowFeatureReference, HoverReference, ReferenceType
 
@@ -108,7 +111,13 @@ class CameraConfig:
     dropout : float
         Probability of losing a frame, in [0, 1).
     tag_size_m : float
-        Side of the marker, m (> 0); sets the depth noise.
+        Side of the marker, m (> 0); sets the depth noise (pinhole), and is
+        the edge of the rendered tag's black square (rendered).
+    model : CameraModel
+        ``pinhole`` or ``rendered`` (MuJoCo images, AprilTag detection).
+    render_scale : float
+        The rendered image is the platform's intrinsics scaled by this
+        factor (0.5: 320 x 240 for a 640 x 480 sensor); rendered only.
     """
 
     rate_hz: float = 60.0
@@ -116,6 +125,8 @@ class CameraConfig:
     pixel_noise: float = 0.0
     dropout: float = 0.0
     tag_size_m: float = 0.1
+    model: CameraModel = CameraModel.PINHOLE
+    render_scale: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -234,9 +245,10 @@ class InitialState:
 
 @dataclass(frozen=True)
 class PlantConfig:
-    """Plant integration step and disturbances."""
+    """Plant engine, integration step and disturbances."""
 
     substep_s: float = DEFAULT_SUBSTEP_S
+    engine: PlantEngine = PlantEngine.BUILTIN
     disturbances: PlantDisturbances = field(default_factory=PlantDisturbances)
 
 
@@ -519,7 +531,7 @@ _TOP_KEYS = {
     "features", "reference", "controller", "initial", "predictor", "plant",
 }
 _REQUIRED_TOP = {"name", "platform", "duration_s", "control_rate_hz", "features", "reference"}
-_CAMERA_KEYS = {"rate_hz", "latency_s", "pixel_noise", "dropout", "tag_size_m"}
+_CAMERA_KEYS = {"rate_hz", "latency_s", "pixel_noise", "dropout", "tag_size_m", "model", "render_scale"}
 _CONTROLLER_KEYS = {
     "horizon_steps", "horizon_s", "horizon_motor_factor", "perception", "input_bounds", "input_variable", "fov_constraint",
     "qp_solver", "nlp_solver",
@@ -531,7 +543,7 @@ _CB_WEIGHT_KEYS = {f.name for f in fields(CBetaWeightLaw)}
 _INITIAL_KEYS = {"position", "velocity", "attitude", "attitude_deg"}
 _PREDICTOR_KEYS = {"model", "process_noise", "initial_position_std_m", "lost_after_s", "preview_s"}
 _PLANT_KEYS = {
-    "substep_s", "mass_scale", "inertia_scale", "linear_drag", "rotor_inertia_effects", "gust", "estimate_noise",
+    "engine", "substep_s", "mass_scale", "inertia_scale", "linear_drag", "rotor_inertia_effects", "gust", "estimate_noise",
 }
 _GUST_KEYS = {"start_s", "duration_s", "force"}
 _NOISE_KEYS = {"position", "velocity", "attitude", "angular_rate", "thrust"}
@@ -624,6 +636,8 @@ class _ScenarioParser(KeyedParser):
         initial = self.initial(top.get("initial", {}))
         predictor = self.predictor(top.get("predictor", {}))
         plant = self.plant(top.get("plant", {}))
+        if camera.model is CameraModel.RENDERED and plant.engine is not PlantEngine.MUJOCO:
+            raise self.fail("camera.model", "rendered needs plant.engine: mujoco (the images come from its scene)")
         scenario = Scenario(
             name=name,
             description=description.strip(),
@@ -653,6 +667,8 @@ class _ScenarioParser(KeyedParser):
             pixel_noise=self.quantity(raw.get("pixel_noise", d.pixel_noise), "camera.pixel_noise"),
             dropout=self.quantity(raw.get("dropout", d.dropout), "camera.dropout"),
             tag_size_m=self.quantity(raw.get("tag_size_m", d.tag_size_m), "camera.tag_size_m"),
+            model=self.choice(raw["model"], "camera.model", CameraModel) if "model" in raw else d.model,
+            render_scale=self.quantity(raw.get("render_scale", d.render_scale), "camera.render_scale"),
         )
 
     def features(self, value: Any) -> tuple[tuple[Mapping, ...], tuple[Motion, ...]]:
@@ -821,5 +837,6 @@ class _ScenarioParser(KeyedParser):
             gust=gust,
             estimate_noise=noise,
         )
-        return PlantConfig(substep_s=substep, disturbances=dist)
+        engine = self.choice(raw["engine"], "plant.engine", PlantEngine) if "engine" in raw else PlantEngine.BUILTIN
+        return PlantConfig(substep_s=substep, disturbances=dist, engine=engine)
 

@@ -1,12 +1,15 @@
-"""The closed loop: plant, virtual camera, feature predictors, reference and NMPC.
+"""The closed loop: plant, camera, feature predictors, reference and NMPC.
 
 :func:`simulate` runs a :class:`~pnmpc.sim.scenario.Scenario` and returns a
 :class:`SimulationResult` that holds the logged arrays and the summary, and
-plots itself.  One control step at time ``t = k / control_rate_hz``:
+plots itself.  The plant and the camera are parts behind small protocols
+(:mod:`pnmpc.sim.parts`): the built-in or the MuJoCo plant, the pinhole or
+the rendered camera.  One control step at time ``t = k / control_rate_hz``:
 
-1. poll the camera with the plant's *true* pose and the true feature positions;
-2. fuse every delivered measurement (expressed in W with the pose at its
-   capture time) into that feature's predictor;
+1. poll the feature source with the plant's *true* state and the true
+   features; it returns the measurements delivered by then, in W, each with
+   its capture time;
+2. fuse each into its feature's predictor at its capture time;
 3. predict ``[M_j, M_j_dot]`` at the node times ``t + i * ctrl.dt``, i = 0..N;
 4. build the reference from the prediction;
 5. ``ctrl.step`` with the (possibly noisy) state estimate;
@@ -37,10 +40,9 @@ import numpy as np
 
 from ..errors import PnmpcError
 from ..model import _numeric_functions
-from ..perception import CameraIntrinsics, FeaturePredictor, VirtualCamera
-from ..platform import rotation_zyx
+from ..perception import FeaturePredictor
 from .log import LogColumns, RunLog, summarize, write_summary
-from .plant import Plant
+from .parts import CameraModel, FeatureSource, PlantEngine, PlantProtocol, make_feature_source, make_plant
 from .reference import ReferenceType
 from .scenario import Scenario
 
@@ -219,21 +221,63 @@ def _followed(scenario: Scenario) -> tuple[tuple[float, float, float] | None, li
     return None, None
 
 
-def _camera(scenario: Scenario, rng: np.random.Generator) -> VirtualCamera:
-    s = scenario.platform.sensor
-    intr = s.intrinsics if s.intrinsics is not None else CameraIntrinsics.from_fov(s.fov_half_angle)
-    c = scenario.camera
-    return VirtualCamera(
-        intr,
-        s.rotation,
-        s.position,
-        rate_hz=c.rate_hz,
-        latency_s=c.latency_s,
-        pixel_noise_px=c.pixel_noise,
-        dropout_probability=c.dropout,
-        tag_size_m=c.tag_size_m,
-        rng=rng,
-    )
+class _StepLog:
+    """Fills one ``log.csv`` row per control step (column indices looked up once)."""
+
+    def __init__(self, log: RunLog, columns: LogColumns, platform, P: int):
+        n = platform.n_rotors
+        ix = columns.index
+        sl = lambda names: [ix[c] for c in names]  # noqa: E731
+        self.log, self.ix, self.P, self.c_f = log, ix, P, platform.thrust_coefficients
+        self.i_body = sl(["px", "py", "pz", "vx", "vy", "vz", "roll", "pitch", "yaw", "wx", "wy", "wz"])
+        self.i_f, self.i_u = sl(columns.group("f", n)), sl(columns.group("u", n))
+        self.i_tau, self.i_cb = sl(columns.group("tau", n)), sl(columns.group("cb", P))
+        self.i_ref, self.i_refv = sl(["ref_px", "ref_py", "ref_pz"]), sl(["ref_vx", "ref_vy", "ref_vz"])
+        self.i_feat = sl([f"feat{j + 1}_{a}" for j in range(P) for a in "xyz"])
+        self.i_featv = sl([f"featv{j + 1}_{a}" for j in range(P) for a in "xyz"])
+        self.i_est = sl([f"est{j + 1}_{a}" for j in range(P) for a in "xyz"])
+        self.i_estv = sl([f"est{j + 1}_v{a}" for j in range(P) for a in "xyz"])
+        self.i_acc, self.i_age = sl(["ax", "ay", "az"]), sl(columns.group("meas_age", P))
+        self.i_speed, self.i_cmd = sl(columns.group("speed", n)), sl(columns.group("tau_cmd", n))
+        self.i_source = sl(columns.source)
+
+    def write(self, t, body, gamma, res, step, cb, feats, pred, ref, n_meas, ages, source_values) -> None:
+        ix, row = self.ix, self.log.new_row()
+        row[ix["t"]] = t
+        row[self.i_body] = body
+        row[self.i_f] = gamma
+        row[self.i_u] = res.u
+        row[self.i_tau] = step.applied_torque
+        if self.P:
+            row[self.i_cb] = cb
+            row[self.i_feat] = feats[:, 0:3].ravel()
+            row[self.i_featv] = feats[:, 3:6].ravel()
+            row[self.i_est] = pred[0, :, 0:3].ravel()
+            row[self.i_estv] = pred[0, :, 3:6].ravel()
+        row[self.i_ref] = ref[0, 0:3]
+        row[self.i_refv] = ref[0, 3:6]
+        row[self.i_acc] = step.acceleration_start
+        row[self.i_speed] = np.sqrt(gamma / self.c_f)
+        row[self.i_cmd] = res.motor_torque
+        row[ix["tau_excess"]] = res.torque_excess
+        row[ix["solve_ms"]] = res.solve_time_ms
+        row[ix["feedback_ms"]] = res.feedback_time_ms
+        row[ix["step_ms"]] = res.step_time_ms
+        row[ix["qp_iter"]] = res.qp_iterations
+        row[ix["slack"]] = res.max_slack
+        row[ix["n_meas"]] = n_meas
+        row[self.i_age] = ages
+        row[self.i_source] = source_values
+        self.log.append(row, res.status.value, res.failure.value)
+
+
+def _check_diverged(scenario: Scenario, plant: PlantProtocol) -> None:
+    nb = plant.body
+    if not np.all(np.isfinite(nb)) or max(abs(nb[6]), abs(nb[7])) > _MAX_TILT_RAD:
+        raise SimulationDivergedError(
+            f"{scenario.name}: the vehicle diverged at t = {plant.t:.3f} s "
+            f"(roll {math.degrees(nb[6]):.1f} deg, pitch {math.degrees(nb[7]):.1f} deg)"
+        )
 
 
 def simulate(
@@ -244,6 +288,8 @@ def simulate(
     *,
     plots: bool = True,
     callback: Callable[[int, float, Any], None] | None = None,
+    plant: PlantProtocol | None = None,
+    source: FeatureSource | None = None,
 ) -> SimulationResult:
     """Run a scenario in closed loop.
 
@@ -261,6 +307,12 @@ def simulate(
         Write the PNG pages into ``out_dir`` at the end of a completed run.
     callback : callable, optional
         ``callback(k, t, step_result)`` after every control step.
+    plant : PlantProtocol, optional
+        The vehicle, already reset to its initial state; default
+        :func:`~pnmpc.sim.parts.make_plant` (``plant.engine``).
+    source : FeatureSource, optional
+        The camera; default :func:`~pnmpc.sim.parts.make_feature_source`
+        (``camera.model``).
 
     Returns
     -------
@@ -285,19 +337,12 @@ def simulate(
 
     platform = scenario.platform
     n, P = platform.n_rotors, scenario.n_features
-    Tc = scenario.control_period_s
     cam_seq, plant_seq = np.random.SeedSequence(seed).spawn(2)
-    ctrl = NMPC(platform, n_features=P, **scenario.controller.nmpc_kwargs(Tc, platform))
-    plant = Plant(
-        platform,
-        Tc,
-        substep_s=scenario.plant.substep_s,
-        disturbances=scenario.plant.disturbances,
-        rng=np.random.default_rng(plant_seq),
-    )
-    body0 = scenario.initial_body_state()
-    plant.reset(body0[0:3], velocity=body0[3:6], attitude=body0[6:9], angular_rate=body0[9:12])
-    camera = _camera(scenario, np.random.default_rng(cam_seq))
+    ctrl = NMPC(platform, n_features=P, **scenario.controller.nmpc_kwargs(scenario.control_period_s, platform))
+    if plant is None:
+        plant = make_plant(scenario, np.random.default_rng(plant_seq))
+    if source is None:
+        source = make_feature_source(scenario, plant, np.random.default_rng(cam_seq))
     pc = scenario.predictor
     predictors = [FeaturePredictor(pc.model, pc.process_noise) for _ in range(P)]
     feats0 = scenario.feature_states(0.0)
@@ -309,25 +354,13 @@ def simulate(
     generator = scenario.reference.generator
     offset, followed = _followed(scenario)
 
-    columns = LogColumns(n, P)
+    columns = LogColumns(n, P, source=tuple(source.log_columns))
     K = scenario.n_steps
     log = RunLog(columns, K, folder / "log.csv" if folder is not None else None)
-    ix = columns.index
-    sl = lambda names: [ix[c] for c in names]  # noqa: E731
-    i_body = sl(["px", "py", "pz", "vx", "vy", "vz", "roll", "pitch", "yaw", "wx", "wy", "wz"])
-    i_f, i_u, i_tau = sl(columns.group("f", n)), sl(columns.group("u", n)), sl(columns.group("tau", n))
-    i_cb = sl(columns.group("cb", P))
-    i_ref, i_refv = sl(["ref_px", "ref_py", "ref_pz"]), sl(["ref_vx", "ref_vy", "ref_vz"])
-    i_feat = sl([f"feat{j + 1}_{a}" for j in range(P) for a in "xyz"])
-    i_featv = sl([f"featv{j + 1}_{a}" for j in range(P) for a in "xyz"])
-    i_est = sl([f"est{j + 1}_{a}" for j in range(P) for a in "xyz"])
-    i_estv = sl([f"est{j + 1}_v{a}" for j in range(P) for a in "xyz"])
-    i_acc = sl(["ax", "ay", "az"])
-    i_age = sl(columns.group("meas_age", P))
-    i_speed, i_cmd = sl(columns.group("speed", n)), sl(columns.group("tau_cmd", n))
-    i_excess = ix["tau_excess"]
+    step_log = _StepLog(log, columns, platform, P)
     node_offsets = ctrl.dt * np.arange(ctrl.N + 1)
     cb_true = _numeric_functions(platform, P)[2] if P else None
+    no_features = np.zeros(P)
 
     status = "completed"
     measurements = 0
@@ -340,68 +373,30 @@ def simulate(
             bar = tqdm(total=K, file=sys.stderr, unit="step", desc=scenario.name, leave=False,
                        mininterval=0.25, dynamic_ncols=True)
         for k in range(K):
-            t = k * Tc
-            body = plant.body
-            feats_true = scenario.feature_states(t)
-            R = rotation_zyx(*body[6:9])
-            delivered = camera.poll(t, body[0:3], R, feats_true[:, 0:3])
+            t = k * scenario.control_period_s
+            body, feats = plant.body, scenario.feature_states(t)
+            delivered = source.poll(t, body, feats)
             for m in delivered:
-                M_W, cov_W = camera.measurement_to_world(m)
-                predictors[m.feature_index].update(m.capture_time, M_W, cov_W)
+                predictors[m.feature_index].update(m.capture_time, m.position_W, m.covariance_W)
             measurements += len(delivered)
             pred = np.stack([_preview(p, t, ctrl.dt, ctrl.N, lost_after, pc.preview_s) for p in predictors], axis=1)
             ref = generator(t + node_offsets, pred)
-            x_ctrl = plant.measured_state()
-            x_true = plant.true_state()
-            gamma = x_true[12 : 12 + n]
+            x_ctrl, x_true = plant.measured_state(), plant.true_state()
+            cb_log = None
             if P:
                 # The controller recomputes x0's c_beta from the pose and pred[0]
                 # itself; only the true value (for the log) is computed here.
-                cb_log = np.asarray(
-                    cb_true(np.concatenate([x_true, np.zeros(P)]), np.zeros(n), feats_true.ravel())
-                ).ravel()
-                x_ctrl = np.concatenate([x_ctrl, np.zeros(P)])
+                cb_log = np.asarray(cb_true(np.concatenate([x_true, no_features]), np.zeros(n), feats.ravel())).ravel()
+                x_ctrl = np.concatenate([x_ctrl, no_features])
             res = ctrl.step(x_ctrl, ref, pred)
-            tau_cmd = res.motor_torque  # finite and inside the motor's range (NMPC guarantees it)
-            step = plant.step(tau_cmd)
-
-            row = log.new_row()
-            row[ix["t"]] = t
-            row[i_body] = body
-            row[i_f] = gamma
-            row[i_u] = res.u
-            row[i_tau] = step.applied_torque
-            if P:
-                row[i_cb] = cb_log
-                row[i_feat] = feats_true[:, 0:3].ravel()
-                row[i_featv] = feats_true[:, 3:6].ravel()
-                row[i_est] = pred[0, :, 0:3].ravel()
-                row[i_estv] = pred[0, :, 3:6].ravel()
-            row[i_ref] = ref[0, 0:3]
-            row[i_refv] = ref[0, 3:6]
-            row[i_acc] = step.acceleration_start
-            row[i_speed] = np.sqrt(gamma / platform.thrust_coefficients)
-            row[i_cmd] = tau_cmd
-            row[i_excess] = res.torque_excess
-            row[ix["solve_ms"]] = res.solve_time_ms
-            row[ix["feedback_ms"]] = res.feedback_time_ms
-            row[ix["step_ms"]] = res.step_time_ms
-            row[ix["qp_iter"]] = res.qp_iterations
-            row[ix["slack"]] = res.max_slack
-            row[ix["n_meas"]] = len(delivered)
-            row[i_age] = [t - p.time for p in predictors]
-            log.append(row, res.status.value, res.failure.value)
-
+            step = plant.step(res.motor_torque)  # finite and inside the motor's range (NMPC guarantees it)
+            step_log.write(t, body, x_true[12 : 12 + n], res, step, cb_log, feats, pred, ref, len(delivered),
+                           [t - p.time for p in predictors], source.log_values())
             if bar is not None:
                 bar.update(1)
             if callback is not None:
                 callback(k, t, res)
-            nb = plant.body
-            if not np.all(np.isfinite(nb)) or max(abs(nb[6]), abs(nb[7])) > _MAX_TILT_RAD:
-                raise SimulationDivergedError(
-                    f"{scenario.name}: the vehicle diverged at t = {plant.t:.3f} s "
-                    f"(roll {math.degrees(nb[6]):.1f} deg, pitch {math.degrees(nb[7]):.1f} deg)"
-                )
+            _check_diverged(scenario, plant)
     except KeyboardInterrupt:
         status = "interrupted"
         raise
@@ -436,6 +431,8 @@ def simulate(
                 "input_variable": ctrl.input_variable.value,
                 "fov_constraint": ctrl.options.fov_constraint.value,
                 "predictor_model": scenario.predictor.model.value,
+                "plant_engine": scenario.plant.engine.value,
+                "camera_model": scenario.camera.model.value,
                 "plant_substep_s": plant.substep_s,
                 "plant_nominal": scenario.plant.disturbances.nominal,
                 "solver_failures": {f.value: int(c) for f, c in ctrl.failure_counts.items()},
