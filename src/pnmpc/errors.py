@@ -201,3 +201,22 @@ def _numpy():
     import sys
 
     return sys.modules.get("numpy")
+
+
+# --------------------------------------------------------------------------- rendered camera (issue #13)
+# Appended here (not in the list above) so that concurrent edits of this module merge cleanly.
+
+
+class MissingExtraError(PnmpcError, ImportError):
+    """An optional dependency is not installed; the message names the pip extra that brings it."""
+
+
+class RenderingUnavailableError(PnmpcError, RuntimeError):
+    """No offscreen OpenGL context can be made here; the message names the missing library (libEGL / libOSMesa)."""
+
+
+class TagDetectionError(PnmpcError, ValueError):
+    """An AprilTag texture or detector argument (tag size, pixels per cell, image shape) is out of range."""
+
+
+__all__ += ["MissingExtraError", "RenderingUnavailableError", "TagDetectionError"]
