@@ -5,34 +5,156 @@ and y up *in the tag image as drawn by* :func:`tag_texture`, z out of the
 printed face (towards a camera that sees it).  ``tag_size_m`` is the edge of
 the black square (OpenCV's ``markerLength``); the texture adds one white cell
 of margin on each side, so the textured square is ``tag_size_m / 0.8`` wide.
+
+Pixels follow OpenCV: the centre of pixel (row i, column j) is ``(u, v) = (j, i)``.
+
+A detection is refused (``None``, a real dropout) when
+
+* no tag36h11 tag (of the wanted id) is found;
+* a corner lies within :data:`BORDER_MARGIN_PX` of the image border (the tag
+  is partly outside the image; OpenCV's own ``minDistanceToBorder`` check is
+  set to the same margin);
+* the tag is too small: the square root of its area in the image is below
+  :data:`MIN_TAG_SIZE_PX` (1.5 px per cell of the 8-cell black square, where
+  the 36-bit code stops being read reliably);
+* the view is too oblique: the angle between the tag's normal and the line of
+  sight exceeds :data:`MAX_OBLIQUITY_DEG` (the corners, and the pose, degrade
+  fast beyond it and IPPE's two solutions become ambiguous);
+* the pose does not explain the corners: RMS reprojection error above
+  :data:`MAX_REPROJECTION_ERROR_PX`.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from pnmpc._bounds import Bound, bound, check_number
+from pnmpc.errors import MissingExtraError, TagDetectionError, short_repr
 from pnmpc.platform import CameraIntrinsics
 
-__all__ = ["TagDetection", "TagDetector", "tag_texture", "write_tag_texture"]
+__all__ = [
+    "BLACK_FRACTION",
+    "BORDER_MARGIN_PX",
+    "MAX_OBLIQUITY_DEG",
+    "MAX_REPROJECTION_ERROR_PX",
+    "MIN_TAG_SIZE_PX",
+    "TEXTURE_CELLS",
+    "TagDetection",
+    "TagDetector",
+    "tag_object_points",
+    "tag_texture",
+    "write_tag_texture",
+]
 
 #: Cells across the texture: 6 data + 2 black border + 2 white margin.
 TEXTURE_CELLS = 10
+#: Cells across the black square (6 data + 2 border).
+BLACK_CELLS = 8
 #: Fraction of the texture width that the black square covers.
-BLACK_FRACTION = 0.8
+BLACK_FRACTION = BLACK_CELLS / TEXTURE_CELLS
+
+#: Default thresholds of :class:`TagDetector` (see the module docstring).
+MIN_TAG_SIZE_PX = 12.0
+MAX_OBLIQUITY_DEG = 70.0
+BORDER_MARGIN_PX = 2.0
+MAX_REPROJECTION_ERROR_PX = 2.0
+
+# Ranges of this module's own inputs (the tag size is the scenario's camera.tag_size_m).
+_PIXELS_PER_CELL = Bound(1, 256, "px", integer=True)  # a texture of at most 2560 px across
+_TAG_ID = Bound(0, 586, "", integer=True)  # tag36h11 has 587 codes
+_MIN_TAG_SIZE = Bound(4.0, 1e4, "px")
+_OBLIQUITY = Bound(0.0, 90.0, "deg", lo_open=True, hi_open=True)
+_BORDER = Bound(0.0, 1e3, "px")
+_REPROJECTION = Bound(0.0, 1e3, "px", lo_open=True)
+
+_EXTRA_HINT = "install the optional extra: pip install 'pnmpc[mujoco]'"
+
+
+def _cv2() -> Any:
+    try:
+        import cv2
+    except ImportError as exc:  # pragma: no cover - the extra is installed in the test environment
+        raise MissingExtraError(f"AprilTag detection needs OpenCV (opencv-python-headless): {_EXTRA_HINT}") from exc
+    if not hasattr(cv2, "aruco"):  # pragma: no cover
+        raise MissingExtraError(f"this OpenCV build has no cv2.aruco: {_EXTRA_HINT}")
+    return cv2
+
+
+def _dictionary(cv2: Any) -> Any:
+    return cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_APRILTAG_36h11)
+
+
+def _checked(name: str, value: Any, b: Bound) -> float:
+    number, reason = check_number(value, b)
+    if number is None:
+        raise TagDetectionError(f"{name} {reason}, got {short_repr(value)}")
+    return number
 
 
 def tag_texture(tag_id: int = 0, pixels_per_cell: int = 32) -> NDArray[np.uint8]:
-    """tag36h11 ``tag_id`` as an RGB image, shape (10 ppc, 10 ppc, 3), uint8, with one white cell of margin."""
-    raise NotImplementedError
+    """tag36h11 ``tag_id`` as an RGB image with one white cell of margin.
+
+    Parameters
+    ----------
+    tag_id : int
+        Code of the tag36h11 family, in [0, 586].
+    pixels_per_cell : int
+        Texture pixels per tag cell, in [1, 256].
+
+    Returns
+    -------
+    ndarray, shape (10 ppc, 10 ppc, 3), uint8
+        Black (0) and white (255); the black square spans the central 8/10 of
+        the width.  Row 0 is the top of the tag (the +y edge of the tag frame).
+
+    Raises
+    ------
+    TagDetectionError
+        If an argument is out of range.
+    """
+    tag_id = int(_checked("tag_id", tag_id, _TAG_ID))
+    ppc = int(_checked("pixels_per_cell", pixels_per_cell, _PIXELS_PER_CELL))
+    cv2 = _cv2()
+    inner = cv2.aruco.generateImageMarker(_dictionary(cv2), tag_id, BLACK_CELLS * ppc, borderBits=1)
+    gray = np.full((TEXTURE_CELLS * ppc, TEXTURE_CELLS * ppc), 255, dtype=np.uint8)
+    gray[ppc:-ppc, ppc:-ppc] = inner
+    return np.repeat(gray[:, :, None], 3, axis=2)
 
 
 def write_tag_texture(path: str | Path, tag_id: int = 0, pixels_per_cell: int = 32) -> Path:
-    """Write :func:`tag_texture` as a PNG file (for an MJCF ``<texture file=...>``); returns the path."""
-    raise NotImplementedError
+    """Write :func:`tag_texture` as a PNG file, for an MJCF ``<texture type="2d" file=...>``.
+
+    ``MjSpec`` can also take the pixels directly (``spec.add_texture(...,
+    nchannel=3).data = tag_texture().tobytes()``), which needs no file.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
+    path = Path(path)
+    image = tag_texture(tag_id, pixels_per_cell)
+    cv2 = _cv2()
+    if not cv2.imwrite(str(path), image[:, :, ::-1]):
+        raise TagDetectionError(f"{path}: cannot write the tag texture (is the directory writable?)")
+    return path
+
+
+def tag_object_points(tag_size_m: float) -> NDArray[np.float64]:
+    """Corners of the black square in the tag frame T, shape (4, 3), m, in OpenCV's order.
+
+    Top-left, top-right, bottom-right, bottom-left of the tag image:
+    ``[-s/2, s/2, 0], [s/2, s/2, 0], [s/2, -s/2, 0], [-s/2, -s/2, 0]`` (the
+    order ``SOLVEPNP_IPPE_SQUARE`` requires and ``cv2.aruco`` reports).
+    """
+    h = 0.5 * float(tag_size_m)
+    return np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
 
 
 @dataclass(frozen=True, eq=False)
@@ -43,8 +165,7 @@ class TagDetection:
     ----------
     tag_id : int
     corners_px : ndarray, shape (4, 2)
-        Corners of the black square, px (OpenCV pixel centres at integers),
-        in OpenCV's order: tag top-left, top-right, bottom-right, bottom-left.
+        Corners of the black square, px, in the order of :func:`tag_object_points`.
     position_S : ndarray, shape (3,)
         Tag centre in the sensor frame S, m.
     rotation_S : ndarray, shape (3, 3)
@@ -59,23 +180,175 @@ class TagDetection:
     rotation_S: NDArray[np.float64]
     reprojection_error_px: float
 
+    @property
+    def obliquity_deg(self) -> float:
+        """Angle between the tag's normal and the line of sight from the tag to the camera, deg."""
+        return _obliquity_deg(self.position_S, self.rotation_S)
+
+
+def _obliquity_deg(position_S: NDArray[np.float64], rotation_S: NDArray[np.float64]) -> float:
+    to_camera = -position_S / np.linalg.norm(position_S)
+    return math.degrees(math.acos(float(np.clip(rotation_S[:, 2] @ to_camera, -1.0, 1.0))))
+
 
 class TagDetector:
     """Detect one tag36h11 tag in an RGB image and estimate its pose in S.
 
+    Detector parameters (chosen for rendered and real onboard images alike):
+
+    * ``cornerRefinementMethod = CORNER_REFINE_SUBPIX``: the corners of the
+      contour polygon are whole pixels; ``cornerSubPix`` on the grey image moves
+      them to the edge intersection (0.1 px or better on a noise-free image,
+      see ``tests/test_apriltag.py``), which is what makes the pose accurate.
+      The half-window is ``min(5 px, 0.3 cell)`` (``cornerRefinementWinSize``,
+      ``relativeCornerRefinmentWinSize``), so it never reaches the code cells;
+    * ``minDistanceToBorder = border_margin_px`` and ``minMarkerPerimeterRate``
+      low enough that OpenCV does not hide a tag our own thresholds accept;
+    * ``detectInvertedMarker = False``: a white-on-black square is not our tag.
+
     Parameters
     ----------
     intrinsics : CameraIntrinsics
-        The camera's pinhole model (no distortion).
+        The camera's pinhole model (no distortion); images must be
+        ``(intrinsics.height, intrinsics.width, 3)``.
     tag_size_m : float
-        Edge of the black square, m.
+        Edge of the black square, m, in the range of ``camera.tag_size_m``.
     tag_id : int, optional
-        Only this tag is reported; any tag36h11 tag if None.
+        Only this tag is reported; any tag36h11 tag (the largest) if None.
+    min_tag_size_px, max_obliquity_deg, border_margin_px, max_reprojection_error_px : float
+        Rejection thresholds (module docstring).
+
+    Raises
+    ------
+    TagDetectionError
+        If an argument is out of range.
     """
 
-    def __init__(self, intrinsics: CameraIntrinsics, tag_size_m: float, tag_id: int | None = None) -> None:
-        raise NotImplementedError
+    def __init__(
+        self,
+        intrinsics: CameraIntrinsics,
+        tag_size_m: float,
+        tag_id: int | None = None,
+        *,
+        min_tag_size_px: float = MIN_TAG_SIZE_PX,
+        max_obliquity_deg: float = MAX_OBLIQUITY_DEG,
+        border_margin_px: float = BORDER_MARGIN_PX,
+        max_reprojection_error_px: float = MAX_REPROJECTION_ERROR_PX,
+    ) -> None:
+        if not isinstance(intrinsics, CameraIntrinsics):
+            raise TagDetectionError(f"intrinsics must be a pnmpc.CameraIntrinsics, got {type(intrinsics).__name__}")
+        self._intrinsics = intrinsics
+        self._tag_size_m = _checked("tag_size_m", tag_size_m, bound("camera.tag_size_m"))
+        self._tag_id = None if tag_id is None else int(_checked("tag_id", tag_id, _TAG_ID))
+        self._min_size = _checked("min_tag_size_px", min_tag_size_px, _MIN_TAG_SIZE)
+        self._max_obliquity = _checked("max_obliquity_deg", max_obliquity_deg, _OBLIQUITY)
+        self._border = _checked("border_margin_px", border_margin_px, _BORDER)
+        self._max_reprojection = _checked("max_reprojection_error_px", max_reprojection_error_px, _REPROJECTION)
+        k = intrinsics
+        self._K = np.array([[k.fx, 0.0, k.cx], [0.0, k.fy, k.cy], [0.0, 0.0, 1.0]])
+        self._dist = np.zeros(5)
+        self._object = tag_object_points(self._tag_size_m)
+
+        cv2 = self._cv2 = _cv2()
+        p = cv2.aruco.DetectorParameters()
+        p.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+        # Half-window = min(5 px, 0.3 cell) (OpenCV >= 4.9): the window never reaches the code cells.
+        p.cornerRefinementWinSize = 5
+        p.relativeCornerRefinmentWinSize = 0.3
+        p.minDistanceToBorder = int(math.floor(self._border))
+        # OpenCV's size gate is a perimeter relative to the larger image side; keep it below ours.
+        p.minMarkerPerimeterRate = min(0.03, 0.5 * 4.0 * self._min_size / max(k.width, k.height))
+        p.detectInvertedMarker = False
+        self._aruco = cv2.aruco.ArucoDetector(_dictionary(cv2), p)
+
+    @property
+    def intrinsics(self) -> CameraIntrinsics:
+        """The camera's pinhole model."""
+        return self._intrinsics
+
+    @property
+    def tag_size_m(self) -> float:
+        """Edge of the black square, m."""
+        return self._tag_size_m
+
+    def _gray(self, image_rgb: Any) -> NDArray[np.uint8]:
+        image = np.asarray(image_rgb)
+        k = self._intrinsics
+        if image.shape != (k.height, k.width, 3) or image.dtype != np.uint8:
+            raise TagDetectionError(
+                f"image must be uint8 of shape ({k.height}, {k.width}, 3) (the camera's intrinsics), "
+                f"got {image.dtype} of shape {image.shape}"
+            )
+        return self._cv2.cvtColor(image, self._cv2.COLOR_RGB2GRAY)
 
     def detect(self, image_rgb: NDArray[np.uint8]) -> TagDetection | None:
-        """The tag in ``image_rgb`` (shape (height, width, 3), uint8), or None (a dropout)."""
-        raise NotImplementedError
+        """The tag in ``image_rgb``, or None (a dropout: not found, or refused by a threshold).
+
+        Parameters
+        ----------
+        image_rgb : ndarray, shape (height, width, 3), uint8
+            The onboard image, RGB, row 0 at the top.
+
+        Returns
+        -------
+        TagDetection or None
+
+        Raises
+        ------
+        TagDetectionError
+            If the image does not have the camera's shape, or is not uint8.
+        """
+        gray = self._gray(image_rgb)
+        corners, ids, _ = self._aruco.detectMarkers(gray)
+        if ids is None or len(ids) == 0:
+            return None
+        candidates = [
+            (int(i), np.asarray(c, dtype=float).reshape(4, 2))
+            for i, c in zip(ids.ravel(), corners)
+            if self._tag_id is None or int(i) == self._tag_id
+        ]
+        if not candidates:
+            return None
+        tag_id, quad = max(candidates, key=lambda item: _area(item[1]))
+        if not self._inside(quad) or math.sqrt(_area(quad)) < self._min_size:
+            return None
+        return self._pose(tag_id, quad)
+
+    def _inside(self, quad: NDArray[np.float64]) -> bool:
+        k, m = self._intrinsics, self._border
+        # Pixel centres run from 0 to width - 1; the image edge is half a pixel beyond.
+        return bool(
+            np.all(quad[:, 0] >= m - 0.5)
+            and np.all(quad[:, 0] <= k.width - 0.5 - m)
+            and np.all(quad[:, 1] >= m - 0.5)
+            and np.all(quad[:, 1] <= k.height - 0.5 - m)
+        )
+
+    def _pose(self, tag_id: int, quad: NDArray[np.float64]) -> TagDetection | None:
+        cv2 = self._cv2
+        ok, rvec, tvec = cv2.solvePnP(
+            self._object, quad, self._K, self._dist, flags=cv2.SOLVEPNP_IPPE_SQUARE
+        )
+        if not ok:
+            return None
+        rotation, _ = cv2.Rodrigues(rvec)
+        position = np.asarray(tvec, dtype=float).reshape(3)
+        if not (np.all(np.isfinite(position)) and position[2] > 0.0):
+            return None
+        projected, _ = cv2.projectPoints(self._object, rvec, tvec, self._K, self._dist)
+        rms = float(np.sqrt(np.mean(np.sum((projected.reshape(4, 2) - quad) ** 2, axis=1))))
+        if rms > self._max_reprojection or _obliquity_deg(position, rotation) > self._max_obliquity:
+            return None
+        return TagDetection(
+            tag_id=tag_id,
+            corners_px=quad,
+            position_S=position,
+            rotation_S=np.asarray(rotation, dtype=float),
+            reprojection_error_px=rms,
+        )
+
+
+def _area(quad: NDArray[np.float64]) -> float:
+    """Area of a quadrilateral (shoelace), px^2."""
+    x, y = quad[:, 0], quad[:, 1]
+    return 0.5 * abs(float(x @ np.roll(y, -1) - y @ np.roll(x, -1)))
