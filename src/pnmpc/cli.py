@@ -3,7 +3,7 @@
 ::
 
     pnmpc simulate SCENARIO [--platform PRESET|FILE] [--duration S] [--seed N]
-                            [--no-perception] [--out DIR] [--quiet]
+                            [--no-perception] [--engine builtin|mujoco] [--video] [--out DIR] [--quiet]
     pnmpc scenarios
     pnmpc platform show PRESET|FILE
     pnmpc compare RUN_A RUN_B [--out FILE]
@@ -67,6 +67,12 @@ def _build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--out", type=Path, metavar="DIR",
                      help="output folder (default runs/<scenario>, with -<platform> and -no-perception "
                           "appended when those are overridden)")
+    sim.add_argument("--engine", choices=["builtin", "mujoco"],
+                     help="plant physics: the built-in CasADi model, or MuJoCo (the [mujoco] extra); "
+                          "default: the scenario's plant.engine")
+    sim.add_argument("--video", action="store_true",
+                     help="also write video.mp4: onboard image with the detection beside a chase camera "
+                          "(needs the MuJoCo engine)")
     sim.add_argument("--quiet", action="store_true", help="no progress bar")
 
     sub.add_parser("scenarios", help="list the built-in scenarios")
@@ -183,6 +189,12 @@ def _cmd_simulate(args) -> int:
         seed=args.seed,
         perception=False if args.no_perception else None,
     )
+    if args.engine is not None:
+        from dataclasses import replace
+
+        from .sim.parts import PlantEngine
+
+        scenario = replace(scenario, plant=replace(scenario.plant, engine=PlantEngine(args.engine)))
     out = args.out if args.out is not None else _default_out(scenario, args)
     if out.exists() and not out.is_dir():
         raise _UsageError(f"simulate: {out}: the output folder exists and is not a directory (give --out DIR)")

@@ -30,6 +30,7 @@ from typing import TYPE_CHECKING, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
+from ..errors import ScenarioError
 from ..perception import CameraIntrinsics, VirtualCamera
 from ..platform import rotation_zyx
 from .plant import Plant, PlantStep
@@ -178,6 +179,25 @@ def sensor_intrinsics(scenario: "Scenario") -> CameraIntrinsics:
     return s.intrinsics if s.intrinsics is not None else CameraIntrinsics.from_fov(s.fov_half_angle)
 
 
+def rendered_intrinsics(scenario: "Scenario") -> CameraIntrinsics:
+    """The sensor's intrinsics scaled by ``camera.render_scale`` (the rendered image).
+
+    Pixel centres sit at integers (OpenCV), so the principal point scales
+    about the image corner ``(-1/2, -1/2)``.
+    """
+    k, s = sensor_intrinsics(scenario), scenario.camera.render_scale
+    if s == 1.0:
+        return k
+    return CameraIntrinsics(
+        width=max(1, round(k.width * s)),
+        height=max(1, round(k.height * s)),
+        fx=k.fx * s,
+        fy=k.fy * s,
+        cx=(k.cx + 0.5) * s - 0.5,
+        cy=(k.cy + 0.5) * s - 0.5,
+    )
+
+
 def pinhole_camera(scenario: "Scenario", rng: np.random.Generator) -> VirtualCamera:
     """The scenario's pinhole camera."""
     s = scenario.platform.sensor
@@ -218,6 +238,11 @@ def make_plant(scenario: "Scenario", rng: np.random.Generator) -> PlantProtocol:
 def make_feature_source(scenario: "Scenario", plant: PlantProtocol, rng: np.random.Generator) -> FeatureSource:
     """The scenario's feature source (``camera.model``)."""
     if scenario.camera.model is CameraModel.RENDERED:
+        if scenario.plant.engine is not PlantEngine.MUJOCO:
+            raise ScenarioError(
+                f"{scenario.source}: key 'camera.model': rendered needs plant.engine: mujoco "
+                f"(the images come from its scene; --engine mujoco)"
+            )
         from ..perception.rendered import RenderedSource  # lazy: needs the [mujoco] extra
 
         return RenderedSource.from_scenario(scenario, plant, rng=rng)

@@ -1,0 +1,316 @@
+"""The MuJoCo plant (``plant.engine: mujoco``): an independent rigid-body engine under pnmpc's motors.
+
+MuJoCo integrates the vehicle (:mod:`pnmpc.sim.mjcf`: a free body with the
+platform's true mass and inertia, quaternion attitude, ground contact through
+four landing feet) with its RK4 integrator at the physics step ``substep_s``
+(1 ms by default, so >= 1 kHz).  The motors stay at torque level and run
+beside it, one physics step at a time:
+
+* each motor obeys ``J_r w_dot = tau_m - c_tau w^2`` (``CONVENTIONS.md``),
+  with ``tau_m`` saturated at ``[tau_min, tau_max]`` and ``w`` kept in the
+  platform's speed bounds exactly as the built-in plant does (a derivative that
+  would leave the interval is zero at a bound; the speed is clipped after the
+  step), integrated by classic RK4 over the physics step;
+* rotor ``i`` then applies the thrust ``f_i = c_f w_i^2`` along its own axis
+  and its reaction moment ``-s_i kappa f_i a_i`` through its site actuator,
+  with the mean of ``w^2`` over the step (trapezoid), which keeps the force
+  second-order accurate across the step.
+
+Mismatch and disturbances (:class:`pnmpc.sim.plant.PlantDisturbances`) act as
+in the built-in plant: the true mass and inertia go into the MJCF; linear drag,
+the gust, and (with ``rotor_inertia_effects``) the rotors' gyroscopic and
+acceleration-reaction torques are applied as external wrenches
+(``xfrc_applied``) every physics step; the estimate noise is added to the state
+handed to the controller.
+
+The attitude is reported as ZYX Euler angles computed from MuJoCo's
+quaternion, the yaw unwrapped (continuous across +-pi); MuJoCo itself has no
+Euler singularity.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Any, Sequence
+
+import numpy as np
+
+from ..errors import MissingExtraError, ScenarioError, short_repr
+from ..platform import CameraIntrinsics, Platform, rotation_zyx
+from .mjcf import SceneOptions, feet_height, quat_from_matrix, scene_mjcf
+from .plant import DEFAULT_SUBSTEP_S, PlantDisturbances, PlantStep, _true_platform
+
+if TYPE_CHECKING:
+    from .scenario import Scenario
+
+__all__ = ["MujocoPlant", "import_mujoco_physics"]
+
+_EXTRA_HINT = "install the optional extra: pip install 'pnmpc[mujoco]'"
+
+
+def import_mujoco_physics() -> Any:
+    """``mujoco``, after the offscreen GL platform has been chosen if rendering can run here.
+
+    Physics alone needs no OpenGL: when no offscreen context can be made,
+    mujoco is imported anyway and only rendering fails later (with
+    :class:`pnmpc.errors.RenderingUnavailableError`).
+    """
+    try:
+        from ..perception.render_backend import rendering_skip_reason
+
+        rendering_skip_reason()  # selects MUJOCO_GL before the first import of mujoco
+        import mujoco
+    except ImportError as exc:
+        raise MissingExtraError(f"plant.engine: mujoco needs the mujoco package: {_EXTRA_HINT}") from exc
+    return mujoco
+
+
+def euler_zyx(R: np.ndarray) -> np.ndarray:
+    """``[roll, pitch, yaw]`` of ``R_WB = Rz(yaw) Ry(pitch) Rx(roll)``, rad (yaw in (-pi, pi])."""
+    return np.array(
+        [
+            math.atan2(R[2, 1], R[2, 2]),
+            math.asin(max(-1.0, min(1.0, -R[2, 0]))),
+            math.atan2(R[1, 0], R[0, 0]),
+        ]
+    )
+
+
+class MujocoPlant:
+    """Multirotor in MuJoCo, driven by motor torques.
+
+    Parameters
+    ----------
+    platform : Platform
+        The nominal platform (the controller's).
+    control_period_s : float
+        Zero-order-hold period of the torque command, s (> 0).
+    substep_s : float
+        Largest physics step, s; the period is split into equal steps.
+    disturbances : PlantDisturbances, optional
+    rng : numpy.random.Generator or int, optional
+        Source of the state-estimate noise.
+    n_tags : int
+        Tags (mocap bodies) in the scene, one per feature.
+    tag_size_m : float
+        Edge of the tags' black squares, m.
+    onboard : CameraIntrinsics, optional
+        Intrinsics of the rendered onboard camera (default: the platform's).
+
+    Attributes
+    ----------
+    model, data : mujoco.MjModel, mujoco.MjData
+    mjcf : str
+        The generated MJCF.
+    """
+
+    def __init__(
+        self,
+        platform: Platform,
+        control_period_s: float,
+        *,
+        substep_s: float = DEFAULT_SUBSTEP_S,
+        disturbances: PlantDisturbances | None = None,
+        rng: np.random.Generator | int | None = None,
+        n_tags: int = 0,
+        tag_size_m: float = 0.1,
+        onboard: CameraIntrinsics | None = None,
+    ) -> None:
+        mujoco = self._mj = import_mujoco_physics()
+        for name, value in (("control_period_s", control_period_s), ("substep_s", substep_s)):
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ScenarioError(f"{name} must be > 0 s, got {short_repr(value)}")
+        self.platform = platform
+        self.disturbances = disturbances if disturbances is not None else PlantDisturbances()
+        self.true_platform = true = _true_platform(platform, self.disturbances)
+        self.control_period_s = float(control_period_s)
+        self.n_substeps = max(1, math.ceil(self.control_period_s / substep_s - 1e-9))
+        self.substep_s = self.control_period_s / self.n_substeps
+        self.rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(0 if rng is None else rng)
+        if onboard is None:
+            s = platform.sensor
+            onboard = s.intrinsics if s.intrinsics is not None else CameraIntrinsics.from_fov(s.fov_half_angle)
+        self.onboard = onboard
+        self.mjcf, assets = scene_mjcf(true, SceneOptions(self.substep_s, int(n_tags), float(tag_size_m), onboard))
+        self.model = mujoco.MjModel.from_xml_string(self.mjcf, assets)
+        self.data = mujoco.MjData(self.model)
+        self._body_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "vehicle")
+        self._tag_mocap = [
+            int(self.model.body_mocapid[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, f"tag{j}")])
+            for j in range(int(n_tags))
+        ]
+        rotors = true.rotors
+        self._c_f = np.array([r.propeller.thrust_coefficient for r in rotors])
+        self._c_tau = np.array([r.propeller.drag_coefficient for r in rotors])
+        self._J_r = np.array([r.propeller.rotor_inertia for r in rotors])
+        self._spin_axes = np.array([r.spin * r.axis for r in rotors]).T  # s_i a_i, (3, n)
+        self._tau_lo, self._tau_hi = platform.torque_bounds
+        self._w_lo, self._w_hi = platform.speed_bounds
+        self._drag = np.asarray(self.disturbances.linear_drag, dtype=float)
+        self._wrench = bool(
+            np.any(self._drag > 0) or self.disturbances.gust is not None or self.disturbances.rotor_inertia_effects
+        )
+        self.reset()
+
+    @classmethod
+    def from_scenario(cls, scenario: "Scenario", rng: np.random.Generator | None = None) -> "MujocoPlant":
+        """The plant of a scenario (its platform, step, disturbances, tags and camera)."""
+        from .parts import rendered_intrinsics
+
+        return cls(
+            scenario.platform,
+            scenario.control_period_s,
+            substep_s=scenario.plant.substep_s,
+            disturbances=scenario.plant.disturbances,
+            rng=rng,
+            n_tags=scenario.n_features,
+            tag_size_m=scenario.camera.tag_size_m,
+            onboard=rendered_intrinsics(scenario),
+        )
+
+    # ------------------------------------------------------------------ state
+    def reset(
+        self,
+        position: Sequence[float] = (0.0, 0.0, 0.0),
+        *,
+        velocity: Sequence[float] = (0.0, 0.0, 0.0),
+        attitude: Sequence[float] = (0.0, 0.0, 0.0),
+        angular_rate: Sequence[float] = (0.0, 0.0, 0.0),
+        rotor_speeds: Sequence[float] | None = None,
+        t: float = 0.0,
+    ) -> None:
+        """Set the state (as :meth:`pnmpc.sim.plant.Plant.reset`); rotor speeds default to hover."""
+        body = np.concatenate([position, velocity, attitude, angular_rate]).astype(float)
+        if body.shape != (12,):
+            raise ScenarioError("position, velocity, attitude and angular_rate must have 3 values each")
+        n = self.platform.n_rotors
+        w = (
+            self.platform.speed_from_thrust(self.platform.hover_thrusts())
+            if rotor_speeds is None
+            else np.asarray(rotor_speeds, dtype=float)
+        )
+        if w.shape != (n,):
+            raise ScenarioError(f"rotor_speeds must have shape ({n},), got {w.shape}")
+        mj, d = self._mj, self.data
+        mj.mj_resetData(self.model, d)
+        d.qpos[0:3] = body[0:3]
+        d.qpos[3:7] = quat_from_matrix(rotation_zyx(*body[6:9]))
+        d.qvel[0:3] = body[3:6]
+        d.qvel[3:6] = body[9:12]
+        self._w = np.clip(w, self._w_lo, self._w_hi)
+        self._t0 = float(t)
+        self._steps = 0
+        self._yaw = float(body[8])
+        d.ctrl[:] = self._c_f * self._w**2
+        mj.mj_forward(self.model, d)
+
+    @property
+    def t(self) -> float:
+        """Plant time, s (start time plus whole control periods)."""
+        return self._t0 + self._steps * self.control_period_s
+
+    @property
+    def resting_height(self) -> float:
+        """Height of B's origin when the vehicle stands level on its feet, m."""
+        return feet_height(self.true_platform)
+
+    @property
+    def body(self) -> np.ndarray:
+        """``[p, v, eta, omega]`` (12,): ZYX Euler angles, yaw unwrapped, omega in B."""
+        d = self.data
+        R = d.xmat[self._body_id].reshape(3, 3)
+        eta = euler_zyx(R)
+        eta[2] = self._yaw + (eta[2] - self._yaw + math.pi) % (2.0 * math.pi) - math.pi
+        return np.concatenate([d.qpos[0:3], d.qvel[0:3], eta, d.qvel[3:6]])
+
+    @property
+    def rotor_speeds(self) -> np.ndarray:
+        """``w`` (n,), rad/s (a copy)."""
+        return self._w.copy()
+
+    @property
+    def thrusts(self) -> np.ndarray:
+        """``gamma = c_f w^2`` (n,), N (the true coefficients)."""
+        return self._c_f * self._w**2
+
+    def true_state(self, features: np.ndarray | None = None) -> np.ndarray:
+        """``[p, v, eta, omega, gamma]`` (12 + n,), without noise."""
+        return np.concatenate([self.body, self.thrusts])
+
+    def measured_state(self, features: np.ndarray | None = None) -> np.ndarray:
+        """Like :meth:`true_state`, with the estimate noise of the disturbances (same draws as the built-in plant)."""
+        noise = self.disturbances.estimate_noise
+        body, gamma = self.body, self.thrusts
+        if noise.active:
+            body += noise.body_std * self.rng.standard_normal(12)
+            gamma = np.maximum(gamma + noise.thrust * self.rng.standard_normal(gamma.size), 0.0)
+        return np.concatenate([body, gamma])
+
+    def set_tags(self, positions: np.ndarray) -> None:
+        """Move the tags' centres to ``positions`` (P, 3) in W, m (face up)."""
+        for j, mocap in enumerate(self._tag_mocap):
+            self.data.mocap_pos[mocap] = positions[j]
+
+    # ------------------------------------------------------------------ dynamics
+    def saturate(self, torque: np.ndarray) -> np.ndarray:
+        """Clip torques to the motor limits, N m, (n,)."""
+        return np.clip(np.asarray(torque, dtype=float), self._tau_lo, self._tau_hi)
+
+    def _w_dot(self, w: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        raw = (tau - self._c_tau * w**2) / self._J_r
+        held = ((w <= self._w_lo) & (raw < 0)) | ((w >= self._w_hi) & (raw > 0))
+        return np.where(held, 0.0, raw)
+
+    def _motor_step(self, tau: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+        """RK4 of the motor ODE over ``h``; returns the new speeds and the mean ``w_dot``."""
+        w = self._w
+        k1 = self._w_dot(w, tau)
+        k2 = self._w_dot(w + 0.5 * h * k1, tau)
+        k3 = self._w_dot(w + 0.5 * h * k2, tau)
+        k4 = self._w_dot(w + h * k3, tau)
+        mean = (k1 + 2 * k2 + 2 * k3 + k4) / 6.0
+        return np.clip(w + h * mean, self._w_lo, self._w_hi), mean
+
+    def _apply_wrench(self, t: float, w: np.ndarray, w_dot: np.ndarray) -> None:
+        d = self.data
+        R = d.xmat[self._body_id].reshape(3, 3)
+        force = np.zeros(3)
+        torque_B = np.zeros(3)
+        if np.any(self._drag > 0):
+            force -= R @ (self._drag * (R.T @ d.qvel[0:3]))
+        gust = self.disturbances.gust
+        if gust is not None:
+            force += gust.force_at(t)[0]
+        if self.disturbances.rotor_inertia_effects:
+            h_rot = self._spin_axes @ (self._J_r * w)
+            torque_B = -np.cross(d.qvel[3:6], h_rot) - self._spin_axes @ (self._J_r * w_dot)
+        d.xfrc_applied[self._body_id, 0:3] = force
+        d.xfrc_applied[self._body_id, 3:6] = R @ torque_B
+
+    def step(self, torque: np.ndarray) -> PlantStep:
+        """Hold ``torque`` (n,), N m, for one control period (saturated first)."""
+        torque = np.asarray(torque, dtype=float)
+        n = self.platform.n_rotors
+        if torque.shape != (n,) or not np.all(np.isfinite(torque)):
+            raise ScenarioError(f"torque must be {n} finite values (N m), got {short_repr(torque)}")
+        tau = self.saturate(torque)
+        saturated = (torque < self._tau_lo) | (torque > self._tau_hi)
+        mj, m, d, h = self._mj, self.model, self.data, self.substep_s
+        t0 = self.t
+        # The acceleration at the start of the period, for the log (one forward pass).
+        d.ctrl[:] = self.thrusts
+        if self._wrench:
+            self._apply_wrench(t0, self._w, self._w_dot(self._w, tau))
+        mj.mj_forward(m, d)
+        acc0 = d.qacc[0:3].copy()
+        for k in range(self.n_substeps):
+            w0 = self._w
+            w1, w_dot = self._motor_step(tau, h)
+            d.ctrl[:] = self._c_f * 0.5 * (w0**2 + w1**2)
+            if self._wrench:
+                self._apply_wrench(t0 + k * h, 0.5 * (w0 + w1), w_dot)
+            mj.mj_step(m, d)
+            self._w = w1
+        self._steps += 1
+        self._yaw = float(self.body[8])
+        return PlantStep(t=self.t, applied_torque=tau, saturated=saturated, acceleration_start=acc0)
