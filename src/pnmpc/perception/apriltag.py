@@ -47,6 +47,7 @@ __all__ = [
     "TEXTURE_CELLS",
     "TagDetection",
     "TagDetector",
+    "refine_corners",
     "tag_object_points",
     "tag_texture",
     "write_tag_texture",
@@ -72,6 +73,14 @@ _MIN_TAG_SIZE = Bound(4.0, 1e4, "px")
 _OBLIQUITY = Bound(0.0, 90.0, "deg", lo_open=True, hi_open=True)
 _BORDER = Bound(0.0, 1e3, "px")
 _REPROJECTION = Bound(0.0, 1e3, "px", lo_open=True)
+
+# Edge fit of refine_corners: profiles per edge, their half-length in cells, samples per px,
+# least grey-level step (of 255) across the edge, and largest accepted move of a corner.
+_EDGE_SAMPLES = 16
+_EDGE_REACH_CELLS = 0.7
+_EDGE_OVERSAMPLE = 8
+_EDGE_MIN_CONTRAST = 10.0
+_EDGE_MAX_SHIFT_PX = 3.0
 
 _EXTRA_HINT = "install the optional extra: pip install 'pnmpc[mujoco]'"
 
@@ -197,11 +206,11 @@ class TagDetector:
     Detector parameters (chosen for rendered and real onboard images alike):
 
     * ``cornerRefinementMethod = CORNER_REFINE_SUBPIX``: the corners of the
-      contour polygon are whole pixels; ``cornerSubPix`` on the grey image moves
-      them to the edge intersection (0.1 px or better on a noise-free image,
-      see ``tests/test_apriltag.py``), which is what makes the pose accurate.
-      The half-window is ``min(5 px, 0.3 cell)`` (``cornerRefinementWinSize``,
-      ``relativeCornerRefinmentWinSize``), so it never reaches the code cells;
+      contour polygon are whole pixels; ``cornerSubPix`` brings them within a
+      few tenths of a pixel (half-window ``min(5 px, 0.3 cell)``, so it never
+      reaches the code cells), a good start for :func:`refine_corners`, whose
+      edge fit then removes the remaining inward bias; the pose is only as
+      good as the corners (0.3 px on a 40 px tag is 1.5 cm at 1.5 m);
     * ``minDistanceToBorder = border_margin_px`` and ``minMarkerPerimeterRate``
       low enough that OpenCV does not hide a tag our own thresholds accept;
     * ``detectInvertedMarker = False``: a white-on-black square is not our tag.
@@ -312,6 +321,9 @@ class TagDetector:
         tag_id, quad = max(candidates, key=lambda item: _area(item[1]))
         if not self._inside(quad) or math.sqrt(_area(quad)) < self._min_size:
             return None
+        refined = refine_corners(gray, quad)
+        if refined is not None and self._inside(refined):
+            quad = refined
         return self._pose(tag_id, quad)
 
     def _inside(self, quad: NDArray[np.float64]) -> bool:
@@ -346,6 +358,87 @@ class TagDetector:
             rotation_S=np.asarray(rotation, dtype=float),
             reprojection_error_px=rms,
         )
+
+
+def refine_corners(gray: NDArray[np.uint8], quad: NDArray[np.float64]) -> NDArray[np.float64] | None:
+    """Corners of the black square as the intersections of its four fitted edges, px.
+
+    ``cornerSubPix`` (and OpenCV's other corner refinements) leave the corners
+    of a rendered tag 0.2-0.6 px inside the square (measured on MuJoCo frames,
+    ``tests/test_apriltag.py``), which at 1.5 m is a 1.5-2 cm depth error.
+    Here each edge is located where it is defined: on
+    :data:`_EDGE_SAMPLES` profiles across it (over 15-85 % of its length, away
+    from the corners), each ``±0.7`` cell long so that it stays within the
+    black border inside and the white margin outside, the edge is the
+    crossing of the grey level halfway between the two sides (linear
+    interpolation on a 1/8 px grid of bilinear samples).  A total-least-squares
+    line through those points, and adjacent lines intersected, give corners
+    unbiased by blur and anti-aliasing (about 0.1 px on a rendered frame).
+
+    Parameters
+    ----------
+    gray : ndarray, shape (H, W), uint8
+    quad : ndarray, shape (4, 2)
+        Initial corners in OpenCV's order (within a pixel or so).
+
+    Returns
+    -------
+    ndarray, shape (4, 2), or None
+        None when an edge has too few clean profiles (low contrast, occlusion);
+        the caller then keeps the initial corners.
+    """
+    cv2 = _cv2()
+    image = gray.astype(np.float32)
+    centre = quad.mean(axis=0)
+    lines = []
+    fractions = np.linspace(0.15, 0.85, _EDGE_SAMPLES)
+    for i in range(4):
+        a, b = quad[i], quad[(i + 1) % 4]
+        side = b - a
+        length = float(np.linalg.norm(side))
+        if length < 1.0:
+            return None
+        tangent = side / length
+        outward = np.array([tangent[1], -tangent[0]])
+        if outward @ (a - centre) < 0.0:
+            outward = -outward
+        reach = max(1.5, _EDGE_REACH_CELLS * length / BLACK_CELLS)
+        offsets = np.linspace(-reach, reach, int(math.ceil(2.0 * reach * _EDGE_OVERSAMPLE)) + 1)
+        points = a + fractions[:, None, None] * side + offsets[None, :, None] * outward
+        profiles = cv2.remap(
+            image, points[..., 0].astype(np.float32), points[..., 1].astype(np.float32),
+            cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE,
+        )
+        quarter = max(1, len(offsets) // 4)
+        edge_points = []
+        for j, profile in enumerate(profiles):
+            dark, light = float(profile[:quarter].mean()), float(profile[-quarter:].mean())
+            if light - dark < _EDGE_MIN_CONTRAST:
+                continue
+            half = 0.5 * (dark + light)
+            crossing = np.nonzero((profile[:-1] < half) & (profile[1:] >= half))[0]
+            if len(crossing) != 1:
+                continue  # not one clean edge (noise, occlusion): skip this profile
+            k = int(crossing[0])
+            f = (half - profile[k]) / (profile[k + 1] - profile[k])
+            edge_points.append(points[j, k] + f * (points[j, k + 1] - points[j, k]))
+        if len(edge_points) < _EDGE_SAMPLES // 2:
+            return None
+        pts = np.asarray(edge_points)
+        mean = pts.mean(axis=0)
+        direction = np.linalg.svd(pts - mean)[2][0]
+        normal = np.array([-direction[1], direction[0]])
+        lines.append((normal, float(normal @ mean)))
+    corners = np.empty((4, 2))
+    for i in range(4):
+        (n1, c1), (n2, c2) = lines[i - 1], lines[i]
+        system = np.array([n1, n2])
+        if abs(np.linalg.det(system)) < 1e-6:
+            return None
+        corners[i] = np.linalg.solve(system, np.array([c1, c2]))
+    if np.max(np.abs(corners - quad)) > _EDGE_MAX_SHIFT_PX:
+        return None
+    return corners
 
 
 def _area(quad: NDArray[np.float64]) -> float:
