@@ -13,7 +13,9 @@ A detection is refused (``None``, a real dropout) when
 * no tag36h11 tag (of the wanted id) is found;
 * a corner lies within :data:`BORDER_MARGIN_PX` of the image border (the tag
   is partly outside the image; OpenCV's own ``minDistanceToBorder`` check is
-  set to the same margin);
+  set to the same margin).  In practice OpenCV already finds no quad when the
+  black square comes within about 2 cells of the border (10 px for a 0.2 m
+  tag seen from 1.45 m by quad_x's camera; measured in ``tests/test_apriltag.py``);
 * the tag is too small: the square root of its area in the image is below
   :data:`MIN_TAG_SIZE_PX` (1.5 px per cell of the 8-cell black square, where
   the 36-bit code stops being read reliably);
@@ -369,9 +371,10 @@ def refine_corners(gray: NDArray[np.uint8], quad: NDArray[np.float64]) -> NDArra
     Here each edge is located where it is defined: on
     :data:`_EDGE_SAMPLES` profiles across it (over 15-85 % of its length, away
     from the corners), each ``±0.7`` cell long so that it stays within the
-    black border inside and the white margin outside, the edge is the
-    crossing of the grey level halfway between the two sides (linear
-    interpolation on a 1/8 px grid of bilinear samples).  A total-least-squares
+    black border inside and the white margin outside, the edge is placed so
+    that the light length beyond it equals the integral of the profile's
+    normalised grey level (dark end 0, light end 1; trapezoids on a 1/8 px grid
+    of bilinear samples), which pixel-area averaging preserves.  A total-least-squares
     line through those points, and adjacent lines intersected, give corners
     unbiased by blur and anti-aliasing (about 0.1 px on a rendered frame).
 
@@ -402,7 +405,9 @@ def refine_corners(gray: NDArray[np.uint8], quad: NDArray[np.float64]) -> NDArra
         outward = np.array([tangent[1], -tangent[0]])
         if outward @ (a - centre) < 0.0:
             outward = -outward
-        reach = max(1.5, _EDGE_REACH_CELLS * length / BLACK_CELLS)
+        # A cell measured across this edge: along the two adjacent sides (foreshortened in an oblique view).
+        across = min(np.linalg.norm(quad[i - 1] - a), np.linalg.norm(quad[(i + 2) % 4] - b))
+        reach = max(1.5, _EDGE_REACH_CELLS * across / BLACK_CELLS)
         offsets = np.linspace(-reach, reach, int(math.ceil(2.0 * reach * _EDGE_OVERSAMPLE)) + 1)
         points = a + fractions[:, None, None] * side + offsets[None, :, None] * outward
         profiles = cv2.remap(
@@ -416,12 +421,14 @@ def refine_corners(gray: NDArray[np.uint8], quad: NDArray[np.float64]) -> NDArra
             if light - dark < _EDGE_MIN_CONTRAST:
                 continue
             half = 0.5 * (dark + light)
-            crossing = np.nonzero((profile[:-1] < half) & (profile[1:] >= half))[0]
-            if len(crossing) != 1:
+            if np.count_nonzero((profile[:-1] < half) & (profile[1:] >= half)) != 1:
                 continue  # not one clean edge (noise, occlusion): skip this profile
-            k = int(crossing[0])
-            f = (half - profile[k]) / (profile[k + 1] - profile[k])
-            edge_points.append(points[j, k] + f * (points[j, k + 1] - points[j, k]))
+            # The edge sits where the light area beyond it equals the light fraction of the profile:
+            # pixels average the light over their area, so this holds whatever the sub-pixel phase
+            # (a half-level crossing of interpolated pixels is off by up to 0.09 px).
+            level = np.clip((profile - dark) / (light - dark), 0.0, 1.0)
+            light_length = float(np.sum(0.5 * (level[1:] + level[:-1]) * np.diff(offsets)))
+            edge_points.append(a + fractions[j] * side + (offsets[-1] - light_length) * outward)
         if len(edge_points) < _EDGE_SAMPLES // 2:
             return None
         pts = np.asarray(edge_points)
