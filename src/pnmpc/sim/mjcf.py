@@ -19,8 +19,9 @@
 * a textured ground plane at z = 0;
 * one mocap body ``tag{j}`` per feature: a square carrying the tag36h11 code
   ``j`` (:func:`pnmpc.perception.apriltag.tag_texture`) whose black square is
-  ``tag_size_m`` wide, face up, its centre at the feature's position; the
-  plant moves it along the scenario's motion.
+  ``tag_size_m`` wide, face up, its centre 1 mm above the feature's position
+  (so that it does not coincide with the ground); the plant moves it along the
+  scenario's motion.
 
 Camera frames.  The sensor frame S (``CONVENTIONS.md``: x right, y down, z
 along the optical axis; OpenCV's) and the MuJoCo camera frame C (x right, y
@@ -45,7 +46,9 @@ __all__ = ["CHASE_OFFSET_M", "SceneOptions", "feet_height", "quat_from_matrix", 
 #: Where the chase camera sits relative to the vehicle, in W, m (behind, to the side, above).
 CHASE_OFFSET_M = (-2.2, -1.6, 1.4)
 
-_TAG_FACE_HALF_THICKNESS_M = 5e-4  # the tag is a thin box: its face is this much above its centre
+# The tag is a thin box standing on the feature's point: its printed face is 1 mm above it (a face at
+# the point itself would coincide with the ground plane and flicker with it).
+_TAG_FACE_HALF_THICKNESS_M = 5e-4
 _FOOT_RADIUS_M = 0.015
 
 
@@ -162,13 +165,13 @@ def scene_mjcf(platform: Platform, options: SceneOptions) -> tuple[str, dict[str
             f'<general name="thrust{i}" site="rotor{i}" gear="0 0 1 0 0 {-r.spin * kappa!r}" ctrllimited="false"/>'
         )
     feet = "\n".join(
-        f'<geom name="foot{i}" type="sphere" pos="{_v([0.6 * arm * math.cos(a), 0.6 * arm * math.sin(a), foot_z])}" '
+        f'<geom name="foot{i}" type="sphere" pos="{_v([0.8 * arm * math.cos(a), 0.8 * arm * math.sin(a), foot_z])}" '
         f'size="{_FOOT_RADIUS_M}" rgba="0.1 0.1 0.1 1" contype="1" conaffinity="1" mass="0"/>'
         for i, a in enumerate(np.pi / 4 + np.arange(4) * np.pi / 2)
     )
     legs = "\n".join(
-        f'<geom type="capsule" fromto="{_v([0.6 * arm * math.cos(a), 0.6 * arm * math.sin(a), 0.0])} '
-        f'{_v([0.6 * arm * math.cos(a), 0.6 * arm * math.sin(a), foot_z])}" size="0.005" class="visual" '
+        f'<geom type="capsule" fromto="{_v([0.8 * arm * math.cos(a), 0.8 * arm * math.sin(a), 0.0])} '
+        f'{_v([0.8 * arm * math.cos(a), 0.8 * arm * math.sin(a), foot_z])}" size="0.005" class="visual" '
         f'rgba="0.3 0.3 0.3 1"/>'
         for a in np.pi / 4 + np.arange(4) * np.pi / 2
     )
@@ -186,7 +189,7 @@ def scene_mjcf(platform: Platform, options: SceneOptions) -> tuple[str, dict[str
         tag_bodies.append(
             f'<body name="tag{j}" mocap="true" pos="0 0 0">\n'
             f'  <geom type="box" size="{half!r} {half!r} {_TAG_FACE_HALF_THICKNESS_M!r}" '
-            f'pos="0 0 {-_TAG_FACE_HALF_THICKNESS_M!r}" material="tag{j}" contype="0" conaffinity="0"/>\n'
+            f'pos="0 0 {_TAG_FACE_HALF_THICKNESS_M!r}" material="tag{j}" contype="0" conaffinity="0"/>\n'
             f"</body>"
         )
     chase = CHASE_OFFSET_M

@@ -65,6 +65,18 @@ def import_mujoco_physics() -> Any:
     return mujoco
 
 
+def quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    """Rotation matrix (3, 3) of a unit quaternion ``[w, x, y, z]``."""
+    w, x, y, z = q
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
 def euler_zyx(R: np.ndarray) -> np.ndarray:
     """``[roll, pitch, yaw]`` of ``R_WB = Rz(yaw) Ry(pitch) Rx(roll)``, rad (yaw in (-pi, pi])."""
     return np.array(
@@ -218,10 +230,15 @@ class MujocoPlant:
     def body(self) -> np.ndarray:
         """``[p, v, eta, omega]`` (12,): ZYX Euler angles, yaw unwrapped, omega in B."""
         d = self.data
-        R = d.xmat[self._body_id].reshape(3, 3)
-        eta = euler_zyx(R)
+        eta = euler_zyx(self.R_WB)
         eta[2] = self._yaw + (eta[2] - self._yaw + math.pi) % (2.0 * math.pi) - math.pi
         return np.concatenate([d.qpos[0:3], d.qvel[0:3], eta, d.qvel[3:6]])
+
+    @property
+    def R_WB(self) -> np.ndarray:
+        """Attitude (3, 3), from the quaternion (``xmat`` lags ``qpos`` by one step after ``mj_step``)."""
+        q = self.data.qpos[3:7]
+        return quat_to_matrix(q / np.linalg.norm(q))
 
     @property
     def rotor_speeds(self) -> np.ndarray:
@@ -273,7 +290,7 @@ class MujocoPlant:
 
     def _apply_wrench(self, t: float, w: np.ndarray, w_dot: np.ndarray) -> None:
         d = self.data
-        R = d.xmat[self._body_id].reshape(3, 3)
+        R = self.R_WB
         force = np.zeros(3)
         torque_B = np.zeros(3)
         if np.any(self._drag > 0):

@@ -1,0 +1,196 @@
+"""The rendered camera (``camera.model: rendered``): MuJoCo images, AprilTag detection, as a feature source.
+
+At each capture instant ``k / rate_hz`` (the first poll at or after it, as
+:class:`~pnmpc.perception.camera.VirtualCamera`), :class:`RenderedSource`
+renders the onboard camera of the MuJoCo plant offscreen with the sensor's
+intrinsics (scaled by ``camera.render_scale``), and looks for tag36h11 code
+``j`` of every feature ``j`` in the image with
+:class:`~pnmpc.perception.apriltag.TagDetector` (``cv2.aruco`` corners,
+``solvePnP`` with ``SOLVEPNP_IPPE_SQUARE``).  Frames are rendered only then:
+between captures nothing is drawn.
+
+* A detection becomes a measurement of the tag's centre, expressed in W with
+  the vehicle's true pose at the capture time, delivered ``latency_s`` later
+  and fused by the predictor at its capture time.  Its covariance is the
+  pinhole camera's noise model (:meth:`VirtualCamera.measurement_covariance_S`)
+  with a pixel noise of ``max(camera.pixel_noise, 0.3 px)`` (the rendered image
+  itself is noise-free; ``pixel_noise`` and ``dropout`` add nothing to it).
+* A failed detection (tag partly outside the image, too small, too oblique,
+  or not found) is a real dropout: no measurement.
+
+Per control step the source logs (:attr:`RenderedSource.log_columns`, NaN on
+steps without a frame): ``frame`` (1 when a frame was rendered), and for each
+feature j (1-based) ``detJ`` (1 detected, 0 not), ``detJ_u1 detJ_v1 ..
+detJ_u4 detJ_v4`` (the corners, px, in the rendered image),
+``detJ_reproj_px`` (RMS reprojection error of the pose, px),
+``detJ_pos_err_m`` (distance of the measured centre from the true one, in W,
+m) and ``detJ_rot_err_deg`` (angle between the measured and the true tag
+orientation, deg).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ..platform import CameraIntrinsics, rotation_zyx
+from .apriltag import TagDetection, TagDetector
+from .camera import VirtualCamera
+
+if TYPE_CHECKING:
+    from ..sim.mujoco_plant import MujocoPlant
+    from ..sim.parts import FeatureMeasurement
+    from ..sim.scenario import Scenario
+
+__all__ = ["MIN_PIXEL_NOISE_PX", "RenderedSource", "detection_columns"]
+
+#: Floor of the pixel noise of a rendered detection's covariance, px (subpixel corners are not exact).
+MIN_PIXEL_NOISE_PX = 0.3
+
+_TIME_EPS = 1e-9  # as VirtualCamera: poll times k * Tc land a few ulps before k / rate
+_PER_TAG = ("", *(f"_{a}{c}" for c in range(1, 5) for a in "uv"), "_reproj_px", "_pos_err_m", "_rot_err_deg")
+
+
+def detection_columns(n_features: int) -> tuple[str, ...]:
+    """The per-frame log columns of the rendered camera for ``n_features`` tags."""
+    return ("frame", *(f"det{j + 1}{s}" for j in range(n_features) for s in _PER_TAG))
+
+
+class RenderedSource:
+    """Onboard images of a :class:`~pnmpc.sim.mujoco_plant.MujocoPlant`, and the tags detected in them.
+
+    Parameters
+    ----------
+    plant : MujocoPlant
+        The plant whose scene is rendered (its ``onboard`` camera and tags).
+    intrinsics : CameraIntrinsics
+        Of the rendered image (the plant's ``onboard`` camera).
+    R_BS, r_S : array_like
+        Sensor orientation (3, 3) and position (3,) in B, m.
+    tag_size_m : float
+        Edge of the black square, m.
+    rate_hz : float
+        Frame rate, Hz.
+    latency_s : float
+        Capture-to-delivery delay, s.
+    pixel_noise_px : float
+        Pixel noise of the covariance model (floored at :data:`MIN_PIXEL_NOISE_PX`).
+
+    Attributes
+    ----------
+    last_image : ndarray (H, W, 3) uint8 or None
+        The last rendered frame.
+    last_detections : list of (TagDetection or None)
+        The last frame's detection of each tag.
+    frames, detections : int
+        Frames rendered, and (frame, tag) pairs detected, so far.
+    """
+
+    def __init__(
+        self,
+        plant: "MujocoPlant",
+        intrinsics: CameraIntrinsics,
+        R_BS,
+        r_S,
+        *,
+        tag_size_m: float,
+        rate_hz: float = 60.0,
+        latency_s: float = 0.0,
+        pixel_noise_px: float = 0.0,
+    ) -> None:
+        from ..sim.mujoco_plant import import_mujoco_physics
+        from .render_backend import select_gl_backend
+
+        select_gl_backend()  # RenderingUnavailableError names the missing library
+        mujoco = import_mujoco_physics()
+        self.plant = plant
+        n_tags = len(plant._tag_mocap)
+        # The pinhole model gives the geometry checks and the covariance; it draws no noise.
+        self._pinhole = VirtualCamera(
+            intrinsics, R_BS, r_S, rate_hz=rate_hz, latency_s=latency_s,
+            pixel_noise_px=max(float(pixel_noise_px), MIN_PIXEL_NOISE_PX), tag_size_m=tag_size_m,
+        )
+        self.intrinsics = intrinsics
+        self._R_BS, self._r_S = self._pinhole.R_BS, self._pinhole.r_S
+        self._detectors = [TagDetector(intrinsics, tag_size_m, tag_id=j) for j in range(n_tags)]
+        self._renderer = mujoco.Renderer(plant.model, intrinsics.height, intrinsics.width)
+        self._camera = "onboard"
+        self.log_columns = detection_columns(n_tags)
+        self._values = np.full(len(self.log_columns), np.nan)
+        self._next_capture = 0
+        self._pending: deque[FeatureMeasurement] = deque()
+        self.last_image: np.ndarray | None = None
+        self.last_detections: list[TagDetection | None] = [None] * n_tags
+        self.last_capture_time: float | None = None
+        self.frames = 0
+        self.detections = 0
+
+    @classmethod
+    def from_scenario(cls, scenario: "Scenario", plant: "MujocoPlant", rng=None) -> "RenderedSource":
+        """The rendered camera of a scenario on its MuJoCo plant (``rng`` unused: the images are noise-free)."""
+        from ..sim.parts import rendered_intrinsics
+
+        s, c = scenario.platform.sensor, scenario.camera
+        return cls(
+            plant, rendered_intrinsics(scenario), s.rotation, s.position, tag_size_m=c.tag_size_m,
+            rate_hz=c.rate_hz, latency_s=c.latency_s, pixel_noise_px=c.pixel_noise,
+        )
+
+    def render(self, camera: str = "onboard") -> np.ndarray:
+        """Render the plant's scene as it is now from ``camera``, (H, W, 3) uint8."""
+        self._renderer.update_scene(self.plant.data, camera=camera)
+        return self._renderer.render()
+
+    def poll(self, t: float, body: np.ndarray, features: np.ndarray) -> list["FeatureMeasurement"]:
+        """Move the tags to ``features``; capture a frame if one is due; return what is delivered by ``t``."""
+        from ..sim.parts import FeatureMeasurement
+
+        self.plant.set_tags(features[:, 0:3])
+        self._values[:] = np.nan
+        if t >= self._next_capture / self._pinhole.rate_hz - _TIME_EPS:
+            self._capture(t, body, features, FeatureMeasurement)
+            self._next_capture = math.floor((t + _TIME_EPS) * self._pinhole.rate_hz) + 1
+        delivered = []
+        while self._pending and self._pending[0].capture_time + self._pinhole.latency_s <= t + _TIME_EPS:
+            delivered.append(self._pending.popleft())
+        return delivered
+
+    def _capture(self, t, body, features, FeatureMeasurement) -> None:
+        mujoco = self.plant._mj
+        mujoco.mj_kinematics(self.plant.model, self.plant.data)  # the tags moved since the last step
+        image = self.render(self._camera)
+        self.last_image, self.last_capture_time = image, t
+        self.frames += 1
+        R_WB = rotation_zyx(*body[6:9])
+        R_WS = R_WB @ self._R_BS
+        origin = body[0:3] + R_WB @ self._r_S
+        values = [1.0]
+        for j, detector in enumerate(self._detectors):
+            det = detector.detect(image)
+            self.last_detections[j] = det
+            if det is None:
+                values += [0.0] + [math.nan] * (len(_PER_TAG) - 1)
+                continue
+            self.detections += 1
+            M_W = origin + R_WS @ det.position_S
+            uv, _, _ = self._pinhole.project(body[0:3], R_WB, M_W)
+            cov_S = self._pinhole.measurement_covariance_S(det.position_S[2], uv)
+            cov_W = R_WS @ cov_S @ R_WS.T
+            self._pending.append(FeatureMeasurement(j, t, M_W, 0.5 * (cov_W + cov_W.T)))
+            # The tags lie face up with their frame along W's axes (pnmpc.sim.mjcf).
+            R_err = R_WS @ det.rotation_S
+            rot_err = math.degrees(math.acos(max(-1.0, min(1.0, 0.5 * (np.trace(R_err) - 1.0)))))
+            pos_err = float(np.linalg.norm(M_W - features[j, 0:3]))
+            values += [1.0, *det.corners_px.ravel(), det.reprojection_error_px, pos_err, rot_err]
+        self._values[:] = values
+
+    def log_values(self) -> np.ndarray:
+        """This step's :attr:`log_columns` (NaN when no frame was rendered)."""
+        return self._values.copy()
+
+    def close(self) -> None:
+        """Free the renderer's GL context."""
+        self._renderer.close()

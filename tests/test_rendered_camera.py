@@ -1,0 +1,134 @@
+"""The rendered camera (camera.model: rendered): MuJoCo images, AprilTag detection, in the closed loop."""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.util
+
+import numpy as np
+import pytest
+
+if importlib.util.find_spec("mujoco") is None or importlib.util.find_spec("cv2") is None:
+    pytest.skip("the [mujoco] extra is not installed", allow_module_level=True)
+
+from pnmpc import Platform  # noqa: E402
+from pnmpc.perception import VirtualCamera  # noqa: E402
+from pnmpc.perception.render_backend import rendering_skip_reason  # noqa: E402
+from pnmpc.platform import rotation_zyx  # noqa: E402
+
+_SKIP = rendering_skip_reason()
+pytestmark = pytest.mark.skipif(_SKIP is not None, reason=_SKIP or "")
+
+TAG = 0.2  # m, edge of the black square (the scenarios' tag_size_m)
+
+
+@pytest.fixture(scope="module")
+def rig():
+    """A quad_x MuJoCo plant with one tag, and its rendered camera at 60 Hz."""
+    from pnmpc.perception.rendered import RenderedSource
+    from pnmpc.sim.mujoco_plant import MujocoPlant
+
+    quad = Platform.preset("quad_x")
+    plant = MujocoPlant(quad, 0.005, n_tags=1, tag_size_m=TAG)
+    s = quad.sensor
+    source = RenderedSource(plant, plant.onboard, s.rotation, s.position, tag_size_m=TAG)
+    return quad, plant, source
+
+
+def _frame(rig, position, attitude=(0.0, 0.0, 0.0), tag=(0.0, 0.0, 0.0)):
+    """Place vehicle and tag, capture one frame; return (measurements, the source, body, tag state)."""
+    quad, plant, source = rig
+    plant.reset(position, attitude=attitude)
+    source._next_capture = 0  # due now
+    feats = np.array([[*tag, 0.0, 0.0, 0.0]])
+    body = plant.body
+    return source.poll(0.0, body, feats), source, body, feats
+
+
+@pytest.mark.parametrize(
+    "position, attitude",
+    [((0.0, 0.0, 1.5), (0.0, 0.0, 0.0)), ((0.2, -0.15, 1.5), (0.05, -0.08, 0.6)), ((0.0, 0.1, 2.0), (0.0, 0.0, -1.0))],
+)
+def test_hover_over_the_tag_measures_its_position_within_2_cm(rig, position, attitude):
+    meas, source, body, feats = _frame(rig, position, attitude)
+    assert len(meas) == 1
+    m = meas[0]
+    assert m.capture_time == 0.0 and m.feature_index == 0
+    assert np.linalg.norm(m.position_W - feats[0, 0:3]) < 0.02
+    # the covariance is a proper one, and its depth spread covers the error
+    assert np.all(np.linalg.eigvalsh(m.covariance_W) > 0)
+    values = dict(zip(source.log_columns, source.log_values()))
+    assert values["frame"] == 1 and values["det1"] == 1
+    assert values["det1_pos_err_m"] == pytest.approx(np.linalg.norm(m.position_W - feats[0, 0:3]))
+    assert values["det1_rot_err_deg"] < 3.0  # the tag lies flat, along W's axes
+    assert values["det1_reproj_px"] < 0.5
+
+
+def test_the_projection_of_the_tag_corners_matches_the_rendered_image_within_1_px(rig):
+    """Pinhole projection of the true corners (face 1 mm above the point) vs the corners found in the image."""
+    quad, plant, _ = rig
+    meas, source, body, feats = _frame(rig, (0.25, 0.1, 1.6), (0.1, 0.05, 0.4))
+    det = source.last_detections[0]
+    assert det is not None
+    camera = VirtualCamera(plant.onboard, quad.sensor.rotation, quad.sensor.position)
+    R = rotation_zyx(*body[6:9])
+    h = TAG / 2
+    # OpenCV's corner order: top-left, top-right, bottom-right, bottom-left of the tag image (+y up = W's +y)
+    corners_W = [(-h, h), (h, h), (h, -h), (-h, -h)]
+    expected = np.array([camera.project(body[0:3], R, [x, y, 0.001])[0] for x, y in corners_W])
+    assert np.max(np.linalg.norm(det.corners_px - expected, axis=1)) < 1.0
+
+
+# From 1.45 m the image's lower edge (v = 480 px) lies 240 / 286 * 1.449 = 1.216 m along -y_W.
+@pytest.mark.parametrize("tag", [(2.0, 0.0, 0.0), (0.0, -1.216, 0.0), (0.0, -1.3, 0.0)])
+def test_a_tag_outside_the_image_gives_no_detection(rig, tag):
+    """Far outside, centred on the image's lower edge, and just past it: no measurement, logged as 0."""
+    meas, source, body, feats = _frame(rig, (0.0, 0.0, 1.5), tag=tag)
+    assert meas == []
+    values = dict(zip(source.log_columns, source.log_values()))
+    assert values["frame"] == 1 and values["det1"] == 0 and np.isnan(values["det1_u1"])
+
+
+def test_frames_are_rendered_only_at_the_camera_rate(rig):
+    """60 Hz camera polled at 200 Hz for 0.5 s: 30 frames, each taken at the first poll at or after k / 60 s."""
+    quad, plant, source = rig
+    plant.reset((0.0, 0.0, 1.5))
+    source._next_capture, source._pending = 0, type(source._pending)()
+    before = source.frames
+    feats = np.zeros((1, 6))
+    delivered = []
+    for k in range(100):
+        t = k * 0.005
+        delivered += source.poll(t, plant.body, feats)
+    assert source.frames - before == 30
+    assert len(delivered) == 30
+    for k, m in enumerate(delivered):
+        assert k / 60 - 1e-9 <= m.capture_time < k / 60 + 0.005
+
+
+def test_closed_loop_mujoco_rendered_keeps_the_tag_detected_in_the_fig6_scenario():
+    """circle-hover (Fig. 6), shortened to 3 s, quad_x, on MuJoCo with the rendered camera.
+
+    Required: the tag is detected in at least 85 % of all frames and in at least 97 % of the frames
+    after the first 0.5 s (measured: 92 % and 99 %; the misses are the frames of 0.27-0.5 s, with the
+    tag at the image border, c_beta 0.771-0.794 against cos(alpha) 0.766; position error median 1 mm), and never leaves the FoV cone.
+    """
+    from pnmpc.sim import Scenario, simulate
+    from pnmpc.sim.parts import CameraModel, PlantEngine
+
+    base = Scenario.load("circle-hover").with_overrides(duration=3.0)
+    sc = dataclasses.replace(
+        base,
+        plant=dataclasses.replace(base.plant, engine=PlantEngine.MUJOCO),
+        camera=dataclasses.replace(base.camera, model=CameraModel.RENDERED),
+    )
+    run = simulate(sc, progress=False, plots=False)
+    s, log = run.summary, run.log
+    assert s["status"] == "completed"
+    assert s["plant_engine"] == "mujoco" and s["camera_model"] == "rendered"
+    assert s["frames_rendered"] == 180
+    assert s["detection_rate"] >= 0.85
+    frames = (log["frame"] == 1) & (log["t"] >= 0.5)
+    assert np.mean(log["det1"][frames] == 1) >= 0.97
+    assert s["time_out_of_view_s"] == 0.0
+    assert s["detection_position_error_m"]["median"] < 0.04
