@@ -117,3 +117,38 @@ def test_mismatch_and_gust_apply_to_the_mujoco_plant():
     assert a[0] > 0.02  # the gust shows
     assert np.linalg.norm(a[0:3] - b[0:3]) < 1e-3
     assert np.max(np.abs(a[6:12] - b[6:12])) < 2e-3
+
+
+def test_cli_simulate_engine_mujoco(capsys, tmp_path):
+    """`pnmpc simulate ... --engine mujoco` flies on MuJoCo (0.5 s of increasing-speed, pinhole camera)."""
+    import json
+
+    from pnmpc.cli import main
+
+    code = main(["simulate", "increasing-speed", "--engine", "mujoco", "--duration", "0.5", "--quiet",
+                 "--out", str(tmp_path)])
+    capsys.readouterr()
+    assert code == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["plant_engine"] == "mujoco" and summary["camera_model"] == "pinhole"
+    assert summary["status"] == "completed" and summary["min_c_beta"] > 0.95
+
+
+def test_rendered_camera_needs_the_mujoco_engine(tmp_path):
+    """camera.model: rendered with the built-in engine is refused, naming the key."""
+    from pnmpc.errors import ScenarioError
+    from pnmpc.sim import Scenario
+
+    spec = {
+        "name": "r", "platform": "quad_x", "duration_s": 1.0, "control_rate_hz": 200,
+        "camera": {"model": "rendered"}, "features": [{"motion": "static", "position": [0, 0, 0]}],
+        "reference": {"type": "hover", "position": [0, 0, 1.5]},
+    }
+    with pytest.raises(ScenarioError, match="camera.model.*plant.engine: mujoco"):
+        Scenario.from_dict(spec)
+    spec["plant"] = {"engine": "mujoco"}
+    sc = Scenario.from_dict(spec)
+    assert sc.plant.engine.value == "mujoco" and sc.camera.model.value == "rendered"
+    spec["plant"] = {"engine": "bullet"}
+    with pytest.raises(ScenarioError, match="plant.engine.*builtin, mujoco"):
+        Scenario.from_dict(spec)

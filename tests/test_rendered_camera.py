@@ -132,3 +132,30 @@ def test_closed_loop_mujoco_rendered_keeps_the_tag_detected_in_the_fig6_scenario
     assert np.mean(log["det1"][frames] == 1) >= 0.97
     assert s["time_out_of_view_s"] == 0.0
     assert s["detection_position_error_m"]["median"] < 0.04
+
+
+def test_video_shows_the_onboard_image_with_the_detection_beside_the_chase_camera(tmp_path):
+    """0.5 s of circle-hover with --video's recorder: 15 frames at 30 fps, the detected tag outlined in green."""
+    import imageio.v2 as imageio
+
+    from pnmpc.sim import Scenario, simulate
+    from pnmpc.sim.parts import CameraModel, PlantEngine
+
+    base = Scenario.load("circle-hover").with_overrides(duration=0.5)
+    sc = dataclasses.replace(
+        base,
+        plant=dataclasses.replace(base.plant, engine=PlantEngine.MUJOCO),
+        camera=dataclasses.replace(base.camera, model=CameraModel.RENDERED),
+    )
+    run = simulate(sc, out_dir=tmp_path, progress=False, plots=False, video=True)
+    assert run.summary["video_frames"] == 15
+    reader = imageio.get_reader(str(tmp_path / "video.mp4"))
+    assert reader.get_meta_data()["fps"] == pytest.approx(30.0)
+    frames = [f for f in reader.iter_data()]
+    assert len(frames) == 15
+    first = frames[0]
+    assert first.shape == (480, 640 + 480, 3)  # onboard 640 x 480 beside the 480 x 480 chase view
+    onboard = first[:, :640].astype(int)
+    green = (onboard[:, :, 1] > 180) & (onboard[:, :, 0] < 90) & (onboard[:, :, 2] < 90)
+    assert green.sum() > 50  # the outline of the tag detected in the first frame
+    assert run.log["det1"][0] == 1

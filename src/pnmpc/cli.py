@@ -121,6 +121,10 @@ def summary_text(summary: dict) -> str:
             lines.append(f"features min c_beta {', '.join(_fmt(v) for v in per_cb)}; out of view "
                          f"{', '.join(_fmt(v, '.2f') for v in per_out)} s (features 1..{len(per_cb)})")
         lines.append(f"marker   peak speed {_fmt(s.get('marker_peak_speed_mps'), '.2f', ' m/s')}")
+    if "frames_rendered" in s:
+        err = (s.get("detection_position_error_m") or {}).get("median")
+        lines.append(f"camera   {s.get('frames_rendered')} frames rendered, detection rate "
+                     f"{_fmt(s.get('detection_rate'))}, position error median {_fmt(err, '.4f', ' m')}")
     if "tracking_rms_3d_m" in s:
         lines.append(
             f"tracking RMS x {_fmt(s.get('tracking_rms_x_m'), '.3f', ' m')}, y {_fmt(s.get('tracking_rms_y_m'), '.3f', ' m')}, "
@@ -208,7 +212,7 @@ def _cmd_simulate(args) -> int:
     started = time.time()
     try:
         with _c_stdout_to(out / "acados.log"):
-            result = simulate(scenario, out_dir=out, progress=not args.quiet)
+            result = simulate(scenario, out_dir=out, progress=not args.quiet, video=args.video)
     except KeyboardInterrupt:
         print(f"pnmpc: interrupted; {_what_was_written(out, started)}", file=sys.stderr)
         return EXIT_INTERRUPTED
@@ -226,6 +230,8 @@ def _cmd_simulate(args) -> int:
     if warning:
         print(f"pnmpc: warning: {warning}", file=sys.stderr)
     print(f"wrote {out / 'log.csv'} and {out / 'summary.json'}")
+    if args.video:
+        print(f"video {out / 'video.mp4'}")
     for p in result.plots:
         print(f"plot  {p}")
     return EXIT_OK

@@ -41,10 +41,12 @@ import numpy as np
 
 from ..platform import CameraIntrinsics, Platform
 
-__all__ = ["CHASE_OFFSET_M", "SceneOptions", "feet_height", "quat_from_matrix", "scene_mjcf"]
+__all__ = ["CHASE_OFFSET_M", "CHASE_TARGET_M", "SceneOptions", "feet_height", "quat_from_matrix", "scene_mjcf"]
 
-#: Where the chase camera sits relative to the vehicle, in W, m (behind, to the side, above).
-CHASE_OFFSET_M = (-2.2, -1.6, 1.4)
+#: Where the chase camera sits relative to the vehicle, in W, m (behind, to the side, a little above),
+#: and the point it looks at (below the vehicle, so that the marker under it is in the picture).
+CHASE_OFFSET_M = (-2.4, -1.7, 0.3)
+CHASE_TARGET_M = (0.0, 0.0, -0.6)
 
 # The tag is a thin box standing on the feature's point: its printed face is 1 mm above it (a face at
 # the point itself would coincide with the ground plane and flicker with it).
@@ -111,9 +113,10 @@ def feet_height(platform: Platform) -> float:
     return -(lowest - 0.04) + _FOOT_RADIUS_M
 
 
-def _look_at_quat(offset: Sequence[float]) -> np.ndarray:
-    """Orientation of a MuJoCo camera at ``offset`` from a point, looking at it, horizon level."""
-    back = np.asarray(offset, dtype=float) / np.linalg.norm(offset)  # camera +z points away from the target
+def _look_at_quat(offset: Sequence[float], target: Sequence[float]) -> np.ndarray:
+    """Orientation of a MuJoCo camera at ``offset`` looking at ``target``, horizon level."""
+    back = np.asarray(offset, dtype=float) - np.asarray(target, dtype=float)
+    back /= np.linalg.norm(back)  # the camera's +z points away from the target
     x = np.cross([0.0, 0.0, 1.0], back)
     x /= np.linalg.norm(x)
     y = np.cross(back, x)
@@ -206,6 +209,7 @@ def scene_mjcf(platform: Platform, options: SceneOptions) -> tuple[str, dict[str
     <default class="visual"><geom contype="0" conaffinity="0" mass="0" group="1"/></default>
   </default>
   <asset>
+    <texture name="sky" type="skybox" builtin="gradient" rgb1="0.55 0.7 0.9" rgb2="0.9 0.93 0.97" width="64" height="64"/>
     <texture name="ground" type="2d" builtin="checker" rgb1="0.42 0.45 0.40" rgb2="0.50 0.53 0.47"
              width="256" height="256" mark="edge" markrgb="0.35 0.37 0.33"/>
     <material name="ground" texture="ground" texrepeat="30 30" specular="0" shininess="0"/>
@@ -226,7 +230,7 @@ def scene_mjcf(platform: Platform, options: SceneOptions) -> tuple[str, dict[str
       <geom type="box" pos="{_v(sensor.position)}" quat="{_v(q_cam)}" size="0.015 0.015 0.01" class="visual"
             rgba="0.05 0.05 0.05 1"/>
       <camera name="onboard" pos="{_v(sensor.position)}" quat="{_v(q_cam)}" {cam_attrs}/>
-      <camera name="chase" mode="trackcom" pos="{_v(chase)}" quat="{_v(_look_at_quat(chase))}" fovy="40"/>
+      <camera name="chase" mode="trackcom" pos="{_v(chase)}" quat="{_v(_look_at_quat(chase, CHASE_TARGET_M))}" fovy="45"/>
     </body>
   </worldbody>
   <actuator>

@@ -290,6 +290,7 @@ def simulate(
     callback: Callable[[int, float, Any], None] | None = None,
     plant: PlantProtocol | None = None,
     source: FeatureSource | None = None,
+    video: bool = False,
 ) -> SimulationResult:
     """Run a scenario in closed loop.
 
@@ -313,6 +314,9 @@ def simulate(
     source : FeatureSource, optional
         The camera; default :func:`~pnmpc.sim.parts.make_feature_source`
         (``camera.model``).
+    video : bool
+        Also write ``<out_dir>/video.mp4`` (:mod:`pnmpc.sim.video`; needs
+        ``out_dir`` and the [mujoco] extra).
 
     Returns
     -------
@@ -362,6 +366,13 @@ def simulate(
     cb_true = _numeric_functions(platform, P)[2] if P else None
     no_features = np.zeros(P)
 
+    if video and folder is None:
+        raise ValueError("video=True needs an out_dir")
+    recorder = None
+    if video:
+        from .video import VideoRecorder  # lazy: needs the [mujoco] extra
+
+        recorder = VideoRecorder(folder / "video.mp4", scenario, plant, source)
     status = "completed"
     measurements = 0
     t_wall0 = time.perf_counter()
@@ -389,6 +400,8 @@ def simulate(
                 cb_log = np.asarray(cb_true(np.concatenate([x_true, no_features]), np.zeros(n), feats.ravel())).ravel()
                 x_ctrl = np.concatenate([x_ctrl, no_features])
             res = ctrl.step(x_ctrl, ref, pred)
+            if recorder is not None:
+                recorder.observe(t, body, feats, cb_log)
             step = plant.step(res.motor_torque)  # finite and inside the motor's range (NMPC guarantees it)
             step_log.write(t, body, x_true[12 : 12 + n], res, step, cb_log, feats, pred, ref, len(delivered),
                            [t - p.time for p in predictors], source.log_values())
@@ -407,6 +420,8 @@ def simulate(
         if bar is not None:
             bar.close()
         log.close()
+        if recorder is not None:
+            recorder.close()
         wall = time.perf_counter() - t_wall0
         arrays = log.arrays()
         summary = _safe_summary(
@@ -434,6 +449,7 @@ def simulate(
                 "plant_engine": scenario.plant.engine.value,
                 "camera_model": scenario.camera.model.value,
                 "plant_substep_s": plant.substep_s,
+                **({"video_frames": recorder.frames} if recorder is not None else {}),
                 "plant_nominal": scenario.plant.disturbances.nominal,
                 "solver_failures": {f.value: int(c) for f, c in ctrl.failure_counts.items()},
             },
