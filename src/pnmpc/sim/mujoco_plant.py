@@ -7,10 +7,13 @@ four landing feet) with its RK4 integrator at the physics step ``substep_s``
 beside it, one physics step at a time:
 
 * each motor obeys ``J_r w_dot = tau_m - c_tau w^2`` (``CONVENTIONS.md``),
-  with ``tau_m`` saturated at ``[tau_min, tau_max]`` and ``w`` kept in the
-  platform's speed bounds exactly as the built-in plant does (a derivative that
-  would leave the interval is zero at a bound; the speed is clipped after the
-  step), integrated by classic RK4 over the physics step;
+  with ``tau_m`` saturated at ``[tau_min, tau_max]`` and ``w`` held in the
+  platform's speed bounds as the built-in plant does (at a bound, a derivative
+  that would leave the interval is zero).  With the torque held, this Riccati
+  equation has a closed-form solution (:func:`motor_speeds`): the speeds at
+  the end of every physics step of the period come from one vectorised
+  evaluation, exact, and monotone towards ``sqrt(tau_m / c_tau)``, so that
+  clipping at the bounds is exact too;
 * rotor ``i`` then applies the thrust ``f_i = c_f w_i^2`` along its own axis
   and its reaction moment ``-s_i kappa f_i a_i`` through its site actuator,
   with the mean of ``w^2`` over the step (trapezoid), which keeps the force
@@ -75,6 +78,29 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
             [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
         ]
     )
+
+
+def motor_speeds(w0: np.ndarray, tau: np.ndarray, c_tau: np.ndarray, J_r: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Exact solution of ``J_r w_dot = tau - c_tau w^2`` from ``w0`` at times ``t``, (len(t), n), rad/s.
+
+    For ``tau > 0`` the speed tends monotonically to ``w_inf = sqrt(tau / c_tau)``
+    at the rate ``k = sqrt(tau c_tau) / J_r``: ``w = w_inf tanh(k t + atanh(w0 / w_inf))``
+    from below, ``w_inf coth(k t + acoth(w0 / w_inf))`` from above; for
+    ``tau = 0``, ``w = w0 / (1 + c_tau w0 t / J_r)``.  (Speed bounds: clip the result.)
+    """
+    t = np.asarray(t, dtype=float)[:, None]
+    spin = tau > 1e-12
+    tau_s = np.where(spin, tau, 1.0)
+    w_inf = np.sqrt(tau_s / c_tau)
+    k = np.sqrt(tau_s * c_tau) / J_r
+    r = w0 / w_inf
+    below = r < 1.0
+    edge = 1.0 - 1e-15
+    phi = np.arctanh(np.where(below, np.minimum(r, edge), np.minimum(1.0 / np.maximum(r, 1.0), edge)))
+    x = k * t + phi
+    driven = w_inf * np.where(below, np.tanh(x), 1.0 / np.tanh(x))
+    coasting = w0 / (1.0 + c_tau * w0 * t / J_r)
+    return np.where(spin, driven, coasting)
 
 
 def euler_zyx(R: np.ndarray) -> np.ndarray:
@@ -159,6 +185,7 @@ class MujocoPlant:
         self._tau_lo, self._tau_hi = platform.torque_bounds
         self._w_lo, self._w_hi = platform.speed_bounds
         self._drag = np.asarray(self.disturbances.linear_drag, dtype=float)
+        self._sub_ends = self.substep_s * np.arange(1, self.n_substeps + 1)
         self._wrench = bool(
             np.any(self._drag > 0) or self.disturbances.gust is not None or self.disturbances.rotor_inertia_effects
         )
@@ -215,6 +242,7 @@ class MujocoPlant:
         self._yaw = float(body[8])
         d.ctrl[:] = self._c_f * self._w**2
         mj.mj_forward(self.model, d)
+        self._update_body()
 
     @property
     def t(self) -> float:
@@ -226,13 +254,17 @@ class MujocoPlant:
         """Height of B's origin when the vehicle stands level on its feet, m."""
         return feet_height(self.true_platform)
 
-    @property
-    def body(self) -> np.ndarray:
-        """``[p, v, eta, omega]`` (12,): ZYX Euler angles, yaw unwrapped, omega in B."""
+    def _update_body(self) -> None:
         d = self.data
         eta = euler_zyx(self.R_WB)
         eta[2] = self._yaw + (eta[2] - self._yaw + math.pi) % (2.0 * math.pi) - math.pi
-        return np.concatenate([d.qpos[0:3], d.qvel[0:3], eta, d.qvel[3:6]])
+        self._yaw = float(eta[2])
+        self._body = np.concatenate([d.qpos[0:3], d.qvel[0:3], eta, d.qvel[3:6]])
+
+    @property
+    def body(self) -> np.ndarray:
+        """``[p, v, eta, omega]`` (12,): ZYX Euler angles, yaw unwrapped, omega in B (a copy)."""
+        return self._body.copy()
 
     @property
     def R_WB(self) -> np.ndarray:
@@ -278,16 +310,6 @@ class MujocoPlant:
         held = ((w <= self._w_lo) & (raw < 0)) | ((w >= self._w_hi) & (raw > 0))
         return np.where(held, 0.0, raw)
 
-    def _motor_step(self, tau: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
-        """RK4 of the motor ODE over ``h``; returns the new speeds and the mean ``w_dot``."""
-        w = self._w
-        k1 = self._w_dot(w, tau)
-        k2 = self._w_dot(w + 0.5 * h * k1, tau)
-        k3 = self._w_dot(w + 0.5 * h * k2, tau)
-        k4 = self._w_dot(w + h * k3, tau)
-        mean = (k1 + 2 * k2 + 2 * k3 + k4) / 6.0
-        return np.clip(w + h * mean, self._w_lo, self._w_hi), mean
-
     def _apply_wrench(self, t: float, w: np.ndarray, w_dot: np.ndarray) -> None:
         d = self.data
         R = self.R_WB
@@ -320,14 +342,17 @@ class MujocoPlant:
             self._apply_wrench(t0, self._w, self._w_dot(self._w, tau))
         mj.mj_forward(m, d)
         acc0 = d.qacc[0:3].copy()
+        W = np.empty((self.n_substeps + 1, n))
+        W[0] = self._w
+        W[1:] = np.clip(motor_speeds(self._w, tau, self._c_tau, self._J_r, self._sub_ends), self._w_lo, self._w_hi)
+        W2 = W**2
+        thrust = self._c_f * 0.5 * (W2[:-1] + W2[1:])  # the mean of c_f w^2 over each step (trapezoid)
         for k in range(self.n_substeps):
-            w0 = self._w
-            w1, w_dot = self._motor_step(tau, h)
-            d.ctrl[:] = self._c_f * 0.5 * (w0**2 + w1**2)
+            d.ctrl[:] = thrust[k]
             if self._wrench:
-                self._apply_wrench(t0 + k * h, 0.5 * (w0 + w1), w_dot)
+                self._apply_wrench(t0 + k * h, 0.5 * (W[k] + W[k + 1]), (W[k + 1] - W[k]) / h)
             mj.mj_step(m, d)
-            self._w = w1
+        self._w = W[-1].copy()
         self._steps += 1
-        self._yaw = float(self.body[8])
+        self._update_body()
         return PlantStep(t=self.t, applied_torque=tau, saturated=saturated, acceleration_start=acc0)

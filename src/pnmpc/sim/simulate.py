@@ -345,6 +345,7 @@ def simulate(
     ctrl = NMPC(platform, n_features=P, **scenario.controller.nmpc_kwargs(scenario.control_period_s, platform))
     if plant is None:
         plant = make_plant(scenario, np.random.default_rng(plant_seq))
+    own_source = source is None
     if source is None:
         source = make_feature_source(scenario, plant, np.random.default_rng(cam_seq))
     pc = scenario.predictor
@@ -422,6 +423,9 @@ def simulate(
         log.close()
         if recorder is not None:
             recorder.close()
+        closer = getattr(source, "close", None)
+        if own_source and callable(closer):
+            closer()  # the rendered camera's GL context
         wall = time.perf_counter() - t_wall0
         arrays = log.arrays()
         summary = _safe_summary(
