@@ -91,7 +91,7 @@ class RenderedSource:
 
     def __init__(
         self,
-        plant: "MujocoPlant",
+        plant: MujocoPlant,
         intrinsics: CameraIntrinsics,
         R_BS,
         r_S,
@@ -129,7 +129,7 @@ class RenderedSource:
         self.detections = 0
 
     @classmethod
-    def from_scenario(cls, scenario: "Scenario", plant: "MujocoPlant", rng=None) -> "RenderedSource":
+    def from_scenario(cls, scenario: Scenario, plant: MujocoPlant, rng=None) -> RenderedSource:
         """The rendered camera of a scenario on its MuJoCo plant (``rng`` unused: the images are noise-free)."""
         from ..sim.parts import rendered_intrinsics
 
@@ -144,7 +144,7 @@ class RenderedSource:
         self._renderer.update_scene(self.plant.data, camera=camera)
         return self._renderer.render()
 
-    def poll(self, t: float, body: np.ndarray, features: np.ndarray) -> list["FeatureMeasurement"]:
+    def poll(self, t: float, body: np.ndarray, features: np.ndarray) -> list[FeatureMeasurement]:
         """Move the tags to ``features``; capture a frame if one is due; return what is delivered by ``t``."""
         from ..sim.parts import FeatureMeasurement
 

@@ -34,8 +34,8 @@ up, looking along -z) differ by a half turn about x:
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 
@@ -139,10 +139,10 @@ def scene_mjcf(platform: Platform, options: SceneOptions) -> tuple[str, dict[str
     assets : dict of str to bytes
         PNG textures, for ``mujoco.MjModel.from_xml_string(xml, assets)``.
     """
+    import cv2
+
     from ..perception.apriltag import BLACK_FRACTION, tag_texture
     from ..perception.render_backend import R_SC, camera_intrinsic_attributes
-
-    import cv2
 
     J = platform.inertia
     arm = _arm_span(platform)

@@ -34,7 +34,8 @@ Euler singularity.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any, Sequence
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -192,7 +193,7 @@ class MujocoPlant:
         self.reset()
 
     @classmethod
-    def from_scenario(cls, scenario: "Scenario", rng: np.random.Generator | None = None) -> "MujocoPlant":
+    def from_scenario(cls, scenario: Scenario, rng: np.random.Generator | None = None) -> MujocoPlant:
         """The plant of a scenario (its platform, step, disturbances, tags and camera)."""
         from .parts import rendered_intrinsics
 

@@ -25,8 +25,9 @@ without a frame).
 from __future__ import annotations
 
 import enum
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Protocol, Sequence, runtime_checkable
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -173,13 +174,13 @@ class PinholeSource:
         return np.zeros(0)
 
 
-def sensor_intrinsics(scenario: "Scenario") -> CameraIntrinsics:
+def sensor_intrinsics(scenario: Scenario) -> CameraIntrinsics:
     """The platform's camera intrinsics (or ones whose view fits the FoV cone)."""
     s = scenario.platform.sensor
     return s.intrinsics if s.intrinsics is not None else CameraIntrinsics.from_fov(s.fov_half_angle)
 
 
-def rendered_intrinsics(scenario: "Scenario") -> CameraIntrinsics:
+def rendered_intrinsics(scenario: Scenario) -> CameraIntrinsics:
     """The sensor's intrinsics scaled by ``camera.render_scale`` (the rendered image).
 
     Pixel centres sit at integers (OpenCV), so the principal point scales
@@ -198,7 +199,7 @@ def rendered_intrinsics(scenario: "Scenario") -> CameraIntrinsics:
     )
 
 
-def pinhole_camera(scenario: "Scenario", rng: np.random.Generator) -> VirtualCamera:
+def pinhole_camera(scenario: Scenario, rng: np.random.Generator) -> VirtualCamera:
     """The scenario's pinhole camera."""
     s = scenario.platform.sensor
     c = scenario.camera
@@ -215,7 +216,7 @@ def pinhole_camera(scenario: "Scenario", rng: np.random.Generator) -> VirtualCam
     )
 
 
-def make_plant(scenario: "Scenario", rng: np.random.Generator) -> PlantProtocol:
+def make_plant(scenario: Scenario, rng: np.random.Generator) -> PlantProtocol:
     """The scenario's plant (``plant.engine``), reset to the initial state."""
     cfg = scenario.plant
     if cfg.engine is PlantEngine.MUJOCO:
@@ -235,7 +236,7 @@ def make_plant(scenario: "Scenario", rng: np.random.Generator) -> PlantProtocol:
     return plant
 
 
-def make_feature_source(scenario: "Scenario", plant: PlantProtocol, rng: np.random.Generator) -> FeatureSource:
+def make_feature_source(scenario: Scenario, plant: PlantProtocol, rng: np.random.Generator) -> FeatureSource:
     """The scenario's feature source (``camera.model``)."""
     if scenario.camera.model is CameraModel.RENDERED:
         if scenario.plant.engine is not PlantEngine.MUJOCO:
@@ -243,7 +244,8 @@ def make_feature_source(scenario: "Scenario", plant: PlantProtocol, rng: np.rand
                 f"{scenario.source}: key 'camera.model': rendered needs plant.engine: mujoco "
                 f"(the images come from its scene; --engine mujoco)"
             )
-        from ..perception.rendered import RenderedSource  # lazy: needs the [mujoco] extra
+        # lazy: needs the [mujoco] extra
+        from ..perception.rendered import RenderedSource
 
         return RenderedSource.from_scenario(scenario, plant, rng=rng)
     return PinholeSource(pinhole_camera(scenario, rng))

@@ -42,7 +42,7 @@ from ..errors import PnmpcError
 from ..model import _numeric_functions
 from ..perception import FeaturePredictor
 from .log import LogColumns, RunLog, summarize, write_summary
-from .parts import CameraModel, FeatureSource, PlantEngine, PlantProtocol, make_feature_source, make_plant
+from .parts import FeatureSource, PlantProtocol, make_feature_source, make_plant
 from .reference import ReferenceType
 from .scenario import Scenario
 
