@@ -101,12 +101,17 @@ def test_landed_start_rests_on_the_ground():
 
 
 def test_mismatch_and_gust_apply_to_the_mujoco_plant():
-    """20 % heavier with a 3 N gust along x: same response in both engines (within 1 mm over 0.5 s)."""
+    """20 % heavier, other inertia, c_f -10 %, c_tau +10 %, J_r +30 %, drag, rotor gyroscopics and a 3 N
+    gust along x: same response in both engines (within 1 mm over 0.5 s)."""
     quad = Platform.preset("quad_x")
     dist = PlantDisturbances(mass_scale=1.2, inertia_scale=(1.1, 0.9, 1.0), linear_drag=(0.2, 0.2, 0.1),
+                             thrust_coefficient_scale=0.9, drag_coefficient_scale=1.1, rotor_inertia_scale=1.3,
                              rotor_inertia_effects=True, gust=Gust(0.1, 0.2, (3.0, 0.0, 0.0)))
     builtin, mj = Plant(quad, TC, disturbances=dist), MujocoPlant(quad, TC, disturbances=dist)
     assert mj.model.body_mass[mj._body_id] == pytest.approx(1.2 * quad.mass)
+    np.testing.assert_allclose(builtin.thrusts, quad.hover_thrusts())  # the nominal hover forces at the start
+    np.testing.assert_allclose(mj.thrusts, quad.hover_thrusts())
+    np.testing.assert_allclose(mj.rotor_speeds, quad.speed_from_thrust(quad.hover_thrusts()) / np.sqrt(0.9))
     for p in (builtin, mj):
         p.reset((0.0, 0.0, 1.5))
     for tau in _torque_sequence(quad, 100):

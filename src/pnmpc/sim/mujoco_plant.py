@@ -225,7 +225,7 @@ class MujocoPlant:
             raise ScenarioError("position, velocity, attitude and angular_rate must have 3 values each")
         n = self.platform.n_rotors
         w = (
-            self.platform.speed_from_thrust(self.platform.hover_thrusts())
+            self.true_platform.speed_from_thrust(self.platform.hover_thrusts())
             if rotor_speeds is None
             else np.asarray(rotor_speeds, dtype=float)
         )

@@ -25,6 +25,9 @@ Mismatch and disturbances (all off by default)
 ----------------------------------------------
 * ``mass_scale``, ``inertia_scale``: the plant's true mass / inertia are the
   platform's times these factors (the controller keeps the nominal ones).
+* ``thrust_coefficient_scale``, ``drag_coefficient_scale``,
+  ``rotor_inertia_scale``: the same for every rotor's ``c_f``, ``c_tau`` and
+  ``J_r`` (so ``kappa`` and the allocation's moments change too).
 * ``linear_drag``: body-frame linear drag ``F_B = -D R_WB^T v`` (N s/m).
 * ``rotor_inertia_effects``: the gyroscopic torque of the spinning rotors
   ``-omega x sum_i s_i J_r,i w_i a_i`` and the reaction to the rotor
@@ -157,6 +160,9 @@ class PlantDisturbances:
     ----------
     mass_scale : float
         True mass = ``mass_scale * platform.mass`` (> 0).
+    thrust_coefficient_scale, drag_coefficient_scale, rotor_inertia_scale : float
+        True ``c_f``, ``c_tau``, ``J_r`` of every rotor = these times the
+        platform's (> 0).
     inertia_scale : tuple of 3 float
         True inertia = ``diag(s) J diag(s)`` with ``s = sqrt(inertia_scale)``,
         i.e. the diagonal scales by ``inertia_scale`` (each > 0).
@@ -171,14 +177,19 @@ class PlantDisturbances:
 
     mass_scale: float = 1.0
     inertia_scale: Vec3 = (1.0, 1.0, 1.0)
+    thrust_coefficient_scale: float = 1.0
+    drag_coefficient_scale: float = 1.0
+    rotor_inertia_scale: float = 1.0
     linear_drag: Vec3 = (0.0, 0.0, 0.0)
     rotor_inertia_effects: bool = False
     gust: Gust | None = None
     estimate_noise: EstimateNoise = field(default_factory=EstimateNoise)
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.mass_scale) and self.mass_scale > 0.0):
-            raise ScenarioError(f"mass_scale must be > 0, got {short_repr(self.mass_scale)}")
+        for name in ("mass_scale", "thrust_coefficient_scale", "drag_coefficient_scale", "rotor_inertia_scale"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0.0):
+                raise ScenarioError(f"{name} must be > 0, got {short_repr(value)}")
         scale = _vec3(self.inertia_scale, "inertia_scale")
         if min(scale) <= 0.0:
             raise ScenarioError(f"inertia_scale must be > 0, got {scale}")
@@ -218,13 +229,26 @@ class PlantStep:
 
 
 def _true_platform(platform: Platform, dist: PlantDisturbances) -> Platform:
-    """The platform with the plant's true mass and inertia."""
-    if dist.mass_scale == 1.0 and dist.inertia_scale == (1.0, 1.0, 1.0):
+    """The platform with the plant's true mass, inertia and propeller coefficients (the platform itself when nominal)."""
+    scales = (dist.thrust_coefficient_scale, dist.drag_coefficient_scale, dist.rotor_inertia_scale)
+    if dist.mass_scale == 1.0 and dist.inertia_scale == (1.0, 1.0, 1.0) and scales == (1.0, 1.0, 1.0):
         return platform
     s = np.sqrt(np.asarray(dist.inertia_scale))
     inertia = np.diag(s) @ platform.inertia @ np.diag(s)
     inertia.setflags(write=False)
-    return replace(platform, mass=platform.mass * dist.mass_scale, inertia=inertia)
+    rotors = tuple(
+        replace(
+            r,
+            propeller=replace(
+                r.propeller,
+                thrust_coefficient=r.propeller.thrust_coefficient * scales[0],
+                drag_coefficient=r.propeller.drag_coefficient * scales[1],
+                rotor_inertia=r.propeller.rotor_inertia * scales[2],
+            ),
+        )
+        for r in platform.rotors
+    )
+    return replace(platform, mass=platform.mass * dist.mass_scale, inertia=inertia, rotors=rotors)
 
 
 def _build_period_function(
@@ -243,9 +267,9 @@ def _build_period_function(
     layout = model.layout
     f_model = model.function("f", [model.x_dot])
     w_lo, w_hi = platform.speed_bounds
-    c_f = ca.DM(platform.thrust_coefficients)
-    c_tau = ca.DM(platform.drag_coefficients)
-    J_r = ca.DM(platform.rotor_inertias)
+    c_f = ca.DM(true.thrust_coefficients)
+    c_tau = ca.DM(true.drag_coefficients)
+    J_r = ca.DM(true.rotor_inertias)
     axes = np.array([r.axis for r in platform.rotors]).T  # 3 x n
     spin_axes = ca.DM(axes * platform.spins[None, :])  # s_i a_i, 3 x n
     J_inv = ca.DM(np.linalg.inv(true.inertia))
@@ -351,10 +375,10 @@ class Plant:
         self._fun, self._rhs = _build_period_function(platform, self.disturbances, self.n_substeps, self.substep_s)
         self._tau_lo, self._tau_hi = platform.torque_bounds
         self._w_lo, self._w_hi = platform.speed_bounds
-        self._c_f = platform.thrust_coefficients
-        self._c_tau = platform.drag_coefficients
+        self._c_f = self.true_platform.thrust_coefficients
+        self._c_tau = self.true_platform.drag_coefficients
         self._sub_offsets = self.substep_s * np.arange(self.n_substeps)
-        self._last_torque = self._c_tau * platform.speed_from_thrust(platform.hover_thrusts()) ** 2
+        self._last_torque = self._c_tau * self.true_platform.speed_from_thrust(platform.hover_thrusts()) ** 2
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -368,7 +392,7 @@ class Plant:
         rotor_speeds: Sequence[float] | None = None,
         t: float = 0.0,
     ) -> None:
-        """Set the state; the rotor speeds default to those of the nominal hover forces.
+        """Set the state; the rotor speeds default to those giving the nominal hover forces.
 
         Parameters
         ----------
@@ -383,7 +407,7 @@ class Plant:
         if body.shape != (12,):
             raise ScenarioError("position, velocity, attitude and angular_rate must have 3 values each")
         if rotor_speeds is None:
-            w = self.platform.speed_from_thrust(self.platform.hover_thrusts())
+            w = self.true_platform.speed_from_thrust(self.platform.hover_thrusts())
         else:
             w = np.asarray(rotor_speeds, dtype=float)
             if w.shape != (self.platform.n_rotors,):
