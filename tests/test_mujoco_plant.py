@@ -157,3 +157,33 @@ def test_rendered_camera_needs_the_mujoco_engine(tmp_path):
     spec["plant"] = {"engine": "bullet"}
     with pytest.raises(ScenarioError, match="plant.engine.*builtin, mujoco"):
         Scenario.from_dict(spec)
+
+
+def test_closed_loop_takes_off_from_the_ground():
+    """Landed start (standing on its feet) under the hover point: the NMPC lifts it to 1.5 m and holds it.
+
+    circle-hover's controller with a static marker below; 2.5 s. The ground holds the vehicle (never
+    below its resting height by more than a few mm) and it ends within 5 cm of the hover point.
+    """
+    import dataclasses
+
+    from pnmpc.sim import Scenario, StaticMotion, simulate
+    from pnmpc.sim.mjcf import feet_height
+    from pnmpc.sim.parts import PlantEngine
+    from pnmpc.sim.scenario import InitialState
+
+    base = Scenario.load("circle-hover").with_overrides(duration=2.5)
+    z0 = feet_height(base.platform)
+    sc = dataclasses.replace(
+        base,
+        features=(StaticMotion((0.0, 0.0, 0.0)),),
+        plant=dataclasses.replace(base.plant, engine=PlantEngine.MUJOCO),
+        initial=InitialState(position=(0.0, 0.0, z0)),
+    )
+    run = simulate(sc, progress=False, plots=False)
+    assert run.summary["status"] == "completed"
+    z = run.log["pz"]
+    assert z[0] == pytest.approx(z0, abs=1e-3)
+    assert z.min() > z0 - 5e-3
+    end = np.array([run.log[c][-1] for c in ("px", "py", "pz")])
+    assert np.linalg.norm(end - [0.0, 0.0, 1.5]) < 0.05

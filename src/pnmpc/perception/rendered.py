@@ -107,7 +107,7 @@ class RenderedSource:
         select_gl_backend()  # RenderingUnavailableError names the missing library
         mujoco = import_mujoco_physics()
         self.plant = plant
-        n_tags = len(plant._tag_mocap)
+        n_tags = plant.n_tags
         # The pinhole model gives the geometry checks and the covariance; it draws no noise.
         self._pinhole = VirtualCamera(
             intrinsics, R_BS, r_S, rate_hz=rate_hz, latency_s=latency_s,
@@ -159,7 +159,7 @@ class RenderedSource:
         return delivered
 
     def _capture(self, t, body, features, FeatureMeasurement) -> None:
-        mujoco = self.plant._mj
+        mujoco = self.plant.mujoco
         mujoco.mj_kinematics(self.plant.model, self.plant.data)  # the tags moved since the last step
         image = self.render(self._camera)
         self.last_image, self.last_capture_time = image, t

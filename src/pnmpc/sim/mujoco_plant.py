@@ -251,6 +251,16 @@ class MujocoPlant:
         return self._t0 + self._steps * self.control_period_s
 
     @property
+    def mujoco(self) -> Any:
+        """The ``mujoco`` module (imported after the GL platform was chosen)."""
+        return self._mj
+
+    @property
+    def n_tags(self) -> int:
+        """Number of tags (mocap bodies) in the scene."""
+        return len(self._tag_mocap)
+
+    @property
     def resting_height(self) -> float:
         """Height of B's origin when the vehicle stands level on its feet, m."""
         return feet_height(self.true_platform)

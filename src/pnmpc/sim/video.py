@@ -76,7 +76,7 @@ class VideoRecorder:
         self._scene = scene
         self._source = source if isinstance(source, RenderedSource) else None
         self._k = rendered_intrinsics(scenario)
-        mujoco = scene._mj
+        mujoco = scene.mujoco
         self._mujoco = mujoco
         self._chase = mujoco.Renderer(scene.model, _HEIGHT, _HEIGHT)
         self._onboard = None if self._source is not None else mujoco.Renderer(scene.model, self._k.height, self._k.width)
