@@ -391,7 +391,12 @@ def refine_corners(gray: NDArray[np.uint8], quad: NDArray[np.float64]) -> NDArra
         the caller then keeps the initial corners.
     """
     cv2 = _cv2()
-    image = gray.astype(np.float32)
+    # Only the tag's surroundings are sampled (the profiles reach at most 0.7 of a side beyond it).
+    pad = 0.7 * float(np.max(np.ptp(quad, axis=0))) / BLACK_CELLS + 4.0
+    lo = np.maximum(np.floor(quad.min(axis=0) - pad), 0).astype(int)
+    hi = np.minimum(np.ceil(quad.max(axis=0) + pad) + 1, [gray.shape[1], gray.shape[0]]).astype(int)
+    image = gray[lo[1] : hi[1], lo[0] : hi[0]].astype(np.float32)
+    quad = quad - lo
     centre = quad.mean(axis=0)
     lines = []
     fractions = np.linspace(0.15, 0.85, _EDGE_SAMPLES)
@@ -415,23 +420,20 @@ def refine_corners(gray: NDArray[np.uint8], quad: NDArray[np.float64]) -> NDArra
             cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE,
         )
         quarter = max(1, len(offsets) // 4)
-        edge_points = []
-        for j, profile in enumerate(profiles):
-            dark, light = float(profile[:quarter].mean()), float(profile[-quarter:].mean())
-            if light - dark < _EDGE_MIN_CONTRAST:
-                continue
-            half = 0.5 * (dark + light)
-            if np.count_nonzero((profile[:-1] < half) & (profile[1:] >= half)) != 1:
-                continue  # not one clean edge (noise, occlusion): skip this profile
-            # The edge sits where the light area beyond it equals the light fraction of the profile:
-            # pixels average the light over their area, so this holds whatever the sub-pixel phase
-            # (a half-level crossing of interpolated pixels is off by up to 0.09 px).
-            level = np.clip((profile - dark) / (light - dark), 0.0, 1.0)
-            light_length = float(np.sum(0.5 * (level[1:] + level[:-1]) * np.diff(offsets)))
-            edge_points.append(a + fractions[j] * side + (offsets[-1] - light_length) * outward)
-        if len(edge_points) < _EDGE_SAMPLES // 2:
+        dark = profiles[:, :quarter].mean(axis=1, keepdims=True)
+        light = profiles[:, -quarter:].mean(axis=1, keepdims=True)
+        half = 0.5 * (dark + light)
+        # A clean profile has enough contrast and one crossing of the half level (not noise, not occluded).
+        crossings = np.count_nonzero((profiles[:, :-1] < half) & (profiles[:, 1:] >= half), axis=1)
+        clean = ((light - dark)[:, 0] >= _EDGE_MIN_CONTRAST) & (crossings == 1)
+        if np.count_nonzero(clean) < _EDGE_SAMPLES // 2:
             return None
-        pts = np.asarray(edge_points)
+        # The edge sits where the light length beyond it equals the light fraction of the profile:
+        # pixels average the light over their area, so this holds whatever the sub-pixel phase
+        # (a half-level crossing of interpolated pixels is off by up to 0.09 px).
+        level = np.clip((profiles[clean] - dark[clean]) / (light[clean] - dark[clean]), 0.0, 1.0)
+        light_length = np.sum(0.5 * (level[:, 1:] + level[:, :-1]), axis=1) * (offsets[1] - offsets[0])
+        pts = a + fractions[clean, None] * side + (offsets[-1] - light_length)[:, None] * outward
         mean = pts.mean(axis=0)
         direction = np.linalg.svd(pts - mean)[2][0]
         normal = np.array([-direction[1], direction[0]])
@@ -445,7 +447,7 @@ def refine_corners(gray: NDArray[np.uint8], quad: NDArray[np.float64]) -> NDArra
         corners[i] = np.linalg.solve(system, np.array([c1, c2]))
     if np.max(np.abs(corners - quad)) > _EDGE_MAX_SHIFT_PX:
         return None
-    return corners
+    return corners + lo
 
 
 def _area(quad: NDArray[np.float64]) -> float:
