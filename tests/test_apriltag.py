@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import math
 import os
+import subprocess
+import sys
 import time
 
 import numpy as np
@@ -141,6 +143,42 @@ def test_frame_mapping_and_fovy():
         rb.fovy_deg(CameraIntrinsics(640, 480, 286.0, 286.0, 330.0, 239.5))
     with pytest.raises(CameraConfigError):
         rb.camera_intrinsic_attributes((640, 480, 286, 286, 320, 240))
+
+
+def _child(code: str, **env: str) -> subprocess.CompletedProcess:
+    environment = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
+    return subprocess.run(
+        [sys.executable, "-c", code], env={**environment, **env}, capture_output=True, text=True, timeout=300, check=False
+    )
+
+
+def test_no_gl_library_gives_one_line_error_naming_both():
+    """Neither libEGL nor libOSMesa found (simulated): one line naming both; the tests' skip reason is it."""
+    result = _child(
+        "from pnmpc.perception import render_backend as rb\n"
+        "rb._library_present = lambda backend: False\n"
+        "print(rb.rendering_skip_reason())\n"
+        "try:\n    rb.select_gl_backend()\n"
+        "except rb.RenderingUnavailableError as e:\n    print(type(e).__name__, e)\n"
+    )
+    lines = result.stdout.strip().splitlines()
+    assert result.returncode == 0 and len(lines) == 2, result.stderr
+    assert "libEGL" in lines[0] and "libOSMesa" in lines[0]
+    assert lines[1] == f"RenderingUnavailableError {lines[0]}"
+
+
+def test_user_mujoco_gl_is_respected():
+    """MUJOCO_GL=osmesa is kept: it renders, or the error names libOSMesa (not installed on the dev machine)."""
+    result = _child(
+        "import os\nfrom pnmpc.perception import render_backend as rb\n"
+        "reason = rb.rendering_skip_reason()\n"
+        "print(os.environ['MUJOCO_GL'], reason)\n",
+        MUJOCO_GL="osmesa",
+    )
+    assert result.returncode == 0, result.stderr
+    backend, reason = result.stdout.strip().split(" ", 1)
+    assert backend == "osmesa"
+    assert reason == "None" or ("MUJOCO_GL=osmesa" in reason and "libOSMesa" in reason)
 
 
 @needs_rendering
@@ -393,7 +431,7 @@ def test_detection_and_rendering_speed(capsys):
         data = mujoco.MjData(model)
         mujoco.mj_forward(model, data)
         with mujoco.Renderer(model, k.height, k.width) as renderer:
-            def frame():
+            def frame(renderer=renderer, data=data):
                 renderer.update_scene(data, camera="c")
                 renderer.render()
             frame()

@@ -8,6 +8,15 @@ of margin on each side, so the textured square is ``tag_size_m / 0.8`` wide.
 
 Pixels follow OpenCV: the centre of pixel (row i, column j) is ``(u, v) = (j, i)``.
 
+In MuJoCo (checked in ``tests/test_apriltag.py``): a 2-D texture
+(``MjSpec.add_texture(..., nchannel=3)`` with ``.data = tag_texture().tobytes()``,
+or :func:`write_tag_texture` for a file) on a box geom of half-size
+``tag_size_m / 0.8 / 2`` shows the tag on each face; on the box's +z face the
+tag frame T has the geom's x and y axes, so a mocap body's yaw is the tag's.
+Keep the tag's white below saturation (e.g. directional light 0.4, headlight
+0.15 ambient and diffuse, material ``specular=0``): a clipped white eats into
+the black square by 0.3 px per edge, a 2 % (3 cm at 1.5 m) depth error.
+
 A detection is refused (``None``, a real dropout) when
 
 * no tag36h11 tag (of the wanted id) is found;
@@ -266,7 +275,7 @@ class TagDetector:
         # Half-window = min(5 px, 0.3 cell) (OpenCV >= 4.9): the window never reaches the code cells.
         p.cornerRefinementWinSize = 5
         p.relativeCornerRefinmentWinSize = 0.3
-        p.minDistanceToBorder = int(math.floor(self._border))
+        p.minDistanceToBorder = math.floor(self._border)
         # OpenCV's size gate is a perimeter relative to the larger image side; keep it below ours.
         p.minMarkerPerimeterRate = min(0.03, 0.5 * 4.0 * self._min_size / max(k.width, k.height))
         p.detectInvertedMarker = False
@@ -411,9 +420,9 @@ def refine_corners(gray: NDArray[np.uint8], quad: NDArray[np.float64]) -> NDArra
         if outward @ (a - centre) < 0.0:
             outward = -outward
         # A cell measured across this edge: along the two adjacent sides (foreshortened in an oblique view).
-        across = min(np.linalg.norm(quad[i - 1] - a), np.linalg.norm(quad[(i + 2) % 4] - b))
+        across = min(float(np.linalg.norm(quad[i - 1] - a)), float(np.linalg.norm(quad[(i + 2) % 4] - b)))
         reach = max(1.5, _EDGE_REACH_CELLS * across / BLACK_CELLS)
-        offsets = np.linspace(-reach, reach, int(math.ceil(2.0 * reach * _EDGE_OVERSAMPLE)) + 1)
+        offsets = np.linspace(-reach, reach, math.ceil(2.0 * reach * _EDGE_OVERSAMPLE) + 1)
         points = a + fractions[:, None, None] * side + offsets[None, :, None] * outward
         profiles = cv2.remap(
             image, points[..., 0].astype(np.float32), points[..., 1].astype(np.float32),

@@ -42,6 +42,7 @@ import functools
 import gc
 import math
 import os
+import subprocess
 import sys
 from typing import Any
 
@@ -60,9 +61,9 @@ __all__ = [
     "import_mujoco",
     "mujoco_camera_rotation",
     "principal_offset_px",
-    "set_spec_camera_intrinsics",
     "rendering_skip_reason",
     "select_gl_backend",
+    "set_spec_camera_intrinsics",
 ]
 
 #: Rotation between the sensor frame S (OpenCV: y down, z forward) and a MuJoCo camera frame (y up, looks along -z).
@@ -71,7 +72,6 @@ R_SC.setflags(write=False)
 
 #: Largest relative difference of fx and fy that :func:`fovy_deg` accepts (a fovy camera has square pixels).
 FOCAL_ASPECT_TOL = 1e-6
-
 
 #: Largest distance (px) of the principal point from the image centre that :func:`fovy_deg` accepts.
 PRINCIPAL_POINT_TOL_PX = 1.0
@@ -82,6 +82,7 @@ _PIXEL_PITCH_M = 1e-3
 # The probe of _context_problem: an empty world rendered at 8x8 px.
 _PROBE_MJCF = '<mujoco><visual><global offwidth="8" offheight="8"/></visual></mujoco>'
 _PROBE_PX = 8
+_PROBE_TIMEOUT_S = 120.0  # a child interpreter importing mujoco on a loaded machine
 
 _EXTRA_HINT = "install the optional extra: pip install 'pnmpc[mujoco]'"
 
@@ -103,9 +104,12 @@ def select_gl_backend() -> str:
     """Choose MuJoCo's offscreen OpenGL platform and check that it makes a context.
 
     A ``MUJOCO_GL`` set by the user is kept (and checked).  Otherwise EGL is
-    tried, then OSMesa.  Once mujoco is imported its platform is fixed for the
-    process, so only the first call can choose: later calls check the one in
-    use.  The check renders one 8×8 frame of an empty world with ``mujoco.Renderer``.
+    tried, then OSMesa, among those whose library is found.  Once mujoco is
+    imported its platform is fixed for the process, so a backend that is not
+    the last candidate is first tried in a child interpreter.  The check
+    renders one 8×8 frame of an empty world with ``mujoco.Renderer``.  The
+    result is cached; if mujoco was imported before the first call (without
+    ``MUJOCO_GL``), the platform it chose is only checked.
 
     Returns
     -------
@@ -131,25 +135,53 @@ def _select() -> str:
         chosen = user or "glfw"
         problem = _context_problem(chosen)
         if problem is not None:
+            hint = "" if user else " (mujoco was imported before select_gl_backend() could set MUJOCO_GL)"
             raise RenderingUnavailableError(
-                f"offscreen rendering with MUJOCO_GL={chosen} is unavailable here: {problem}"
+                f"offscreen rendering with MUJOCO_GL={chosen} is unavailable here{hint}: {problem}"
             )
         return chosen
-    problems = []
-    for candidate in GlBackend.ORDER:
-        if not _library_present(candidate):
-            problems.append(f"{candidate}: {_LIBRARY[candidate]} not found")
-            continue
+    present = [c for c in GlBackend.ORDER if _library_present(c)]
+    problems = [f"{c}: {_LIBRARY[c]} not found" for c in GlBackend.ORDER if c not in present]
+    for position, candidate in enumerate(present):
+        if position < len(present) - 1:
+            # Importing mujoco fixes its platform for the process, so while another backend is left
+            # a candidate is tried in a child process first.
+            problem = _probe_in_child(candidate)
+            if problem is not None:
+                problems.append(f"{candidate}: {problem}")
+                continue
         os.environ["MUJOCO_GL"] = candidate
         os.environ.setdefault("PYOPENGL_PLATFORM", candidate)
         problem = _context_problem(candidate)
         if problem is None:
             return candidate
-        # mujoco is now imported with this platform and cannot switch: report, do not try the next.
-        raise RenderingUnavailableError(f"offscreen rendering with MUJOCO_GL={candidate} failed: {problem}")
+        problems.append(f"{candidate}: {problem}")
+        break
     raise RenderingUnavailableError(
         "no offscreen OpenGL here (" + "; ".join(problems) + "): install libEGL (e.g. libegl1) or libOSMesa (libosmesa6)"
     )
+
+
+def _probe_in_child(backend: str) -> str | None:
+    """:func:`_context_problem` of ``backend`` in a fresh interpreter (None when it renders)."""
+    code = (
+        "import sys\n"
+        "from pnmpc.perception import render_backend as rb\n"
+        "problem = rb._context_problem(sys.argv[1])\n"
+        "print(problem or '', end='')\n"
+    )
+    env = {**os.environ, "MUJOCO_GL": backend, "PYOPENGL_PLATFORM": backend}
+    try:
+        result = subprocess.run(
+            [sys.executable, "-c", code, backend], env=env, capture_output=True, text=True,
+            timeout=_PROBE_TIMEOUT_S, check=False,
+        )
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        return f"probe failed: {type(exc).__name__}"
+    if result.returncode != 0:
+        last = (result.stderr.strip().splitlines() or ["(no message)"])[-1]
+        return f"probe exited with status {result.returncode}: {last}"
+    return result.stdout.strip() or None
 
 
 def _library_present(backend: str) -> bool:
@@ -193,7 +225,7 @@ def _context_problem(backend: str) -> str | None:
 
 def _import_mujoco_module() -> Any:
     try:
-        import mujoco
+        import mujoco  # type: ignore[import-untyped]
     except ImportError as exc:
         raise MissingExtraError(f"the MuJoCo engine needs mujoco: {_EXTRA_HINT}") from exc
     return mujoco
