@@ -56,6 +56,7 @@ __all__ = [
     "PRINCIPAL_POINT_TOL_PX",
     "R_SC",
     "GlBackend",
+    "add_tag_material",
     "camera_intrinsic_attributes",
     "fovy_deg",
     "import_mujoco",
@@ -64,6 +65,7 @@ __all__ = [
     "rendering_skip_reason",
     "select_gl_backend",
     "set_spec_camera_intrinsics",
+    "tag_geom_half_size",
 ]
 
 #: Rotation between the sensor frame S (OpenCV: y down, z forward) and a MuJoCo camera frame (y up, looks along -z).
@@ -345,6 +347,45 @@ def set_spec_camera_intrinsics(camera: Any, intrinsics: CameraIntrinsics) -> Non
     camera.sensor_size = [k.width * _PIXEL_PITCH_M, k.height * _PIXEL_PITCH_M]
     camera.focal_pixel = [k.fx, k.fy]
     camera.principal_pixel = list(principal_offset_px(k))
+
+
+def add_tag_material(spec: Any, name: str = "tag", tag_id: int = 0, pixels_per_cell: int = 32) -> str:
+    """Add a tag36h11 texture and a matte material showing it to an ``MjSpec``; returns the material's name.
+
+    The pixels go in directly (``MjSpec`` textures take a buffer: no PNG
+    file).  Put the material on a box of half-size
+    :func:`tag_geom_half_size` ``(tag_size_m)``; on its +z face the tag frame
+    has the geom's x and y axes (see :mod:`pnmpc.perception.apriltag`).  The
+    material has no specular highlight: a clipped white shrinks the black
+    square (keep the lights' sum below 1 as well).
+
+    Parameters
+    ----------
+    spec : mujoco.MjSpec
+    name : str
+        Name of the material; the texture is ``name + "_texture"``.
+    tag_id, pixels_per_cell : int
+        As :func:`pnmpc.perception.apriltag.tag_texture`.
+    """
+    from pnmpc.perception.apriltag import tag_texture
+
+    mujoco = import_mujoco()
+    image = tag_texture(tag_id, pixels_per_cell)
+    texture = spec.add_texture(
+        name=f"{name}_texture", type=mujoco.mjtTexture.mjTEXTURE_2D,
+        width=image.shape[1], height=image.shape[0], nchannel=3,
+    )
+    texture.data = image.tobytes()
+    material = spec.add_material(name=name, specular=0.0, shininess=0.0, reflectance=0.0)
+    material.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = f"{name}_texture"
+    return name
+
+
+def tag_geom_half_size(tag_size_m: float) -> float:
+    """Half-edge of the textured square whose black square is ``tag_size_m`` wide: ``tag_size_m / 0.8 / 2``, m."""
+    from pnmpc.perception.apriltag import BLACK_FRACTION
+
+    return 0.5 * float(tag_size_m) / BLACK_FRACTION
 
 
 def _intrinsics(value: Any) -> CameraIntrinsics:
