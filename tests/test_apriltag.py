@@ -248,6 +248,29 @@ def test_hover_detection_gives_tag_pose(p_WB, R_WB, tag_yaw_deg):
 
 
 @needs_rendering
+def test_detection_across_field_of_view_and_with_pixel_noise():
+    """Tag 32-44 deg off the axis (the 40 deg cone's edge): within 2 mm; with 5 grey levels of noise, within 1 cm.
+
+    Measured (quiet rendering, no noise): 0.1-0.2 mm everywhere; noise sigma 5/255: 1-2.5 mm.
+    """
+    p_WS, R_WS = vehicle_camera((0.0, 0.0, HOVER), np.eye(3))
+    detector = TagDetector(K, TAG_SIZE)
+    for x, y in ((1.0, 0.0), (0.0, 0.9), (-1.2, -0.3), (1.4, 0.0)):
+        detection = detector.detect(render(p_WS, R_WS, tag_pos=(x, y, 0.0), tag_yaw_deg=15.0))
+        assert detection is not None
+        assert np.linalg.norm(p_WS + R_WS @ detection.position_S - [x, y, TAG_TOP]) < 0.002
+        off_axis = math.degrees(math.atan2(math.hypot(x, y), p_WS[2] - TAG_TOP))
+        assert detection.obliquity_deg == pytest.approx(off_axis, abs=0.5)  # a level tag: obliquity = off-axis angle
+    image = render(p_WS, R_WS, tag_pos=(0.3, 0.2, 0.0))
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        noisy = np.clip(image + rng.normal(0.0, 5.0, image.shape), 0, 255).astype(np.uint8)
+        detection = detector.detect(noisy)
+        assert detection is not None
+        assert np.linalg.norm(p_WS + R_WS @ detection.position_S - [0.3, 0.2, TAG_TOP]) < 0.01
+
+
+@needs_rendering
 def test_tag_outside_or_partly_outside_image_is_not_detected():
     """Camera 1.45 m up: the image spans |x| <= 1.45 * 320/286 = 1.62 m; the tag's half-width is 0.125 m."""
     p_WS, R_WS = vehicle_camera((0.0, 0.0, HOVER), np.eye(3))
