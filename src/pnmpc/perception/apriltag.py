@@ -9,8 +9,9 @@ of margin on each side, so the textured square is ``tag_size_m / 0.8`` wide.
 Pixels follow OpenCV: the centre of pixel (row i, column j) is ``(u, v) = (j, i)``.
 
 In MuJoCo (checked in ``tests/test_apriltag.py``): a 2-D texture
-(``MjSpec.add_texture(..., nchannel=3)`` with ``.data = tag_texture().tobytes()``,
-or :func:`write_tag_texture` for a file) on a box geom of half-size
+(:func:`pnmpc.perception.render_backend.add_tag_material` puts
+``tag_texture()`` into an ``MjSpec`` from a buffer; :func:`write_tag_texture`
+writes a PNG for a file-based MJCF) on a box geom of half-size
 ``tag_size_m / 0.8 / 2`` shows the tag on each face; on the box's +z face the
 tag frame T has the geom's x and y axes, so a mocap body's yaw is the tag's.
 Keep the tag's white below saturation (e.g. directional light 0.4, headlight
@@ -26,11 +27,14 @@ A detection is refused (``None``, a real dropout) when
   black square comes within about 2 cells of the border (10 px for a 0.2 m
   tag seen from 1.45 m by quad_x's camera; measured in ``tests/test_apriltag.py``);
 * the tag is too small: the square root of its area in the image is below
-  :data:`MIN_TAG_SIZE_PX` (1.5 px per cell of the 8-cell black square, where
-  the 36-bit code stops being read reliably);
+  :data:`MIN_TAG_SIZE_PX` (1.5 px per cell of the 8-cell black square).  On
+  noise-free synthetic views OpenCV decodes a fronto-parallel tag of 14 px
+  every time with 0.3 % depth error, of 11.4 px with 1.2 %, and below 10 px
+  only now and then (9.5 px no, 8.2 px yes with 5 %);
 * the view is too oblique: the angle between the tag's normal and the line of
-  sight exceeds :data:`MAX_OBLIQUITY_DEG` (the corners, and the pose, degrade
-  fast beyond it and IPPE's two solutions become ambiguous);
+  sight exceeds :data:`MAX_OBLIQUITY_DEG`.  Rendered views at 0.9 m give the
+  tag within 1 cm up to 70 deg, 1-2 cm at 72-75 deg, where the edge fit starts
+  to fail, and no quad at all from about 78 deg;
 * the pose does not explain the corners: RMS reprojection error above
   :data:`MAX_REPROJECTION_ERROR_PX`.
 """
