@@ -32,9 +32,10 @@ A detection is refused (``None``, a real dropout) when
   every time with 0.3 % depth error, of 11.4 px with 1.2 %, and below 10 px
   only now and then (9.5 px no, 8.2 px yes with 5 %);
 * the view is too oblique: the angle between the tag's normal and the line of
-  sight exceeds :data:`MAX_OBLIQUITY_DEG`.  Rendered views at 0.9 m give the
-  tag within 1 cm up to 70 deg, 1-2 cm at 72-75 deg, where the edge fit starts
-  to fail, and no quad at all from about 78 deg;
+  sight exceeds :data:`MAX_OBLIQUITY_DEG`.  Noise-free rendered views from
+  0.9 m still give the tag within 1 mm up to 77 deg and OpenCV finds no quad
+  from 78 deg, so the margin is kept for real images (noise, blur, lighting),
+  where the corner error grows as the foreshortened cells shrink;
 * the pose does not explain the corners: RMS reprojection error above
   :data:`MAX_REPROJECTION_ERROR_PX`.
 """
