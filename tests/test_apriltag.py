@@ -350,11 +350,13 @@ def test_synthetic_views_give_subpixel_corners_and_exact_pose():
 def test_synthetic_oblique_and_small_views_are_rejected():
     detector = TagDetector(K, TAG_SIZE)
     permissive = TagDetector(K, TAG_SIZE, max_obliquity_deg=89.0)
-    for angle in (65.0, 73.0):  # OpenCV finds no quad at all from about 74 deg here
+    for angle in (50.0, 65.0, 68.0, 73.0):  # OpenCV finds no quad at all from about 74 deg here
         # Tag tilted about its x axis by `angle`, centred 1 m in front of the camera.
-        image, _ = synthetic_view(np.diag([1.0, -1.0, -1.0]) @ _rot("x", angle), np.array([0.0, 0.0, 1.0]))
+        image, truth = synthetic_view(np.diag([1.0, -1.0, -1.0]) @ _rot("x", angle), np.array([0.0, 0.0, 1.0]))
         seen = permissive.detect(image)
-        assert seen is not None and seen.obliquity_deg == pytest.approx(angle, abs=1.0)
+        assert seen is not None and seen.obliquity_deg == pytest.approx(angle, abs=0.5)
+        # Sub-pixel also when foreshortened (measured 0.01-0.12 px; OpenCV's own corners are 1.8 px off).
+        assert np.max(np.linalg.norm(seen.corners_px - truth, axis=1)) < 0.2
         assert (detector.detect(image) is not None) == (angle <= MAX_OBLIQUITY_DEG)
     # Too small: 0.2 m at 5 m is 11.4 px across (the threshold is 12 px); at 4 m (14.3 px) it is kept.
     far, _ = synthetic_view(np.diag([1.0, -1.0, -1.0]), np.array([0.0, 0.0, 5.0]))

@@ -97,6 +97,8 @@ _EDGE_REACH_CELLS = 0.7
 _EDGE_OVERSAMPLE = 8
 _EDGE_MIN_CONTRAST = 10.0
 _EDGE_MAX_SHIFT_PX = 3.0
+_EDGE_PASSES = 3  # fits from the previous fit's corners, until a corner moves less than:
+_EDGE_CONVERGED_PX = 0.02
 
 _EXTRA_HINT = "install the optional extra: pip install 'pnmpc[mujoco]'"
 
@@ -337,9 +339,16 @@ class TagDetector:
         tag_id, quad = max(candidates, key=lambda item: _area(item[1]))
         if not self._inside(quad) or math.sqrt(_area(quad)) < self._min_size:
             return None
-        refined = refine_corners(gray, quad)
-        if refined is not None and self._inside(refined):
+        # The profiles are centred on the current corners: a start 2 px off (OpenCV's corners in an
+        # oblique view) leaves the edge near a profile's end, so the fit is repeated from its result.
+        for _ in range(_EDGE_PASSES):
+            refined = refine_corners(gray, quad)
+            if refined is None or not self._inside(refined):
+                break
+            moved = float(np.max(np.abs(refined - quad)))
             quad = refined
+            if moved < _EDGE_CONVERGED_PX:
+                break
         return self._pose(tag_id, quad)
 
     def _inside(self, quad: NDArray[np.float64]) -> bool:
