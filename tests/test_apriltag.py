@@ -384,6 +384,10 @@ def test_tag_texture_layout_and_png(tmp_path):
     assert TagDetector(K, TAG_SIZE, tag_id=8).detect(canvas) is None
     path = write_tag_texture(tmp_path / "tag.png", 7, 8)
     assert np.array_equal(cv2.imread(str(path))[:, :, ::-1], image)
+    with pytest.raises(TagDetectionError, match=r"\.png"):
+        write_tag_texture(tmp_path / "tag.jpg")
+    with pytest.raises(TagDetectionError, match="cannot write"):
+        write_tag_texture(tmp_path / "missing" / "tag.png")
 
 
 @pytest.mark.parametrize("value", [0, -1.0, float("nan"), float("inf"), 1e6, "0.2", True])

@@ -164,12 +164,23 @@ def write_tag_texture(path: str | Path, tag_id: int = 0, pixels_per_cell: int = 
     -------
     pathlib.Path
         ``path``.
+
+    Raises
+    ------
+    TagDetectionError
+        If the path does not end in ``.png``, cannot be written, or an argument is out of range.
     """
     path = Path(path)
+    if path.suffix.lower() != ".png":
+        raise TagDetectionError(f"{path}: the tag texture is written as PNG; give a path ending in .png")
     image = tag_texture(tag_id, pixels_per_cell)
-    cv2 = _cv2()
-    if not cv2.imwrite(str(path), image[:, :, ::-1]):
-        raise TagDetectionError(f"{path}: cannot write the tag texture (is the directory writable?)")
+    ok, encoded = _cv2().imencode(".png", image[:, :, ::-1])
+    if not ok:  # pragma: no cover - encoding a small uint8 image does not fail
+        raise TagDetectionError(f"{path}: the tag texture could not be encoded as PNG")
+    try:
+        path.write_bytes(encoded.tobytes())
+    except OSError as exc:
+        raise TagDetectionError(f"{path}: cannot write the tag texture: {exc.strerror or exc}") from exc
     return path
 
 
