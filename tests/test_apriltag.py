@@ -322,7 +322,7 @@ def synthetic_view(R_ST, t_S, background=128):
     uv = uv[:, :2] / uv[:, 2:]
     to_fine = np.array([[s, 0, (s - 1) / 2], [0, s, (s - 1) / 2], [0, 0, 1.0]])
     H = to_fine @ cv2.getPerspectiveTransform(src.astype(np.float32), uv.astype(np.float32)).astype(float)
-    # White margin drawn beyond the texture too little matters: pad the texture with the background.
+    # Outside the texture (its white margin) lies a grey background.
     fine = cv2.warpPerspective(
         texture, H, (K.width * s, K.height * s), flags=cv2.INTER_LINEAR,
         borderMode=cv2.BORDER_CONSTANT, borderValue=background,
@@ -363,6 +363,7 @@ def test_synthetic_oblique_and_small_views_are_rejected():
     near, _ = synthetic_view(np.diag([1.0, -1.0, -1.0]), np.array([0.0, 0.0, 4.0]))
     assert detector.detect(far) is None
     assert detector.detect(near) is not None
+    assert TagDetector(K, TAG_SIZE, min_tag_size_px=4.0).detect(far) is not None  # refused by the threshold
 
 
 # --------------------------------------------------------------------------- texture and inputs
