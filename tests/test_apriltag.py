@@ -359,11 +359,14 @@ def test_synthetic_oblique_and_small_views_are_rejected():
         assert np.max(np.linalg.norm(seen.corners_px - truth, axis=1)) < 0.2
         assert (detector.detect(image) is not None) == (angle <= MAX_OBLIQUITY_DEG)
     # Too small: 0.2 m at 5 m is 11.4 px across (the threshold is 12 px); at 4 m (14.3 px) it is kept.
-    far, _ = synthetic_view(np.diag([1.0, -1.0, -1.0]), np.array([0.0, 0.0, 5.0]))
-    near, _ = synthetic_view(np.diag([1.0, -1.0, -1.0]), np.array([0.0, 0.0, 4.0]))
-    assert detector.detect(far) is None
-    assert detector.detect(near) is not None
-    assert TagDetector(K, TAG_SIZE, min_tag_size_px=4.0).detect(far) is not None  # refused by the threshold
+    # (Around 11 px OpenCV itself decodes only at some sub-pixel phases, so the threshold's own effect
+    # is shown on a 17 px tag that OpenCV always reads: refused with a 20 px threshold.)
+    level = np.diag([1.0, -1.0, -1.0])
+    assert detector.detect(synthetic_view(level, np.array([0.0, 0.0, 5.0]))[0]) is None
+    assert detector.detect(synthetic_view(level, np.array([0.0, 0.0, 4.0]))[0]) is not None
+    mid, _ = synthetic_view(level, np.array([0.03, -0.02, 3.36]))
+    assert detector.detect(mid) is not None
+    assert TagDetector(K, TAG_SIZE, min_tag_size_px=20.0).detect(mid) is None
 
 
 # --------------------------------------------------------------------------- texture and inputs
