@@ -28,9 +28,10 @@ A detection is refused (``None``, a real dropout) when
   tag seen from 1.45 m by quad_x's camera; measured in ``tests/test_apriltag.py``);
 * the tag is too small: the square root of its area in the image is below
   :data:`MIN_TAG_SIZE_PX` (1.5 px per cell of the 8-cell black square).  On
-  noise-free synthetic views OpenCV decodes a fronto-parallel tag of 14 px
-  every time with 0.3 % depth error, of 11.4 px with 1.2 %, and below 10 px
-  only now and then (9.5 px no, 8.2 px yes with 5 %);
+  noise-free synthetic fronto-parallel views OpenCV read a 14 px tag (depth
+  error 0.3 %); at 11-12 px it reads the tag at some sub-pixel positions and
+  not at others (1.2 % depth error when it does), and below 10 px only now and
+  then (5 % at 8 px);
 * the view is too oblique: the angle between the tag's normal and the line of
   sight exceeds :data:`MAX_OBLIQUITY_DEG`.  Noise-free rendered views from
   0.9 m still give the tag within 1 mm up to 77 deg and OpenCV finds no quad
