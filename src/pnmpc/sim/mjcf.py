@@ -141,8 +141,8 @@ def scene_mjcf(platform: Platform, options: SceneOptions) -> tuple[str, dict[str
     """
     import cv2
 
-    from ..perception.apriltag import BLACK_FRACTION, tag_texture
-    from ..perception.render_backend import R_SC, camera_intrinsic_attributes
+    from ..perception.apriltag import tag_texture
+    from ..perception.render_backend import R_SC, camera_intrinsic_attributes, tag_geom_half_size
 
     J = platform.inertia
     arm = _arm_span(platform)
@@ -180,7 +180,7 @@ def scene_mjcf(platform: Platform, options: SceneOptions) -> tuple[str, dict[str
     )
     assets: dict[str, bytes] = {}
     tag_assets, tag_bodies = [], []
-    half = 0.5 * options.tag_size_m / BLACK_FRACTION
+    half = tag_geom_half_size(options.tag_size_m)
     for j in range(options.n_tags):
         ok, png = cv2.imencode(".png", tag_texture(j, pixels_per_cell=16)[:, :, ::-1])
         assert ok
