@@ -32,7 +32,8 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from typing import TYPE_CHECKING
+from collections.abc import Callable, Mapping
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -45,13 +46,37 @@ if TYPE_CHECKING:
     from ..sim.parts import FeatureMeasurement
     from ..sim.scenario import Scenario
 
-__all__ = ["MIN_PIXEL_NOISE_PX", "RenderedSource", "detection_columns"]
+__all__ = ["MIN_PIXEL_NOISE_PX", "RenderedSource", "detection_columns", "detection_figures"]
 
 #: Floor of the pixel noise of a rendered detection's covariance, px (subpixel corners are not exact).
 MIN_PIXEL_NOISE_PX = 0.3
 
 _TIME_EPS = 1e-9  # as VirtualCamera: poll times k * Tc land a few ulps before k / rate
 _PER_TAG = ("", *(f"_{a}{c}" for c in range(1, 5) for a in "uv"), "_reproj_px", "_pos_err_m", "_rot_err_deg")
+
+
+def detection_figures(log: Mapping[str, np.ndarray], P: int, stats: Callable[[np.ndarray], dict]) -> dict[str, Any]:
+    """The rendered camera's record: frames rendered, and how many of them showed each tag.
+
+    ``detection_rate`` is detected frames / rendered frames (``CONVENTIONS.md``),
+    over all tags: detected (frame, tag) pairs / (frames * P).  ``stats`` summarises an array
+    (:func:`pnmpc.sim.log.summarize`'s median, p99, max, mean).
+    """
+    frames = np.asarray(log["frame"], dtype=float) == 1.0
+    n_frames = int(frames.sum())
+    det = [np.asarray(log[f"det{j + 1}"], dtype=float)[frames] == 1.0 for j in range(P)]
+    per = [float(d.sum() / n_frames) if n_frames else None for d in det]
+    errs = np.concatenate([np.asarray(log[f"det{j + 1}_pos_err_m"], dtype=float)[frames][d] for j, d in
+                           enumerate(det)]) if P else np.zeros(0)
+    reproj = np.concatenate([np.asarray(log[f"det{j + 1}_reproj_px"], dtype=float)[frames][d] for j, d in
+                             enumerate(det)]) if P else np.zeros(0)
+    return {
+        "frames_rendered": n_frames,
+        "detection_rate": float(sum(int(d.sum()) for d in det) / (n_frames * P)) if n_frames and P else None,
+        "detection_rate_per_feature": per,
+        "detection_position_error_m": stats(errs),
+        "detection_reprojection_error_px": stats(reproj),
+    }
 
 
 def detection_columns(n_features: int) -> tuple[str, ...]:

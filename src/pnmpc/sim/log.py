@@ -419,8 +419,10 @@ def summarize(
             if f"featv{j + 1}_x" in log
         ]
         out["marker_peak_speed_mps"] = float(max(s.max() for s in speeds)) if speeds and K else None
-    if "frame" in log:
-        out.update(_detection_figures(log, P))
+    if "frame" in log:  # the rendered camera's per-frame record
+        from ..perception.rendered import detection_figures
+
+        out.update(detection_figures(log, P, _stats))
     # actuators
     f = np.column_stack([log[f"f{i + 1}"] for i in range(n)]) if K else np.zeros((0, n))
     tau = np.column_stack([log[f"tau{i + 1}"] for i in range(n)]) if K else np.zeros((0, n))
@@ -489,29 +491,6 @@ def summarize(
     if extra:
         out.update(extra)
     return out
-
-
-def _detection_figures(log: Mapping[str, np.ndarray], P: int) -> dict[str, Any]:
-    """The rendered camera's record: frames rendered, and how many of them showed each tag.
-
-    ``detection_rate`` is detected frames / rendered frames (``CONVENTIONS.md``),
-    over all tags: detected (frame, tag) pairs / (frames * P).
-    """
-    frames = np.asarray(log["frame"], dtype=float) == 1.0
-    n_frames = int(frames.sum())
-    det = [np.asarray(log[f"det{j + 1}"], dtype=float)[frames] == 1.0 for j in range(P)]
-    per = [float(d.sum() / n_frames) if n_frames else None for d in det]
-    errs = np.concatenate([np.asarray(log[f"det{j + 1}_pos_err_m"], dtype=float)[frames][d] for j, d in
-                           enumerate(det)]) if P else np.zeros(0)
-    reproj = np.concatenate([np.asarray(log[f"det{j + 1}_reproj_px"], dtype=float)[frames][d] for j, d in
-                             enumerate(det)]) if P else np.zeros(0)
-    return {
-        "frames_rendered": n_frames,
-        "detection_rate": float(sum(int(d.sum()) for d in det) / (n_frames * P)) if n_frames and P else None,
-        "detection_rate_per_feature": per,
-        "detection_position_error_m": _stats(errs),
-        "detection_reprojection_error_px": _stats(reproj),
-    }
 
 
 # A command counts as outside the motor's range beyond this fraction of torque_max (CONVENTIONS.md).
