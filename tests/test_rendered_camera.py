@@ -159,3 +159,20 @@ def test_video_shows_the_onboard_image_with_the_detection_beside_the_chase_camer
     green = (onboard[:, :, 1] > 180) & (onboard[:, :, 0] < 90) & (onboard[:, :, 2] < 90)
     assert green.sum() > 50  # the outline of the tag detected in the first frame
     assert run.log["det1"][0] == 1
+
+
+def test_cli_video_of_a_builtin_engine_run(capsys, tmp_path):
+    """`--video` on the built-in engine: the run is shown in a display-only MuJoCo scene (0.4 s: 12 frames)."""
+    import json
+
+    import imageio.v2 as imageio
+
+    from pnmpc.cli import main
+
+    code = main(["simulate", "increasing-speed", "--duration", "0.4", "--video", "--quiet", "--out", str(tmp_path)])
+    out = capsys.readouterr().out
+    assert code == 0 and "video.mp4" in out
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["plant_engine"] == "builtin" and summary["video_frames"] == 12
+    frames = list(imageio.get_reader(str(tmp_path / "video.mp4")).iter_data())
+    assert len(frames) == 12 and frames[0].shape == (480, 1120, 3)
