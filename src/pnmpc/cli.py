@@ -72,7 +72,7 @@ def _build_parser() -> argparse.ArgumentParser:
                           "default: the scenario's plant.engine")
     sim.add_argument("--video", action="store_true",
                      help="also write video.mp4: onboard image with the detection beside a chase camera "
-                          "(needs the MuJoCo engine)")
+                          "(the [mujoco] extra; a built-in-engine run is shown in a MuJoCo scene)")
     sim.add_argument("--quiet", action="store_true", help="no progress bar")
 
     sub.add_parser("scenarios", help="list the built-in scenarios")
