@@ -39,6 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import MissingExtraError
 from ..platform import CameraIntrinsics, Platform
 
 __all__ = ["CHASE_OFFSET_M", "CHASE_TARGET_M", "SceneOptions", "feet_height", "quat_from_matrix", "scene_mjcf"]
@@ -139,10 +140,15 @@ def scene_mjcf(platform: Platform, options: SceneOptions) -> tuple[str, dict[str
     assets : dict of str to bytes
         PNG textures, for ``mujoco.MjModel.from_xml_string(xml, assets)``.
     """
-    import cv2
-
     from ..perception.apriltag import tag_texture
     from ..perception.render_backend import R_SC, camera_intrinsic_attributes, tag_geom_half_size
+
+    try:
+        import cv2
+    except ImportError as exc:
+        raise MissingExtraError(
+            "the MuJoCo scene's tag textures need opencv-python-headless: pip install 'pnmpc[mujoco]'"
+        ) from exc
 
     J = platform.inertia
     arm = _arm_span(platform)
