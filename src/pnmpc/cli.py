@@ -212,7 +212,8 @@ def _cmd_simulate(args) -> int:
     started = time.time()
     try:
         with _c_stdout_to(out / "acados.log"):
-            result = simulate(scenario, out_dir=out, progress=not args.quiet, video=args.video)
+            extra = {"video": True} if args.video else {}  # the plain call unless asked (tests fake simulate)
+            result = simulate(scenario, out_dir=out, progress=not args.quiet, **extra)
     except KeyboardInterrupt:
         print(f"pnmpc: interrupted; {_what_was_written(out, started)}", file=sys.stderr)
         return EXIT_INTERRUPTED
