@@ -1,0 +1,74 @@
+"""The seam of the closed loop: simulate() takes a plant and a feature source through small protocols."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from pnmpc.sim import Scenario, simulate
+from pnmpc.sim.parts import (
+    FeatureSource,
+    PinholeSource,
+    PlantProtocol,
+    make_feature_source,
+    make_plant,
+)
+from pnmpc.sim.plant import Plant
+
+
+class _BlindSource:
+    """A camera that never sees anything."""
+
+    log_columns: tuple[str, ...] = ()
+
+    def __init__(self):
+        self.polls = []
+
+    def poll(self, t, body, features):
+        self.polls.append(t)
+        return []
+
+    def log_values(self):
+        return np.zeros(0)
+
+
+def _short():
+    return dataclasses.replace(Scenario.load("increasing-speed"), duration_s=0.3)
+
+
+def test_the_builtin_parts_satisfy_the_protocols():
+    sc = _short()
+    rng = np.random.default_rng(0)
+    plant = make_plant(sc, rng)
+    source = make_feature_source(sc, plant, rng)
+    assert isinstance(plant, Plant) and isinstance(plant, PlantProtocol)
+    assert isinstance(source, PinholeSource) and isinstance(source, FeatureSource)
+    np.testing.assert_array_equal(plant.body, sc.initial_body_state())
+    assert isinstance(_BlindSource(), FeatureSource)
+
+
+def test_parts_given_explicitly_run_the_same_loop_bit_for_bit():
+    """The default parts, built by the caller with the loop's own seeds, give the same log exactly."""
+    sc = _short()
+    a = simulate(sc, progress=False, plots=False, seed=3)
+    cam_seq, plant_seq = np.random.SeedSequence(3).spawn(2)
+    sc3 = sc.with_overrides(seed=3)
+    plant = make_plant(sc3, np.random.default_rng(plant_seq))
+    source = make_feature_source(sc3, plant, np.random.default_rng(cam_seq))
+    b = simulate(sc3, progress=False, plots=False, plant=plant, source=source)
+    for key, col in a.log.items():
+        if key.endswith("_ms"):
+            continue
+        np.testing.assert_array_equal(col, b.log[key], err_msg=key)
+
+
+def test_a_custom_source_is_polled_every_step_and_its_silence_is_a_dropout():
+    sc = _short()
+    blind = _BlindSource()
+    run = simulate(sc, progress=False, plots=False, source=blind)
+    K = sc.n_steps
+    assert len(blind.polls) == K and blind.polls[1] == sc.control_period_s
+    assert np.all(run.log["n_meas"] == 0)
+    np.testing.assert_allclose(run.log["meas_age1"], run.log["t"])  # never measured since t = 0
+    assert run.summary["camera_measurements"] == 0
