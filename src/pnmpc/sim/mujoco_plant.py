@@ -69,18 +69,6 @@ def import_mujoco_physics() -> Any:
     return mujoco
 
 
-def quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    """Rotation matrix (3, 3) of a unit quaternion ``[w, x, y, z]``."""
-    w, x, y, z = q
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
 def motor_speeds(w0: np.ndarray, tau: np.ndarray, c_tau: np.ndarray, J_r: np.ndarray, t: np.ndarray) -> np.ndarray:
     """Exact solution of ``J_r w_dot = tau - c_tau w^2`` from ``w0`` at times ``t``, (len(t), n), rad/s.
 
@@ -98,8 +86,10 @@ def motor_speeds(w0: np.ndarray, tau: np.ndarray, c_tau: np.ndarray, J_r: np.nda
     below = r < 1.0
     edge = 1.0 - 1e-15
     phi = np.arctanh(np.where(below, np.minimum(r, edge), np.minimum(1.0 / np.maximum(r, 1.0), edge)))
-    x = k * t + phi
-    driven = w_inf * np.where(below, np.tanh(x), 1.0 / np.tanh(x))
+    th = np.tanh(k * t + phi)
+    driven = w_inf * np.where(below, th, 1.0 / th)
+    if spin.all():  # the usual case (torque_min > 0, or every motor driven)
+        return driven
     coasting = w0 / (1.0 + c_tau * w0 * t / J_r)
     return np.where(spin, driven, coasting)
 
@@ -280,8 +270,9 @@ class MujocoPlant:
     @property
     def R_WB(self) -> np.ndarray:
         """Attitude (3, 3), from the quaternion (``xmat`` lags ``qpos`` by one step after ``mj_step``)."""
-        q = self.data.qpos[3:7]
-        return quat_to_matrix(q / np.linalg.norm(q))
+        R = np.empty(9)
+        self._mj.mju_quat2Mat(R, self.data.qpos[3:7])  # normalises the quaternion itself
+        return R.reshape(3, 3)
 
     @property
     def rotor_speeds(self) -> np.ndarray:
