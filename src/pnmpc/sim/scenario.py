@@ -248,8 +248,8 @@ class PlantConfig:
     """Plant engine, integration step and disturbances."""
 
     substep_s: float = DEFAULT_SUBSTEP_S
-    engine: PlantEngine = PlantEngine.BUILTIN
     disturbances: PlantDisturbances = field(default_factory=PlantDisturbances)
+    engine: PlantEngine = PlantEngine.BUILTIN
 
 
 @dataclass(frozen=True)
