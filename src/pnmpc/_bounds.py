@@ -132,6 +132,7 @@ _SCENARIO = {
     "camera.pixel_noise": Bound(0.0, 100.0, "px"),
     "camera.dropout": Bound(0.0, 1.0, "", hi_open=True),
     "camera.tag_size_m": Bound(1e-3, 10.0, "m"),
+    "camera.render_scale": Bound(0.05, 4.0, ""),
     "feature_count": Bound(1, 16, "features", integer=True),
     # feature motions (pnmpc.sim.motions), per key of a `features` entry
     "features.position": Bound(-1e3, 1e3, "m"),
@@ -165,6 +166,9 @@ _SCENARIO = {
     "predictor.preview_s": Bound(0.0, 60.0, "s", lo_open=True),
     "plant.substep_s": Bound(1e-5, 1e-3, "s"),
     "plant.mass_scale": Bound(0.1, 10.0, ""),
+    "plant.thrust_coefficient_scale": Bound(0.1, 10.0, ""),
+    "plant.drag_coefficient_scale": Bound(0.1, 10.0, ""),
+    "plant.rotor_inertia_scale": Bound(0.1, 10.0, ""),
     "plant.inertia_scale": Bound(0.1, 10.0, ""),
     "plant.linear_drag": Bound(0.0, 100.0, "N s/m"),
     "plant.gust.start_s": Bound(0.0, 3600.0, "s"),

@@ -3,7 +3,7 @@
 ::
 
     pnmpc simulate SCENARIO [--platform PRESET|FILE] [--duration S] [--seed N]
-                            [--no-perception] [--out DIR] [--quiet]
+                            [--no-perception] [--engine builtin|mujoco] [--video] [--out DIR] [--quiet]
     pnmpc scenarios
     pnmpc platform show PRESET|FILE
     pnmpc compare RUN_A RUN_B [--out FILE]
@@ -69,6 +69,12 @@ def _build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--out", type=Path, metavar="DIR",
                      help="output folder (default runs/<scenario>, with -<platform> and -no-perception "
                           "appended when those are overridden)")
+    sim.add_argument("--engine", choices=["builtin", "mujoco"],
+                     help="plant physics: the built-in CasADi model, or MuJoCo (the [mujoco] extra); "
+                          "default: the scenario's plant.engine")
+    sim.add_argument("--video", action="store_true",
+                     help="also write video.mp4: onboard image with the detection beside a chase camera "
+                          "(the [mujoco] extra; a built-in-engine run is shown in a MuJoCo scene)")
     sim.add_argument("--quiet", action="store_true", help="no progress bar")
 
     sub.add_parser("scenarios", help="list the built-in scenarios")
@@ -129,6 +135,10 @@ def summary_text(summary: dict) -> str:
             lines.append(f"features min c_beta {', '.join(_fmt(v) for v in per_cb)}; out of view "
                          f"{', '.join(_fmt(v, '.2f') for v in per_out)} s (features 1..{len(per_cb)})")
         lines.append(f"marker   peak speed {_fmt(s.get('marker_peak_speed_mps'), '.2f', ' m/s')}")
+    if "frames_rendered" in s:
+        err = (s.get("detection_position_error_m") or {}).get("median")
+        lines.append(f"camera   {s.get('frames_rendered')} frames rendered, detection rate "
+                     f"{_fmt(s.get('detection_rate'))}, position error median {_fmt(err, '.4f', ' m')}")
     if "tracking_rms_3d_m" in s:
         lines.append(
             f"tracking RMS x {_fmt(s.get('tracking_rms_x_m'), '.3f', ' m')}, y {_fmt(s.get('tracking_rms_y_m'), '.3f', ' m')}, "
@@ -197,6 +207,12 @@ def _cmd_simulate(args) -> int:
         seed=args.seed,
         perception=False if args.no_perception else None,
     )
+    if args.engine is not None:
+        from dataclasses import replace
+
+        from .sim.parts import PlantEngine
+
+        scenario = replace(scenario, plant=replace(scenario.plant, engine=PlantEngine(args.engine)))
     out = args.out if args.out is not None else _default_out(scenario, args)
     if out.exists() and not out.is_dir():
         raise _UsageError(f"simulate: {out}: the output folder exists and is not a directory (give --out DIR)")
@@ -210,7 +226,8 @@ def _cmd_simulate(args) -> int:
     started = time.time()
     try:
         with _c_stdout_to(out / "acados.log"):
-            result = simulate(scenario, out_dir=out, progress=not args.quiet)
+            extra = {"video": True} if args.video else {}  # the plain call unless asked (tests fake simulate)
+            result = simulate(scenario, out_dir=out, progress=not args.quiet, **extra)
     except KeyboardInterrupt:
         print(f"pnmpc: interrupted; {_what_was_written(out, started)}", file=sys.stderr)
         return EXIT_INTERRUPTED
@@ -228,6 +245,8 @@ def _cmd_simulate(args) -> int:
     if warning:
         print(f"pnmpc: warning: {warning}", file=sys.stderr)
     print(f"wrote {out / 'log.csv'} and {out / 'summary.json'}")
+    if args.video:
+        print(f"video {out / 'video.mp4'}")
     for p in result.plots:
         print(f"plot  {p}")
     return EXIT_OK

@@ -21,6 +21,7 @@ from ..errors import ScenarioError, short_repr
 from ..options import CBetaWeightLaw, CostWeights
 from ..platform import Platform, PlatformPreset
 from .motions import Motion, motion_from_spec
+from .parts import CameraModel, PlantEngine
 from .plant import EstimateNoise, Gust, PlantDisturbances
 from .reference import (
     FollowCentroidReference,
@@ -47,7 +48,8 @@ _REFERENCE_KEYS = {
 }
 # The plant section: PlantConfig's keys and these fields of PlantDisturbances, with their ranges.
 _NOISE_VECTORS = ("position", "velocity", "attitude", "angular_rate")
-_DISTURBANCE_KEYS = {"mass_scale", "inertia_scale", "linear_drag", "rotor_inertia_effects", "gust", "estimate_noise"}
+_SCALE_KEYS = ("mass_scale", "thrust_coefficient_scale", "drag_coefficient_scale", "rotor_inertia_scale")
+_DISTURBANCE_KEYS = {*_SCALE_KEYS, "inertia_scale", "linear_drag", "rotor_inertia_effects", "gust", "estimate_noise"}
 Vec3 = tuple[float, float, float]
 
 
@@ -133,6 +135,8 @@ class ScenarioParser(KeyedParser):
             predictor=self.record(PredictorConfig, top.get("predictor", {}), "predictor"),
             plant=self.plant(top.get("plant", {})),
         )
+        if scenario.camera.model is CameraModel.RENDERED and scenario.plant.engine is not PlantEngine.MUJOCO:
+            raise self.fail("camera.model", "rendered needs plant.engine: mujoco (the images come from its scene)")
         check_features_visible(scenario, self.source)
         return scenario
 
@@ -209,7 +213,7 @@ class ScenarioParser(KeyedParser):
                 noise_kw["thrust"] = self.quantity(n["thrust"], "plant.estimate_noise.thrust")
             noise = EstimateNoise(**noise_kw)
         dist = PlantDisturbances(
-            mass_scale=self.quantity(raw.get("mass_scale", 1.0), "plant.mass_scale"),
+            **{k: self.quantity(raw.get(k, 1.0), f"plant.{k}") for k in _SCALE_KEYS},
             inertia_scale=self.vector(raw.get("inertia_scale", 1.0), "plant.inertia_scale", scalar_ok=True),
             linear_drag=self.vector(raw.get("linear_drag", 0.0), "plant.linear_drag", scalar_ok=True),
             rotor_inertia_effects=self.boolean(raw.get("rotor_inertia_effects", False), "plant.rotor_inertia_effects"),

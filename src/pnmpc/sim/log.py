@@ -28,6 +28,13 @@ Extra columns follow, after ``status``::
     n_meas                           camera measurements delivered this step
     meas_age1..meas_ageP             time since the capture of each feature's last fused measurement, s
 
+and, with ``camera.model: rendered``, the camera's per-frame record
+(:mod:`pnmpc.perception.rendered`; NaN on steps without a frame)::
+
+    frame                            1 on steps where a frame was rendered
+    det1 det1_u1 det1_v1 .. det1_v4  tag detected (1/0), its corners, px
+    det1_reproj_px det1_pos_err_m det1_rot_err_deg   pose fit and error against ground truth
+
 The writer opens the file line-buffered, so every row is on disk as soon as it
 is written: a run that crashes or is interrupted leaves a readable log.
 """
@@ -64,10 +71,16 @@ _BODY = ("px", "py", "pz", "vx", "vy", "vz", "roll", "pitch", "yaw", "wx", "wy",
 
 @dataclass(frozen=True)
 class LogColumns:
-    """Column names of ``log.csv`` for ``n`` rotors and ``P`` features."""
+    """Column names of ``log.csv`` for ``n`` rotors and ``P`` features.
+
+    ``source`` names the feature source's own columns
+    (:attr:`pnmpc.sim.parts.FeatureSource.log_columns`, e.g. the rendered
+    camera's per-frame detection record), appended last.
+    """
 
     n_rotors: int
     n_features: int
+    source: tuple[str, ...] = ()
 
     @cached_property
     def core(self) -> tuple[str, ...]:
@@ -97,6 +110,7 @@ class LogColumns:
         cols += ["ref_vx", "ref_vy", "ref_vz"]
         cols += ["feedback_ms", "step_ms", "qp_iter", "slack", "fallback", "n_meas"]
         cols += [f"meas_age{j + 1}" for j in range(P)]
+        cols += list(self.source)
         return tuple(cols)
 
     @cached_property
@@ -413,6 +427,10 @@ def summarize(
             if f"featv{j + 1}_x" in log
         ]
         out["marker_peak_speed_mps"] = float(max(s.max() for s in speeds)) if speeds and K else None
+    if "frame" in log:  # the rendered camera's per-frame record
+        from ..perception.rendered import detection_figures
+
+        out.update(detection_figures(log, P, _stats))
     # actuators
     f = np.column_stack([log[f"f{i + 1}"] for i in range(n)]) if K else np.zeros((0, n))
     tau = np.column_stack([log[f"tau{i + 1}"] for i in range(n)]) if K else np.zeros((0, n))

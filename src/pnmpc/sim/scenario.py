@@ -15,7 +15,8 @@ Keys (optional ones with their defaults)::
     duration_s: 20.0                  # (0, 3600] s, and duration_s * control_rate_hz <= 1e6 steps
     control_rate_hz: 200              # [10, 2000] Hz
     seed: 0                           # optional integer >= 0
-    camera: {rate_hz: 60, latency_s: 0.0, pixel_noise: 0.5, dropout: 0.0, tag_size_m: 0.1}
+    camera: {rate_hz: 60, latency_s: 0.0, pixel_noise: 0.5, dropout: 0.0, tag_size_m: 0.1,
+             model: pinhole, render_scale: 1.0}   # model: rendered (needs plant.engine: mujoco)
     features:                         # one or more motion specs (pnmpc.sim.motions)
       - {motion: back_and_forth, start: [0, 0, 0], end: [2, 0, 0], speed_start_mps: 0.3, speed_end_mps: 3.0}
     reference: {type: follow_feature, offset: [0, 0, 1.5], yaw: 0.0}   # or yaw_deg; feature: j (0-based)
@@ -43,8 +44,9 @@ Keys (optional ones with their defaults)::
     predictor: {model: constant_acceleration, process_noise: 100.0, initial_position_std_m: 1.0,
                 lost_after_s: 0.25, preview_s: 0.4}
     plant:                            # all optional; the defaults are the nominal plant
+      engine: builtin                 # or mujoco (pnmpc.sim.mujoco_plant; the [mujoco] extra)
       substep_s: 0.001
-      mass_scale: 1.0
+      mass_scale: 1.0                 # also thrust_coefficient_scale, drag_coefficient_scale, rotor_inertia_scale
       inertia_scale: 1.0              # one value or three
       linear_drag: 0.0                # N s/m, one value or three (body frame)
       rotor_inertia_effects: false

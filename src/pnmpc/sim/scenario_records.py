@@ -38,6 +38,7 @@ from ..options import (
     QPSolver,
 )
 from ..perception import MotionModel
+from .parts import CameraModel, PlantEngine
 from .plant import DEFAULT_SUBSTEP_S, PlantDisturbances
 from .reference import (
     FollowCentroidReference,
@@ -74,7 +75,14 @@ class CameraConfig:
     dropout : float
         Probability of losing a frame, in [0, 1).
     tag_size_m : float
-        Side of the marker, m; sets the depth noise.
+        Side of the marker, m: sets the depth noise (pinhole), and is the edge of the rendered
+        tag's black square (rendered).
+    model : CameraModel
+        ``pinhole`` (projection of the true marker, with noise) or ``rendered`` (MuJoCo images and
+        AprilTag detection; needs ``plant.engine: mujoco``).
+    render_scale : float
+        The rendered image is the platform's intrinsics scaled by this factor (0.5: 320 x 240 for a
+        640 x 480 sensor); rendered only.
     """
 
     rate_hz: float = quantity("camera.rate_hz", default=60.0)
@@ -82,6 +90,8 @@ class CameraConfig:
     pixel_noise: float = quantity("camera.pixel_noise", default=0.0)
     dropout: float = quantity("camera.dropout", default=0.0)
     tag_size_m: float = quantity("camera.tag_size_m", default=0.1)
+    model: CameraModel = choice(CameraModel, default=CameraModel.PINHOLE)
+    render_scale: float = quantity("camera.render_scale", default=1.0)
 
     def __post_init__(self) -> None:
         check_fields(self, error=ScenarioError)
@@ -247,7 +257,7 @@ class InitialState:
 
 @record
 class PlantConfig:
-    """Plant integration step and disturbances, the ``plant`` section.
+    """Plant engine, integration step and disturbances, the ``plant`` section.
 
     The section's other keys are the fields of
     :class:`pnmpc.sim.plant.PlantDisturbances`.
@@ -255,6 +265,7 @@ class PlantConfig:
 
     substep_s: float = quantity("plant.substep_s", default=DEFAULT_SUBSTEP_S)  # <= 1 ms: >= 1 kHz
     disturbances: PlantDisturbances = not_a_key(default_factory=PlantDisturbances)
+    engine: PlantEngine = choice(PlantEngine, default=PlantEngine.BUILTIN)  # builtin or mujoco ([mujoco] extra)
 
     def __post_init__(self) -> None:
         check_fields(self, error=ScenarioError)
