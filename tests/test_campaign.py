@@ -57,7 +57,7 @@ BASE = "name: t\nscenario: increasing-speed\nduration_s: 1.0\n"
         ("grid: {camera.latency_s: [0.01, -1.0]}\n", "grid.camera.latency_s[1]"),  # out of range
         ("grid: {features.3.speed_end_mps: [1.0]}\n", "grid.features.3.speed_end_mps"),  # no such feature
         ("grid: {features.0.speed_end_mps: 2.0}\n", "grid.features.0.speed_end_mps"),  # not a list
-        ("grid: {perturbations.thrust_coefficient: [0.1]}\n", "grid.perturbations.thrust_coefficient"),
+        ("grid: {perturbations.thrust_coefficient: [-0.95]}\n", "grid.perturbations.thrust_coefficient[0]"),
         ("grid: {perturbations.wingspan: [0.1]}\n", "grid.perturbations.wingspan"),
         ("grid: {perturbations.mass: [-0.95]}\n", "grid.perturbations.mass[0]"),  # mass_scale 0.05 < 0.1
         ("grid: {controller.perception: [maybe]}\n", "grid.controller.perception[0]"),

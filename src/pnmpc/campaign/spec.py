@@ -88,7 +88,7 @@ PERTURBATION_PREFIX = "perturbations."
 class _Perturbation:
     """How a relative plant perturbation maps onto the scenario's ``plant:`` keys."""
 
-    plant_key: str | None  # None: the plant has no key for it yet
+    plant_key: str
     what: str
 
 
@@ -96,9 +96,9 @@ class _Perturbation:
 PERTURBATIONS: Mapping[str, _Perturbation] = {
     "mass": _Perturbation("mass_scale", "mass"),
     "inertia": _Perturbation("inertia_scale", "every diagonal entry of the inertia"),
-    "thrust_coefficient": _Perturbation(None, "c_f"),
-    "drag_coefficient": _Perturbation(None, "c_tau"),
-    "rotor_inertia": _Perturbation(None, "J_r"),
+    "thrust_coefficient": _Perturbation("thrust_coefficient_scale", "every rotor's c_f"),
+    "drag_coefficient": _Perturbation("drag_coefficient_scale", "every rotor's c_tau"),
+    "rotor_inertia": _Perturbation("rotor_inertia_scale", "every rotor's J_r"),
 }
 
 
@@ -365,10 +365,6 @@ class _CampaignParser:
             name = key[len(PERTURBATION_PREFIX):] if key.startswith(PERTURBATION_PREFIX) else None
             if name is not None and name not in PERTURBATIONS:
                 raise self.fail(f"{where}.{key}", f"unknown perturbation; allowed: {', '.join(PERTURBATIONS)}")
-            if name is not None and PERTURBATIONS[name].plant_key is None:
-                supported = [n for n, p in PERTURBATIONS.items() if p.plant_key]
-                raise self.fail(f"{where}.{key}", f"the plant has no mismatch key for {PERTURBATIONS[name].what} "
-                                                  f"yet; supported perturbations: {', '.join(supported)}")
         return key
 
     def grid(self, value: Any) -> dict[str, list]:
