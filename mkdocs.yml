@@ -13,6 +13,8 @@ nav:
   - Design notes: design.md
   - Extending pnmpc: extending.md
   - Results on untuned platforms: family-results.md
+  - MuJoCo and the rendered camera: mujoco.md
+  - Campaigns: campaigns.md
   - API reference:
       - pnmpc: api/pnmpc.md
       - pnmpc.platform: api/platform.md
@@ -22,6 +24,7 @@ nav:
       - pnmpc.controller: api/controller.md
       - pnmpc.perception: api/perception.md
       - pnmpc.sim: api/sim.md
+      - pnmpc.campaign: api/campaign.md
 plugins:
   - search
   - mkdocstrings:
@@ -31,6 +34,10 @@ plugins:
           paths: [src]
           options:
             docstring_style: numpy
+            # The records are dataclasses declared with pnmpc._bounds.record, whose generated
+            # __init__ griffe does not see: their "Parameters" are the fields.
+            docstring_options:
+              warn_unknown_params: false
             show_source: false
             show_root_heading: true
             show_root_full_path: true

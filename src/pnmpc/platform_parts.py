@@ -147,6 +147,10 @@ class Rotor:
 class CameraIntrinsics:
     """Pinhole intrinsics of an undistorted camera (the sensor's, and the virtual camera's).
 
+    The ranges are those of :mod:`pnmpc._bounds` (``image_size``,
+    ``focal_length``, ``principal_point``); a refused value raises
+    :class:`pnmpc.errors.CameraConfigError` naming the field.
+
     Parameters
     ----------
     width, height : int
@@ -155,10 +159,6 @@ class CameraIntrinsics:
         Focal lengths in pixels.
     cx, cy : float
         Principal point in pixels.
-
-    The ranges are those of :mod:`pnmpc._bounds` (``image_size``,
-    ``focal_length``, ``principal_point``); a refused value raises
-    :class:`pnmpc.errors.CameraConfigError` naming the field.
     """
 
     error: ClassVar[type[CameraConfigError]] = CameraConfigError

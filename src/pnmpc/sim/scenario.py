@@ -30,8 +30,8 @@ Keys (optional ones with their defaults)::
       input_bounds: motor_torque      # the default (eq. 9); or constant (eq. 14f)
       input_variable: motor_torque    # the decision variable; or thrust_rate (u = gamma_dot)
       fov_constraint: soft            # or hard (eq. 14g as written)
-      qp_solver: PARTIAL_CONDENSING_HPIPM      # optional, pnmpc.QPSolver names
-      nlp_solver: SQP_RTI                      # optional, pnmpc.NLPSolver names
+      qp_solver: partial_condensing_hpipm      # optional, pnmpc.QPSolver values (names still read)
+      nlp_solver: sqp_rti                      # optional, pnmpc.NLPSolver values
       slack_l1: 5000.0                # optional, exact penalty of the soft FoV constraint
       slack_l2: 100.0                 # optional
       weights: {position: [60, 60, 80], velocity: [...], attitude: [...], angular_rate: [...],
