@@ -31,6 +31,7 @@ import ast
 import contextlib
 import errno
 import fcntl
+import functools
 import hashlib
 import json
 import os
@@ -148,8 +149,14 @@ def formulation_sources() -> list[str]:
     return sorted(set(seen.values()) | set(csrc))
 
 
+@functools.cache
 def formulation_digest() -> str:
-    """Hash of the sources that shape the generated code, and of the toolchain versions."""
+    """Hash of the sources that shape the generated code, and of the toolchain versions.
+
+    Computed once per process, at the first solver lookup: the code that generates a solver is
+    the code this process imported, so a source file edited while a long run goes on (a campaign's
+    workers) must not file solvers built by the old code under the new sources' key.
+    """
     h = hashlib.sha256()
     pkg = resources.files("pnmpc")
     for name in formulation_sources():
