@@ -20,6 +20,22 @@ import platform_family as _family
 
 
 @pytest.fixture(scope="session")
+def quad():
+    """The ``quad_x`` preset (collinear quadrotor, rank(G) = 4)."""
+    from pnmpc import Platform
+
+    return Platform.preset("quad_x")
+
+
+@pytest.fixture(scope="session")
+def hexa():
+    """The ``hex_tilted`` preset (tilted-propeller hexarotor, rank(G) = 6)."""
+    from pnmpc import Platform
+
+    return Platform.preset("hex_tilted")
+
+
+@pytest.fixture(scope="session")
 def platform_family():
     """The platforms of ``tests/platform_family.py`` (default seed), a list of ``pnmpc.Platform``."""
     return _family.platform_family()

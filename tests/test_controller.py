@@ -45,11 +45,6 @@ CONTROL_PERIOD = 0.01  # s
 
 
 @pytest.fixture(scope="module")
-def quad():
-    return Platform.preset("quad_x")
-
-
-@pytest.fixture(scope="module")
 def ctrl(quad):
     return pnmpc.NMPC(quad, n_features=1, control_period_s=CONTROL_PERIOD)
 

@@ -21,16 +21,6 @@ from pnmpc.sim.plant import EstimateNoise, Gust, Plant, PlantDisturbances
 PERIOD = 0.005  # s, the 200 Hz control period of the scenarios
 
 
-@pytest.fixture(scope="module")
-def quad() -> Platform:
-    return Platform.preset("quad_x")
-
-
-@pytest.fixture(scope="module")
-def hexa() -> Platform:
-    return Platform.preset("hex_tilted")
-
-
 def hover_torque(platform: Platform, plant: Plant) -> np.ndarray:
     return platform.drag_coefficients * plant.rotor_speeds**2
 
