@@ -153,9 +153,10 @@ def formulation_sources() -> list[str]:
 def formulation_digest() -> str:
     """Hash of the sources that shape the generated code, and of the toolchain versions.
 
-    Computed once per process, at the first solver lookup: the code that generates a solver is
-    the code this process imported, so a source file edited while a long run goes on (a campaign's
-    workers) must not file solvers built by the old code under the new sources' key.
+    Computed once per process, when this module is imported (with the modules that generate
+    the solvers): the code that generates a solver is the code this process imported, so a source
+    file edited while a long run goes on (a campaign's workers) must not file solvers built by the
+    old code under the new sources' key.
     """
     h = hashlib.sha256()
     pkg = resources.files("pnmpc")
@@ -630,3 +631,7 @@ def _build_into(tmp: Path, final: Path, model_name: str, make_ocp: Callable[[], 
     # The generated makefile's object files are not needed to load the solver.
     for obj in tmp.rglob("*.o"):
         obj.unlink()
+
+
+# Taken now, beside the imports of the modules it hashes (see formulation_digest).
+formulation_digest()
