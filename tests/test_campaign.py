@@ -7,16 +7,21 @@ idle 2-core machine with a warm solver cache.
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import pytest
 
-from pnmpc.campaign import load_campaign, parse_campaign, run_id_of
+from pnmpc.campaign import TEST_FAULTS_ENV, RunStatus, load_campaign, parse_campaign, run_id_of
 from pnmpc.errors import CampaignError
 
 pytest.importorskip("distributed")
 pytest.importorskip("pyarrow")
+
+
+@pytest.fixture(autouse=True)
+def _test_faults_allowed(monkeypatch):
+    """The campaign files of these tests may hold the test-only ``test_faults`` key."""
+    monkeypatch.setenv(TEST_FAULTS_ENV, "1")
 
 # 2 speeds x 2 perception modes x 3 seeds = 12 runs; one raises, one kills its worker (twice: it is
 # retried once), one reports a divergence.
@@ -124,6 +129,38 @@ def test_run_ids_follow_the_resolved_scenario():
     assert run_id_of(run.scenario_data, None, "raise") != run.run_id
 
 
+def test_numbers_are_hashed_by_value_and_exactly():
+    from pnmpc.campaign.identity import canonical_json
+
+    # Two integers beyond 2**53 (one float apart from each other) are two runs.
+    assert canonical_json({"seed": 2**63 - 1}) != canonical_json({"seed": 2**63 - 2})
+    assert canonical_json({"x": 2**53 + 1}) != canonical_json({"x": 2**53})
+    # 2 and 2.0 are one run, also beyond 2**53; up to 2**53 written as before (the ids of earlier campaigns).
+    assert canonical_json({"x": 2}) == canonical_json({"x": 2.0}) == '{"x":2.0}'
+    assert canonical_json({"x": 2**60}) == canonical_json({"x": 2.0**60}) == '{"x":1152921504606846976}'
+    assert canonical_json({"x": [0.1, -3, 1e-05]}) == '{"x":[0.1,-3.0,1e-05]}'
+    spec = parse_campaign(BASE + f"seeds: [{2**63 - 2}, {2**63 - 1}]\n")  # refused as one run before
+    assert len({r.run_id for r in spec.runs}) == 2
+
+
+def test_test_faults_need_the_test_switch(tmp_path, monkeypatch):
+    monkeypatch.delenv(TEST_FAULTS_ENV)
+    path = _write(tmp_path, BASE + "test_faults: [{seed: 0, fault: raise}]\n")
+    with pytest.raises(CampaignError) as err:
+        load_campaign(path)
+    msg = str(err.value)
+    assert msg.startswith(f"{path}: key 'test_faults'") and TEST_FAULTS_ENV in msg and "\n" not in msg
+    monkeypatch.setenv(TEST_FAULTS_ENV, "1")
+    assert load_campaign(path).runs[0].fault.value == "raise"
+
+
+def test_run_status_is_an_enum_of_the_conventions_strings():
+    import enum
+
+    assert issubclass(RunStatus, enum.Enum)
+    assert [s.value for s in RunStatus] == ["completed", "diverged", "failed"]
+
+
 def test_builtin_robustness_campaign():
     spec = load_campaign("robustness")
     assert 300 <= len(spec.runs) <= 1000
@@ -194,8 +231,10 @@ def test_campaign_on_two_workers_faults_interrupt_resume_and_table(client, tmp_p
             assert row["status"] == "failed" and "fault injected on purpose" in row["error"]
         elif fault == "diverge":
             assert row["status"] == "diverged" and "fault injected" in row["error"]
-        else:  # killed its worker: retried once on a fresh worker, then recorded
+        else:  # killed its worker: retried once on a fresh worker, then recorded as final
             assert row["status"] == "failed" and "KilledWorker" in row["error"] and row["attempts"] == 2
+            assert "died 2 time(s)" in row["error"]
+    assert {r["status"] for r in rows.values()} == {s.value for s in RunStatus}  # the table holds the strings
     good = [r for r in spec.runs if r.fault is None]
     assert all(rows[r.run_id]["status"] == "completed" for r in good)
     assert all((out / "runs" / r.run_id / "summary.json").is_file() for r in spec.runs)
@@ -214,9 +253,50 @@ def test_campaign_on_two_workers_faults_interrupt_resume_and_table(client, tmp_p
     changed = parse_campaign(SMALL.replace("[1.0, 2.5]", "[1.0, 2.0]"), source="small.yaml")
     outcome = run_campaign(changed, out, client=client, resume=True, progress=False, warm=False, echo=lambda m: None)
     moved = {r.run_id for r in changed.runs if r.axes["features.0.speed_end_mps"] == 2.0}
-    lost = {r.run_id for r in spec.runs if r.fault is not None and r.fault.value == "segfault"}
-    assert set(outcome.executed) == moved | lost  # a lost worker's run is tried again on --resume
+    # The run that killed its worker on both tries is final: --resume does not kill workers with it again.
+    assert set(outcome.executed) == moved
     assert len(read_table(out)) == 12
+
+
+@DASK
+def test_a_run_cancelled_on_the_cluster_is_recorded_and_the_campaign_goes_on(client, tmp_path):
+    from distributed import Future
+
+    from pnmpc.campaign import read_table, run_campaign
+
+    spec = parse_campaign(BASE + "seeds: [0, 1, 2, 3]\n", source="c.yaml")
+    target = spec.runs[-1].run_id  # submitted last: not finished when the first result arrives
+    seen = []
+
+    def cancel_last(run, record):
+        seen.append(run.run_id)
+        if len(seen) == 1:
+            client.cancel([Future(k, client) for k in list(client.futures) if str(k).startswith(f"run-{target}")])
+
+    outcome = run_campaign(spec, tmp_path, client=client, progress=False, warm=False, on_result=cancel_last,
+                           echo=lambda m: None)
+    rows = {r["run_id"]: r for r in read_table(tmp_path)}
+    assert len(rows) == 4 and len(outcome.executed) == 4
+    assert rows[target]["status"] == "failed" and "cancelled on the cluster" in rows[target]["error"]
+    assert all(rows[r.run_id]["status"] == "completed" for r in spec.runs[:-1])
+    # Not the run's own doing: --resume runs it again.
+    again = run_campaign(spec, tmp_path, client=client, resume=True, progress=False, warm=False, echo=lambda m: None)
+    assert again.executed == [target] and read_table(tmp_path)[-1]["status"] == "completed"
+
+
+def test_multi_threaded_workers_are_refused(tmp_path):
+    from distributed import Client, LocalCluster
+
+    from pnmpc.campaign import run_campaign
+
+    spec = parse_campaign(BASE, source="c.yaml")
+    with LocalCluster(n_workers=1, threads_per_worker=2, processes=False, dashboard_address=":0") as cluster, \
+            Client(cluster) as two_threads:
+        with pytest.raises(CampaignError) as err:
+            run_campaign(spec, tmp_path, client=two_threads, progress=False, echo=lambda m: None)
+    msg = str(err.value)
+    assert "has 2 threads" in msg and "--nthreads 1" in msg and "\n" not in msg
+    assert not (tmp_path / "runs").exists()  # nothing ran
 
 
 @DASK
@@ -231,7 +311,11 @@ def test_report_draws_every_axis(client, tmp_path):
     assert (tmp_path / "report-camera.latency_s.png") in written
     text = (tmp_path / "report.md").read_text()
     assert "with perception" in text and "without perception" in text
-    assert math.isfinite((tmp_path / "report-camera.latency_s.png").stat().st_size)
+    import matplotlib.image
+
+    image = matplotlib.image.imread(tmp_path / "report-camera.latency_s.png")
+    assert image.ndim == 3 and image.shape[0] >= 200 and image.shape[1] >= 300  # a figure, not an empty file
+    assert image[..., :3].std() > 0.05  # something drawn on the white page
 
 
 def test_cli_campaign_errors(tmp_path, capsys):
@@ -319,4 +403,4 @@ def test_a_diverged_run_gets_its_metrics_from_a_second_pass_with_a_log(monkeypat
     assert got["summary"]["min_c_beta"] == 0.5
     assert got["record"]["first_loss_t_s"] == pytest.approx(0.01, abs=1e-15)
     assert got["record"]["first_loss_marker_peak_speed_mps"] == 2.5
-    assert np.isfinite(got["record"]["rerun_wall_s"])
+    assert 0.0 < got["record"]["rerun_wall_s"] < 10.0  # the second pass was timed

@@ -17,6 +17,7 @@ from .identity import run_id_of
 from .runner import CampaignOutcome, local_client, require_dask, run_campaign
 from .spec import (
     PERTURBATIONS,
+    TEST_FAULTS_ENV,
     CampaignSpec,
     Fault,
     RunSpec,
@@ -30,6 +31,7 @@ from .worker import RunStatus, execute_run
 __all__ = [
     "METRIC_COLUMNS",
     "PERTURBATIONS",
+    "TEST_FAULTS_ENV",
     "CampaignOutcome",
     "CampaignSpec",
     "Fault",

@@ -5,8 +5,9 @@ runs that already finished, and a changed axis value changes the names of
 exactly the runs it touches.  The hash covers what decides the run's outcome:
 
 * the resolved scenario mapping (base scenario, every override, the seed and
-  the duration), as canonical JSON: keys sorted, every number as a float
-  (``2`` and ``2.0`` are the same run);
+  the duration), as canonical JSON (:func:`canonical_json`): keys sorted, and
+  a number written by its value, not its type (``2`` and ``2.0`` are the same
+  run) and exactly (seeds ``2**63 - 1`` and ``2**63 - 2`` are two runs);
 * the content of the platform file it names, if it names a file (a preset
   is identified by its name: it ships with the package);
 * the test-only fault, if any.
@@ -29,11 +30,25 @@ __all__ = ["RUN_ID_LENGTH", "canonical_json", "run_id_of"]
 RUN_ID_LENGTH = 16
 
 
+#: Integers of at most this magnitude are exact as floats: they are hashed as floats, as they were
+#: before larger ones were told apart, so that the ids of existing campaigns stay the same.
+_EXACT_FLOAT_INT = 2**53
+
+
+def _number(value: int | float) -> int | float:
+    """A number by its value: an integer-valued one beyond 2**53 as its exact int, any other as a float."""
+    if isinstance(value, float):
+        if not value.is_integer() or abs(value) <= _EXACT_FLOAT_INT:  # also inf and nan
+            return value
+        return int(value)
+    return float(value) if abs(value) <= _EXACT_FLOAT_INT else value
+
+
 def _normal(value: Any) -> Any:
     if isinstance(value, bool) or value is None or isinstance(value, str):
         return value
     if isinstance(value, (int, float)):
-        return float(value)
+        return _number(value)
     if isinstance(value, dict):
         return {str(k): _normal(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
@@ -42,7 +57,13 @@ def _normal(value: Any) -> Any:
 
 
 def canonical_json(data: Any) -> str:
-    """``data`` as JSON with sorted keys and every number a float."""
+    """``data`` as JSON with sorted keys, each number by its value and exactly.
+
+    A number of magnitude at most 2**53 is written as a float (``2`` and
+    ``2.0`` both as ``2.0``); an integer-valued one beyond that as its exact
+    integer (``2**63 - 1``, and ``2.0**60`` as ``1152921504606846976``), so
+    that two different integers never share a text.
+    """
     return json.dumps(_normal(data), sort_keys=True, separators=(",", ":"), allow_nan=True)
 
 

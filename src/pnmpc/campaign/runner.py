@@ -7,12 +7,23 @@ the rest.
 
 Faults: a run that raises or diverges comes back as a record (the worker
 function catches it).  A run whose worker process dies (a segfault, the
-nanny's memory limit) is retried once on another worker; a second death
-records it as failed with the reason.  The local cluster's scheduler is
-configured so that a death is reported at once (``allowed-failures: 0``, the
-retry is ours) and each single-threaded worker holds one task at a time
+nanny's memory limit) is tried twice in all: a second death records it as a
+final ``failed`` that ``--resume`` does not run again.  The scheduler itself
+tries a task ``allowed-failures + 1`` times before it reports the death
+(``KilledWorker``); the campaign counts those tries, and resubmits only while
+fewer than two deaths are counted, so a run is tried ``max(2,
+allowed-failures + 1)`` times.  The local cluster's scheduler is configured
+so that a death is reported at once (``allowed-failures: 0``, the retry is
+ours) and each single-threaded worker holds one task at a time
 (``worker-saturation: 1.0``: a dying worker takes no queued bystander down
-with it).
+with it); an external scheduler should be started with the same two settings
+(``docs/campaigns.md``).  A run lost for another reason (the cluster went
+away, the campaign was interrupted, the task was cancelled on the cluster) is
+recorded ``failed`` with that reason and run again by ``--resume``.
+
+Workers must be single-threaded: a run redirects its process's C stdout
+(acados's messages) into its own file.  A cluster with a multi-threaded
+worker is refused.
 """
 
 from __future__ import annotations
@@ -35,8 +46,8 @@ from .worker import RunStatus, execute_run, problem_key, warm_solver
 
 __all__ = ["CampaignOutcome", "local_client", "require_dask", "run_campaign"]
 
-#: How many times a run whose worker died is run again.
-LOST_WORKER_RETRIES = 1
+#: Worker deaths after which a run is recorded as a final failure (not run again by ``--resume``).
+LOST_WORKER_DEATHS = 2
 CAMPAIGN_MARK = "campaign.json"
 
 
@@ -83,7 +94,7 @@ class CampaignOutcome:
     dashboard: str | None = None
 
     def counts(self) -> dict[str, int]:
-        out = {s: 0 for s in RunStatus.ALL}
+        out = {s.value: 0 for s in RunStatus}
         for r in self.rows:
             out[r["status"]] = out.get(r["status"], 0) + 1
         return out
@@ -153,6 +164,34 @@ def _client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
             client.close()
 
 
+def check_single_threaded(client, where: str) -> None:
+    """Refuse a cluster with a worker of more than one thread.
+
+    Raises
+    ------
+    CampaignError
+        Naming the worker and how to start single-threaded ones.
+    """
+    workers = client.scheduler_info(n_workers=-1).get("workers", {})
+    multi = sorted((addr, w.get("nthreads", 1)) for addr, w in workers.items() if w.get("nthreads", 1) > 1)
+    if multi:
+        addr, n = multi[0]
+        raise CampaignError(
+            f"{where}: worker {addr} has {n} threads ({len(multi)} multi-threaded worker(s)); campaign runs need "
+            f"single-threaded workers: start them with `dask worker ADDRESS --nthreads 1 --nworkers auto`")
+
+
+def _scheduler_allowed_failures(client) -> int | None:
+    """The scheduler's ``allowed-failures``, or None if it does not say."""
+    with contextlib.suppress(Exception):  # a scheduler that refuses run_on_scheduler
+        return int(client.run_on_scheduler(_allowed_failures))
+    return None
+
+
+def _allowed_failures(dask_scheduler) -> int:
+    return dask_scheduler.allowed_failures
+
+
 def run_campaign(
     spec: CampaignSpec,
     out_dir: str | Path,
@@ -214,7 +253,13 @@ def run_campaign(
         if todo:
             given = contextlib.nullcontext(client) if client is not None else None
             with given or _client(scheduler, workers) as active:
+                check_single_threaded(active, f"--scheduler {scheduler}" if scheduler and client is None
+                                      else "the Dask cluster")
                 outcome.dashboard = active.dashboard_link
+                allowed = _scheduler_allowed_failures(active)
+                if allowed:
+                    say(f"the scheduler's allowed-failures is {allowed}: a run that kills its worker is tried "
+                        f"{max(LOST_WORKER_DEATHS, allowed + 1)} times (0 gives the local cluster's 2)")
                 say(f"campaign {spec.name}: {len(todo)} run(s) to do ({outcome.skipped} done already); "
                     f"dashboard {outcome.dashboard}")
                 if warm:
@@ -247,58 +292,74 @@ def _execute(client, spec: CampaignSpec, todo: list[RunSpec], out: Path, outcome
              progress: bool, on_result) -> None:
     from distributed import as_completed
     from distributed.client import FutureCancelledError
+    from distributed.scheduler import KilledWorker
     from tqdm import tqdm
 
     t0 = time.perf_counter()
-    by_key: dict[str, tuple[RunSpec, int]] = {}
+    by_key: dict[str, tuple[RunSpec, int]] = {}  # key -> (run, worker deaths counted before this submission)
     futures: dict[str, Any] = {}  # the unfinished ones: a finished result is dropped from the cluster at once
     # Keys unique to this call: a key just cancelled by an interrupted call may still be on the scheduler.
     token = uuid.uuid4().hex[:8]
-    for run in todo:
-        f = client.submit(execute_run, run, str(out), spec.logs, spec.plots, key=f"run-{run.run_id}-{token}",
-                          pure=False)
-        by_key[f.key] = (run, 1)
+
+    def submit(run: RunSpec, deaths: int) -> Any:
+        key = f"run-{run.run_id}-{token}" + (f"-after{deaths}" if deaths else "")
+        f = client.submit(execute_run, run, str(out), spec.logs, spec.plots, key=key, pure=False)
+        by_key[f.key] = (run, deaths)
         futures[f.key] = f
+        return f
+
+    for run in todo:
+        submit(run, 0)
     bar = tqdm(total=len(todo), file=sys.stderr, unit="run", desc=spec.name, disable=not progress,
                dynamic_ncols=True)
     pending = as_completed(list(futures.values()))
     try:
         for future in pending:
-            run, attempt = by_key.pop(future.key)
+            run, deaths = by_key.pop(future.key)
             futures.pop(future.key, None)
             try:
                 result = future.result()
                 record, summary = result["record"], result["summary"]
-            except Exception as exc:  # noqa: BLE001 - KilledWorker, a lost connection, a pickling error
-                lost = type(exc).__name__ == "KilledWorker"
-                if lost and attempt <= LOST_WORKER_RETRIES:
-                    retry = client.submit(execute_run, run, str(out), spec.logs, spec.plots,
-                                          key=f"run-{run.run_id}-{token}-attempt{attempt + 1}", pure=False)
-                    by_key[retry.key] = (run, attempt + 1)
-                    futures[retry.key] = retry
-                    pending.add(retry)
+                record["attempts"] = deaths + 1
+            except KilledWorker as exc:
+                # The scheduler tried it allowed_failures + 1 times, each on a worker that died.
+                deaths += exc.allowed_failures + 1
+                if deaths < LOST_WORKER_DEATHS:
+                    pending.add(submit(run, deaths))
                     continue
-                if lost:
-                    last = getattr(getattr(exc, "last_worker", None), "address", "?")
-                    error = (f"KilledWorker: its worker process died {attempt} time(s) while running it "
-                             f"(a crash such as a segfault, or out of memory); last worker {last}")
-                else:
-                    error = f"{type(exc).__name__}: {exc}".replace("\n", " ")[:500]
-                # execute_run never raises for the run's own failure: this was the worker or the cluster,
-                # so --resume runs it again.
-                record = {"run_id": run.run_id, "seed": run.seed, "status": RunStatus.FAILED, "error": error,
-                          "lost_worker": lost, "rerun_on_resume": True}
+                record, summary = _lost_record(run, deaths, _killed_text(exc, deaths), final=True), None
+            except FutureCancelledError as exc:
+                reason = getattr(exc, "reason", "unknown")
+                record = _lost_record(run, deaths + 1, f"cancelled on the cluster (reason: {reason})", final=False)
                 summary = None
-            record["attempts"] = attempt
+            except Exception as exc:  # noqa: BLE001 - a lost connection, a pickling error
+                error = f"{type(exc).__name__}: {exc}".replace("\n", " ")[:500]
+                record, summary = _lost_record(run, deaths + 1, error, final=False), None
             write_record(out, run, record, summary)
             outcome.executed.append(run.run_id)
             bar.update(1)
             if on_result is not None:
                 on_result(run, record)
-    except (KeyboardInterrupt, FutureCancelledError):
+    except KeyboardInterrupt:
         for f in futures.values():
             f.cancel()
         raise
     finally:
         bar.close()
         outcome.wall_s = time.perf_counter() - t0
+
+
+def _killed_text(exc: Exception, deaths: int) -> str:
+    last = getattr(getattr(exc, "last_worker", None), "address", "?")
+    return (f"KilledWorker: its worker process died {deaths} time(s) while running it "
+            f"(a crash such as a segfault, or out of memory); last worker {last}")
+
+
+def _lost_record(run: RunSpec, attempts: int, error: str, *, final: bool) -> dict[str, Any]:
+    """The record of a run that came back without a result.
+
+    ``final``: it killed its worker on every try, so ``--resume`` does not run
+    it again; otherwise the worker or the cluster was lost under it, and it is.
+    """
+    return {"run_id": run.run_id, "seed": run.seed, "status": RunStatus.FAILED.value, "error": error,
+            "lost_worker": final, "rerun_on_resume": not final, "attempts": attempts}

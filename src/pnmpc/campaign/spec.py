@@ -21,8 +21,6 @@ line naming the campaign file and the key (:class:`pnmpc.errors.CampaignError`):
     seeds: [0, 1]                       # each point runs once per seed (default [0])
     logs: false                         # write each run's log.csv (default false)
     plots: false                        # draw each run's PNG pages (default false)
-    test_faults:                        # TESTS ONLY: make chosen runs fail on purpose
-      - {seed: 1, fault: raise, where: {features.0.speed_end_mps: 2.0}}   # raise | diverge | exit | segfault
 
 An axis key is a dotted path into the scenario file's mapping (a list entry
 by its 0-based index: ``features.0.speed_end_mps``).  Each run's scenario is
@@ -34,9 +32,17 @@ exactly like the same value written in a scenario file.
 (the controller keeps the nominal model): ``value`` = -0.2 is 20 % less.  They
 map onto the scenario's plant mismatch keys (:data:`PERTURBATIONS`).
 
-``test_faults`` exists for the test suite: the runs of that seed (and, with
-``where``, those axis values) fail on purpose. ``raise`` raises in the run, ``diverge`` raises the
-loop's divergence error,
+**Test only:** a ``test_faults`` key makes chosen runs fail on purpose, so
+that the test suite can check the campaign's fault handling.  It is not part
+of the campaign file format: it is refused unless the environment variable
+``PNMPC_CAMPAIGN_TEST_FAULTS`` is ``1`` (:data:`TEST_FAULTS_ENV`; the tests
+set it)::
+
+    test_faults:
+      - {seed: 1, fault: raise, where: {features.0.speed_end_mps: 2.0}}   # raise | diverge | exit | segfault
+
+The runs of that seed (and, with ``where``, those axis values) fail:
+``raise`` raises in the run, ``diverge`` raises the loop's divergence error,
 ``exit`` ends the worker process with ``os._exit(3)``, ``segfault`` sends it
 SIGSEGV.  The fault is part of the run's identity.
 """
@@ -47,6 +53,7 @@ import copy
 import enum
 import itertools
 import math
+import os
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -66,6 +73,7 @@ from .overrides import set_dotted
 
 __all__ = [
     "PERTURBATIONS",
+    "TEST_FAULTS_ENV",
     "CampaignSpec",
     "Fault",
     "RunSpec",
@@ -74,8 +82,11 @@ __all__ = [
 ]
 
 _NAME_RE = re.compile(r"^[A-Za-z0-9_-]+$")
-_TOP_KEYS = {"name", "description", "scenario", "duration_s", "grid", "random", "seeds", "logs", "plots",
-             "test_faults"}
+_TOP_KEYS = {"name", "description", "scenario", "duration_s", "grid", "random", "seeds", "logs", "plots"}
+#: The test-only key, accepted only when :data:`TEST_FAULTS_ENV` is ``1``.
+_TEST_FAULTS_KEY = "test_faults"
+#: The environment variable that lets a campaign file hold ``test_faults`` (the test suite sets it to ``1``).
+TEST_FAULTS_ENV = "PNMPC_CAMPAIGN_TEST_FAULTS"
 _RANDOM_KEYS = {"samples", "seed", "ranges"}
 #: Most runs one campaign may expand to.
 MAX_RUNS = 100_000
@@ -229,7 +240,9 @@ class _CampaignParser:
     def parse(self, data: Any) -> CampaignSpec:
         if not isinstance(data, Mapping):
             raise self.fail("name", f"the campaign file must be a mapping, got {type(data).__name__}")
-        unknown = sorted(str(k) for k in data if k not in _TOP_KEYS)
+        if _TEST_FAULTS_KEY in data and os.environ.get(TEST_FAULTS_ENV) != "1":
+            raise self.fail(_TEST_FAULTS_KEY, f"is for the test suite only (set {TEST_FAULTS_ENV}=1 to use it)")
+        unknown = sorted(str(k) for k in data if k not in _TOP_KEYS | {_TEST_FAULTS_KEY})
         if unknown:
             raise self.fail(unknown[0], f"unknown key; allowed keys: {', '.join(sorted(_TOP_KEYS))}")
         for req in ("name", "scenario"):
@@ -250,7 +263,7 @@ class _CampaignParser:
         seeds = self.seeds(data.get("seeds", [0]))
         logs = self.flag(data.get("logs", False), "logs")
         plots = self.flag(data.get("plots", False), "plots")
-        faults = self.faults(data.get("test_faults", []))
+        faults = self.faults(data.get(_TEST_FAULTS_KEY, []))
 
         # Every value of every axis is validated alone on the base scenario first: a bad one is
         # reported with its own key, not as an error of some combination.

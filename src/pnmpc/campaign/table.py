@@ -80,7 +80,7 @@ def read_record(out_dir: Path, run_id: str) -> tuple[dict | None, dict | None]:
         summary = json.loads((folder / "summary.json").read_text())
     except (OSError, ValueError):
         return None, None
-    if not isinstance(record, dict) or record.get("status") not in RunStatus.ALL:
+    if not isinstance(record, dict) or record.get("status") not in {s.value for s in RunStatus}:
         return None, None
     return record, summary if isinstance(summary, dict) else {}
 

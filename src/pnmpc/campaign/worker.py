@@ -9,11 +9,13 @@ raise for a run's own failure: the returned record says what happened.
 from __future__ import annotations
 
 import contextlib
+import enum
 import os
 import signal
 import socket
 import sys
 import tempfile
+import threading
 import time
 import traceback
 from collections.abc import Iterator
@@ -25,13 +27,15 @@ from .spec import Fault, RunSpec
 __all__ = ["RunStatus", "execute_run", "first_loss", "problem_key", "warm_solver"]
 
 
-class RunStatus:
-    """The ``status`` column's values (``CONVENTIONS.md``)."""
+class RunStatus(enum.Enum):
+    """How a run ended: the ``status`` column's values (``CONVENTIONS.md``).
+
+    Records and the table hold the ``value`` (``"completed"``, ...).
+    """
 
     COMPLETED = "completed"
     DIVERGED = "diverged"
     FAILED = "failed"
-    ALL = (COMPLETED, DIVERGED, FAILED)
 
 
 def _where() -> str:
@@ -98,10 +102,10 @@ def execute_run(run: RunSpec, out_dir: str | None, logs: bool = False, plots: bo
                 result = simulate(scenario, folder, seed=run.seed, progress=False, plots=plots)
             summary = result.summary
             record.update(first_loss(result.log, summary.get("cos_alpha")))
-            record["status"] = RunStatus.COMPLETED
+            record["status"] = RunStatus.COMPLETED.value
         except SimulationDivergedError as exc:
             sim_wall = time.perf_counter() - ts
-            record["status"] = RunStatus.DIVERGED
+            record["status"] = RunStatus.DIVERGED.value
             record["error"] = _error_text(exc)
             if folder is None and run.fault is None:
                 # The loop writes a failed run's summary only next to a log: run it again (it is
@@ -118,7 +122,7 @@ def execute_run(run: RunSpec, out_dir: str | None, logs: bool = False, plots: bo
         if sim_wall is None:
             sim_wall = time.perf_counter() - ts
     except Exception as exc:  # noqa: BLE001 - a run's failure is data, not a campaign error
-        record["status"] = RunStatus.FAILED
+        record["status"] = RunStatus.FAILED.value
         tb = traceback.extract_tb(exc.__traceback__)
         at = f" (at {Path(tb[-1].filename).name}:{tb[-1].lineno})" if tb else ""
         record["error"] = _error_text(exc) + at
@@ -178,29 +182,37 @@ def first_loss(log: dict, cos_alpha: float | None) -> dict[str, float | None]:
             "first_loss_marker_peak_speed_mps": float(max(speeds)) if speeds else None}
 
 
+#: Held while a run's C stdout is redirected: fd 1 belongs to the process, so two runs in one
+#: multi-threaded worker would swap each other's files (the campaign refuses such workers; this
+#: also keeps a worker that joins a cluster later correct, at the price of running its runs one by one).
+_C_STDOUT_LOCK = threading.RLock()
+
+
 @contextlib.contextmanager
 def _c_stdout_to(path: str) -> Iterator[None]:
     """acados prints QP failures on the C stdout: into ``path`` (the run's ``acados.log``, or /dev/null).
 
     A campaign's solver failures are counted in each run's summary
     (``solver_failures``); a worker's terminal would only interleave them.
+    One redirection at a time per process (:data:`_C_STDOUT_LOCK`).
     """
-    sys.stdout.flush()
-    saved = os.dup(1)
-    try:
-        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
-    except OSError:
-        os.close(saved)
-        yield
-        return
-    try:
-        os.dup2(fd, 1)
-        os.close(fd)
-        yield
-    finally:
+    with _C_STDOUT_LOCK:
         sys.stdout.flush()
-        os.dup2(saved, 1)
-        os.close(saved)
+        saved = os.dup(1)
+        try:
+            fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+        except OSError:
+            os.close(saved)
+            yield
+            return
+        try:
+            os.dup2(fd, 1)
+            os.close(fd)
+            yield
+        finally:
+            sys.stdout.flush()
+            os.dup2(saved, 1)
+            os.close(saved)
 
 
 def problem_key(run: RunSpec) -> str:
