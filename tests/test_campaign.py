@@ -377,7 +377,6 @@ def test_missing_extra_is_named(tmp_path, monkeypatch):
 
 
 def test_a_diverged_run_gets_its_metrics_from_a_second_pass_with_a_log(monkeypatch, tmp_path):
-    import numpy as np
 
     import pnmpc.sim
     from pnmpc.campaign import execute_run
