@@ -284,6 +284,27 @@ def test_a_run_cancelled_on_the_cluster_is_recorded_and_the_campaign_goes_on(cli
     assert again.executed == [target] and read_table(tmp_path)[-1]["status"] == "completed"
 
 
+@DASK
+def test_a_scheduler_that_retries_crashes_itself_is_not_retried_on_top(tmp_path):
+    import dask
+    from distributed import Client, LocalCluster
+
+    from pnmpc.campaign import read_table, run_campaign
+
+    spec = parse_campaign(BASE + "test_faults: [{seed: 0, fault: segfault}]\n", source="c.yaml")
+    said = []
+    # An external scheduler's setting: it runs a task whose worker died up to 2 more times by itself.
+    with dask.config.set({"distributed.scheduler.allowed-failures": 2,
+                          "distributed.scheduler.worker-saturation": 1.0}), \
+            LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster, \
+            Client(cluster) as c:
+        run_campaign(spec, tmp_path, client=c, progress=False, warm=False, echo=said.append)
+    (row,) = read_table(tmp_path)
+    # 3 deaths, all the scheduler's: no resubmission (that would make 6).
+    assert row["status"] == "failed" and row["attempts"] == 3 and "died 3 time(s)" in row["error"]
+    assert any("allowed-failures is 2" in m and "tried 3 times" in m for m in said)
+
+
 def test_multi_threaded_workers_are_refused(tmp_path):
     from distributed import Client, LocalCluster
 
