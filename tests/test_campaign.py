@@ -378,7 +378,7 @@ def test_cli_campaign_runs_and_reports(tmp_path, capsys):
     assert main(["campaign", str(path), "--out", str(out), "--quiet", "--resume"]) == 0  # nothing to do: no cluster
     assert "2 done before, 0 now" in capsys.readouterr().out
     assert main(["campaign", "report", str(out)]) == 0
-    assert (out / "report.md").is_file()
+    assert "2 runs: 2 completed, 0 diverged, 0 failed" in (out / "report.md").read_text()
 
 
 def test_missing_extra_is_named(tmp_path, monkeypatch):

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from .table import METRIC_COLUMNS, RECORD_COLUMNS, read_table
+from .worker import RunStatus
 
 __all__ = ["MAX_POINTS", "axis_columns", "success", "write_report"]
 
@@ -42,7 +43,7 @@ def axis_columns(rows: list[dict]) -> list[str]:
 def success(row: dict) -> bool:
     """A run succeeded: it completed and never lost a feature from view."""
     t_out = row.get("time_out_of_view_s")
-    return row.get("status") == "completed" and (t_out is None or t_out == 0.0)
+    return row.get("status") == RunStatus.COMPLETED.value and (t_out is None or t_out == 0.0)
 
 
 def _number(v: Any) -> float | None:
@@ -158,7 +159,7 @@ def write_report(out_dir: str | Path) -> list[Path]:
     """
     out = Path(out_dir)
     rows = read_table(out)
-    counts = {s: sum(r.get("status") == s for r in rows) for s in ("completed", "diverged", "failed")}
+    counts = {s.value: sum(r.get("status") == s.value for r in rows) for s in RunStatus}
     headline = (f"{len(rows)} runs: {counts['completed']} completed, {counts['diverged']} diverged, "
                 f"{counts['failed']} failed; {sum(success(r) for r in rows)} kept every feature in view.")
     md = [f"# Campaign report: {out}", "", headline, ""]
