@@ -55,6 +55,7 @@ from ..errors import ScenarioError, short_repr
 
 from ..model import StateLayout, build_model, c_beta_from_pose, rotation_wb
 from ..platform import Platform
+from ._buffered import BufferedFunction
 
 __all__ = [
     "EstimateNoise",
@@ -380,6 +381,10 @@ class Plant:
         self._c_tau = self.true_platform.drag_coefficients
         self._sub_offsets = self.substep_s * np.arange(self.n_substeps)
         self._last_torque = self._c_tau * self.true_platform.speed_from_thrust(platform.hover_thrusts()) ** 2
+        self._period = BufferedFunction(self._fun)
+        # The disturbances are frozen: whether the estimate is noisy is known now.
+        self._noisy = self.disturbances.estimate_noise.active
+        self._body_std = self.disturbances.estimate_noise.body_std
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -473,8 +478,8 @@ class Plant:
         noise = self.disturbances.estimate_noise
         body = self._s[:12].copy()
         gamma = self.thrusts
-        if noise.active:
-            body += noise.body_std * self.rng.standard_normal(12)
+        if self._noisy:
+            body += self._body_std * self.rng.standard_normal(12)
             gamma = np.maximum(gamma + noise.thrust * self.rng.standard_normal(gamma.size), 0.0)
         return self._controller_state(body, gamma, features)
 
@@ -518,6 +523,7 @@ class Plant:
         return out[:12], out[12:]
 
     def _external_force(self, t0: float) -> np.ndarray:
+        """World force per sub-step of the period starting at ``t0``, (3, n_substeps), N."""
         gust = self.disturbances.gust
         if gust is None:
             return np.zeros((3, self.n_substeps))
@@ -534,13 +540,18 @@ class Plant:
             raise ScenarioError(f"torque must be {self.platform.n_rotors} finite values (N m), got {short_repr(torque)}")
         tau = self.saturate(torque)
         saturated = (torque < self._tau_lo) | (torque > self._tau_hi)
-        s1, acc0 = self._fun(self._s, tau, self._external_force(self.t))
-        self._s = np.asarray(s1).ravel()
+        s0, tau_in, f_ext = self._period.inputs
+        s0[:] = self._s
+        tau_in[:] = tau
+        if self.disturbances.gust is not None:
+            # (n_substeps, 3) C order is the (3, n_substeps) argument's column-major layout.
+            f_ext[:] = self._external_force(self.t).T
+        self._period()
+        s1, acc0 = self._period.outputs
+        self._s = s1.copy()
         self._steps += 1
         self._last_torque = tau
-        return PlantStep(
-            t=self.t, applied_torque=tau, saturated=saturated, acceleration_start=np.asarray(acc0).ravel()
-        )
+        return PlantStep(t=self.t, applied_torque=tau, saturated=saturated, acceleration_start=acc0.copy())
 
     @property
     def layout(self) -> StateLayout:

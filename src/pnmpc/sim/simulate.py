@@ -41,6 +41,7 @@ import numpy as np
 from ..errors import SimulationDivergedError
 from ..model import _numeric_functions
 from ..perception import FeaturePredictor
+from ._buffered import BufferedFunction
 from .log import LogColumns, RunLog, summarize, write_summary
 from .parts import FeatureSource, PlantProtocol, make_feature_source, make_plant
 from .reference import ReferenceType
@@ -360,7 +361,8 @@ def simulate(
     log = RunLog(columns, K, folder / "log.csv" if folder is not None else None)
     step_log = _StepLog(log, columns, platform, P)
     node_offsets = ctrl.dt * np.arange(ctrl.N + 1)
-    cb_true = _numeric_functions(platform, P)[2] if P else None
+    # c_beta(x, u, features) for the log, called on preallocated arrays; u stays zero.
+    cb_true = BufferedFunction(_numeric_functions(platform, P)[2]) if P else None
     no_features = np.zeros(P)
 
     if video and folder is None:
@@ -394,7 +396,11 @@ def simulate(
             if P:
                 # The controller recomputes x0's c_beta from the pose and pred[0]
                 # itself; only the true value (for the log) is computed here.
-                cb_log = np.asarray(cb_true(np.concatenate([x_true, no_features]), np.zeros(n), feats.ravel())).ravel()
+                cb_x, _, cb_feats = cb_true.inputs
+                cb_x[: x_true.size] = x_true
+                cb_feats[:] = feats.ravel()
+                cb_true()
+                cb_log = cb_true.outputs[0].copy()
                 x_ctrl = np.concatenate([x_ctrl, no_features])
             res = ctrl.step(x_ctrl, ref, pred)
             if recorder is not None:
