@@ -189,22 +189,44 @@ def _safe_summary(arrays, **kwargs) -> dict[str, Any]:
 
 
 def _preview(
-    predictor: FeaturePredictor, t: float, dt: float, N: int, lost_after_s: float, preview_s: float
+    predictor: FeaturePredictor,
+    t: float,
+    nodes: np.ndarray,
+    lost_after_s: float,
+    preview_s: float,
+    out: np.ndarray | None = None,
 ) -> np.ndarray:
-    """``[M, M_dot]`` at the nodes ``t + i dt`` (N+1, 6), trusted only so far.
+    """``[M, M_dot]`` at the node times ``nodes`` (N+1,), shape (N+1, 6), trusted only so far.
 
     A feature not measured for ``lost_after_s`` is *lost*: every node holds it
     where the predictor put it ``lost_after_s`` after its last measurement, at
     rest.  Otherwise the prediction is used up to ``t + preview_s`` and later
     nodes hold the feature where it was predicted then, at rest, so that a
     long horizon does not chase an extrapolation that is wrong beyond a few
-    tenths of a second (a marker reversing at 3 m/s).
+    tenths of a second (a marker reversing at 3 m/s).  ``out`` (N+1, 6), if
+    given, receives the result (it may be a strided view).
     """
-    nodes = t + dt * np.arange(N + 1)
     t_lost = predictor.time + lost_after_s
     t_hold = t_lost if t > t_lost else t + preview_s
-    out = predictor.predict(np.minimum(nodes, t_hold))
-    out[nodes > t_hold, 3:6] = 0.0
+    pred = predictor.predict(np.minimum(nodes, t_hold))
+    pred[nodes > t_hold, 3:6] = 0.0
+    if out is None:
+        return pred
+    out[...] = pred
+    return out
+
+
+# True feature states are computed for this many control steps at once
+# (vectorised over time: the same numbers as one call per step, a fraction
+# of the cost) so that memory stays bounded on long runs.
+_FEATURE_BLOCK_STEPS = 2000
+
+
+def _true_features(scenario: Scenario, times: np.ndarray) -> np.ndarray:
+    """:meth:`Scenario.feature_states` at each of ``times`` (K,), shape (K, P, 6)."""
+    out = np.empty((times.size, scenario.n_features, 6))
+    for j, motion in enumerate(scenario.features):
+        out[:, j, :] = motion.state(times)
     return out
 
 
@@ -218,14 +240,23 @@ def _followed(scenario: Scenario) -> tuple[tuple[float, float, float] | None, li
     return None, None
 
 
+def _columns_at(ix: dict[str, int], names) -> slice | list[int]:
+    """Where the columns ``names`` sit in a numeric row: a slice when adjacent (cheaper to fill), else the indices."""
+    idx = [ix[c] for c in names]
+    if idx and idx == list(range(idx[0], idx[0] + len(idx))):
+        return slice(idx[0], idx[0] + len(idx))
+    return idx
+
+
 class _StepLog:
-    """Fills one ``log.csv`` row per control step (column indices looked up once)."""
+    """Fills one ``log.csv`` row per control step (column positions looked up once)."""
 
     def __init__(self, log: RunLog, columns: LogColumns, platform, P: int):
         n = platform.n_rotors
         ix = columns.index
-        sl = lambda names: [ix[c] for c in names]  # noqa: E731
-        self.log, self.ix, self.P, self.c_f = log, ix, P, platform.thrust_coefficients
+        sl = lambda names: _columns_at(ix, names)  # noqa: E731
+        self.log, self.P, self.c_f = log, P, platform.thrust_coefficients
+        self.i_t = ix["t"]
         self.i_body = sl(["px", "py", "pz", "vx", "vy", "vz", "roll", "pitch", "yaw", "wx", "wy", "wz"])
         self.i_f, self.i_u = sl(columns.group("f", n)), sl(columns.group("u", n))
         self.i_tau, self.i_cb = sl(columns.group("tau", n)), sl(columns.group("cb", P))
@@ -237,10 +268,12 @@ class _StepLog:
         self.i_acc, self.i_age = sl(["ax", "ay", "az"]), sl(columns.group("meas_age", P))
         self.i_speed, self.i_cmd = sl(columns.group("speed", n)), sl(columns.group("tau_cmd", n))
         self.i_source = sl(columns.source)
+        self.i_scalars = [ix[c] for c in ("tau_excess", "solve_ms", "feedback_ms", "step_ms", "qp_iter", "slack",
+                                          "n_meas")]
 
     def write(self, t, body, gamma, res, step, cb, feats, pred, ref, n_meas, ages, source_values) -> None:
-        ix, row = self.ix, self.log.new_row()
-        row[ix["t"]] = t
+        row = self.log.new_row()
+        row[self.i_t] = t
         row[self.i_body] = body
         row[self.i_f] = gamma
         row[self.i_u] = res.u
@@ -256,13 +289,8 @@ class _StepLog:
         row[self.i_acc] = step.acceleration_start
         row[self.i_speed] = np.sqrt(gamma / self.c_f)
         row[self.i_cmd] = res.motor_torque
-        row[ix["tau_excess"]] = res.torque_excess
-        row[ix["solve_ms"]] = res.solve_time_ms
-        row[ix["feedback_ms"]] = res.feedback_time_ms
-        row[ix["step_ms"]] = res.step_time_ms
-        row[ix["qp_iter"]] = res.qp_iterations
-        row[ix["slack"]] = res.max_slack
-        row[ix["n_meas"]] = n_meas
+        row[self.i_scalars] = (res.torque_excess, res.solve_time_ms, res.feedback_time_ms, res.step_time_ms,
+                               res.qp_iterations, res.max_slack, n_meas)
         row[self.i_age] = ages
         row[self.i_source] = source_values
         self.log.append(row, res.status.value, res.failure.value)
@@ -361,6 +389,7 @@ def simulate(
     log = RunLog(columns, K, folder / "log.csv" if folder is not None else None)
     step_log = _StepLog(log, columns, platform, P)
     node_offsets = ctrl.dt * np.arange(ctrl.N + 1)
+    step_times = np.arange(K) * scenario.control_period_s  # the same floats as k * period
     # c_beta(x, u, features) for the log, called on preallocated arrays; u stays zero.
     cb_true = BufferedFunction(_numeric_functions(platform, P)[2]) if P else None
     no_features = np.zeros(P)
@@ -384,13 +413,18 @@ def simulate(
                        mininterval=0.25, dynamic_ncols=True)
         for k in range(K):
             t = k * scenario.control_period_s
-            body, feats = plant.body, scenario.feature_states(t)
+            if k % _FEATURE_BLOCK_STEPS == 0:
+                feats_block = _true_features(scenario, step_times[k : k + _FEATURE_BLOCK_STEPS])
+            body, feats = plant.body, feats_block[k % _FEATURE_BLOCK_STEPS]
             delivered = source.poll(t, body, feats)
             for m in delivered:
                 predictors[m.feature_index].update(m.capture_time, m.position_W, m.covariance_W)
             measurements += len(delivered)
-            pred = np.stack([_preview(p, t, ctrl.dt, ctrl.N, lost_after, pc.preview_s) for p in predictors], axis=1)
-            ref = generator(t + node_offsets, pred)
+            nodes = t + node_offsets
+            pred = np.empty((ctrl.N + 1, P, 6))  # a new array: the controller and the log keep what they are given
+            for j, p in enumerate(predictors):
+                _preview(p, t, nodes, lost_after, pc.preview_s, out=pred[:, j, :])
+            ref = generator(nodes, pred)
             x_ctrl, x_true = plant.measured_state(), plant.true_state()
             cb_log = None
             if P:
