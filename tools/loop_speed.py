@@ -76,14 +76,17 @@ def main() -> int:
         pstats.Stats(prof).sort_stats("tottime").print_stats(30)
         pstats.Stats(prof).sort_stats("cumulative").print_stats(45)
         return 0
-    walls, cpus = [], []
+    walls, cpus, steps = [], [], []
     for _ in range(a.repeat):
         w0, c0 = time.perf_counter(), time.process_time()
-        run(sc)
+        res = run(sc)
         walls.append((time.perf_counter() - w0) / a.duration)
         cpus.append((time.process_time() - c0) / a.duration)
-    print(f"{a.engine}+pinhole: wall {statistics.median(walls):.4f} s/sim-s (runs {[round(w, 4) for w in walls]}), "
-          f"process {statistics.median(cpus):.4f} s/sim-s")
+        steps.append(float(np.sum(res.log["step_ms"])) / 1e3 / a.duration)  # wall time inside NMPC.step
+    w, s = statistics.median(walls), statistics.median(steps)
+    print(f"{a.engine}+pinhole: wall {w:.4f} s/sim-s (runs {[round(w, 4) for w in walls]}), "
+          f"process {statistics.median(cpus):.4f} s/sim-s; NMPC.step {s:.4f} s/sim-s, "
+          f"the rest {w - s:.4f} s/sim-s ({100 * (w - s) / w:.0f} %)")
     return 0
 
 

@@ -180,6 +180,9 @@ class MujocoPlant:
         self._wrench = bool(
             np.any(self._drag > 0) or self.disturbances.gust is not None or self.disturbances.rotor_inertia_effects
         )
+        # The disturbances are frozen: whether the estimate is noisy is known now.
+        self._noisy = self.disturbances.estimate_noise.active
+        self._body_std = self.disturbances.estimate_noise.body_std
         self.reset()
 
     @classmethod
@@ -292,8 +295,8 @@ class MujocoPlant:
         """Like :meth:`true_state`, with the estimate noise of the disturbances (same draws as the built-in plant)."""
         noise = self.disturbances.estimate_noise
         body, gamma = self.body, self.thrusts
-        if noise.active:
-            body += noise.body_std * self.rng.standard_normal(12)
+        if self._noisy:
+            body += self._body_std * self.rng.standard_normal(12)
             gamma = np.maximum(gamma + noise.thrust * self.rng.standard_normal(gamma.size), 0.0)
         return np.concatenate([body, gamma])
 
