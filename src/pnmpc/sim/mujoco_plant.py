@@ -85,9 +85,13 @@ def motor_speeds(w0: np.ndarray, tau: np.ndarray, c_tau: np.ndarray, J_r: np.nda
     r = w0 / w_inf
     below = r < 1.0
     edge = 1.0 - 1e-15
-    phi = np.arctanh(np.where(below, np.minimum(r, edge), np.minimum(1.0 / np.maximum(r, 1.0), edge)))
-    th = np.tanh(k * t + phi)
-    driven = w_inf * np.where(below, th, 1.0 / th)
+    if below.all():  # every rotor spinning up (or holding): the other branch is not needed, same numbers
+        th = np.tanh(k * t + np.arctanh(np.minimum(r, edge)))
+        driven = w_inf * th
+    else:
+        phi = np.arctanh(np.where(below, np.minimum(r, edge), np.minimum(1.0 / np.maximum(r, 1.0), edge)))
+        th = np.tanh(k * t + phi)
+        driven = w_inf * np.where(below, th, 1.0 / th)
     if spin.all():  # the usual case (torque_min > 0, or every motor driven)
         return driven
     coasting = w0 / (1.0 + c_tau * w0 * t / J_r)
@@ -308,7 +312,8 @@ class MujocoPlant:
     # ------------------------------------------------------------------ dynamics
     def saturate(self, torque: np.ndarray) -> np.ndarray:
         """Clip torques to the motor limits, N m, (n,)."""
-        return np.clip(np.asarray(torque, dtype=float), self._tau_lo, self._tau_hi)
+        # minimum(maximum()) is np.clip's result (NaN included) at a fraction of its call overhead.
+        return np.minimum(np.maximum(np.asarray(torque, dtype=float), self._tau_lo), self._tau_hi)
 
     def _w_dot(self, w: np.ndarray, tau: np.ndarray) -> np.ndarray:
         raw = (tau - self._c_tau * w**2) / self._J_r
@@ -335,7 +340,7 @@ class MujocoPlant:
         """Hold ``torque`` (n,), N m, for one control period (saturated first)."""
         torque = np.asarray(torque, dtype=float)
         n = self.platform.n_rotors
-        if torque.shape != (n,) or not np.all(np.isfinite(torque)):
+        if torque.shape != (n,) or not np.isfinite(torque).all():
             raise ScenarioError(f"torque must be {n} finite values (N m), got {short_repr(torque)}")
         tau = self.saturate(torque)
         saturated = (torque < self._tau_lo) | (torque > self._tau_hi)
@@ -349,7 +354,8 @@ class MujocoPlant:
         acc0 = d.qacc[0:3].copy()
         W = np.empty((self.n_substeps + 1, n))
         W[0] = self._w
-        W[1:] = np.clip(motor_speeds(self._w, tau, self._c_tau, self._J_r, self._sub_ends), self._w_lo, self._w_hi)
+        W[1:] = np.minimum(np.maximum(motor_speeds(self._w, tau, self._c_tau, self._J_r, self._sub_ends), self._w_lo),
+                           self._w_hi)
         W2 = W**2
         thrust = self._c_f * 0.5 * (W2[:-1] + W2[1:])  # the mean of c_f w^2 over each step (trapezoid)
         for k in range(self.n_substeps):

@@ -498,7 +498,8 @@ class Plant:
     # ------------------------------------------------------------------ dynamics
     def saturate(self, torque: np.ndarray) -> np.ndarray:
         """Clip torques to the platform's motor limits, N m, (n,)."""
-        return np.clip(np.asarray(torque, dtype=float), self._tau_lo, self._tau_hi)
+        # minimum(maximum()) is np.clip's result (NaN included) at a fraction of its call overhead.
+        return np.minimum(np.maximum(np.asarray(torque, dtype=float), self._tau_lo), self._tau_hi)
 
     def derivative(
         self, body: np.ndarray, rotor_speeds: np.ndarray, torque: np.ndarray, external_force: np.ndarray | None = None
@@ -536,7 +537,7 @@ class Plant:
         not finite (the caller decides what a non-finite command means).
         """
         torque = np.asarray(torque, dtype=float)
-        if torque.shape != (self.platform.n_rotors,) or not np.all(np.isfinite(torque)):
+        if torque.shape != (self.platform.n_rotors,) or not np.isfinite(torque).all():
             raise ScenarioError(f"torque must be {self.platform.n_rotors} finite values (N m), got {short_repr(torque)}")
         tau = self.saturate(torque)
         saturated = (torque < self._tau_lo) | (torque > self._tau_hi)

@@ -298,7 +298,7 @@ class _StepLog:
 
 def _check_diverged(scenario: Scenario, plant: PlantProtocol) -> None:
     nb = plant.body
-    if not np.all(np.isfinite(nb)) or max(abs(nb[6]), abs(nb[7])) > _MAX_TILT_RAD:
+    if not np.isfinite(nb).all() or max(abs(nb[6]), abs(nb[7])) > _MAX_TILT_RAD:
         raise SimulationDivergedError(
             f"{scenario.name}: the vehicle diverged at t = {plant.t:.3f} s "
             f"(roll {math.degrees(nb[6]):.1f} deg, pitch {math.degrees(nb[7]):.1f} deg)"
