@@ -93,6 +93,21 @@ def _process_noise_1d(order: int, dt: float, q: float) -> NDArray[np.float64]:
     )
 
 
+def _positive_definite_3x3(a: NDArray[np.float64]) -> bool:
+    """Whether the symmetric ``a`` (3, 3) is certainly positive definite (Sylvester's leading minors).
+
+    Each minor must exceed a bound on its own rounding error (a few hundred
+    ulps of ``max|a|`` to its order), so a True answer holds for the exact
+    matrix, whose smallest eigenvalue is then positive: it passes the
+    semi-definiteness test this stands in for.  False means "undecided".
+    """
+    (a00, a01, a02), (_, a11, a12), (_, _, a22) = a.tolist()
+    s = max(abs(a00), abs(a01), abs(a02), abs(a11), abs(a12), abs(a22))
+    m2 = a00 * a11 - a01 * a01
+    det = a00 * (a11 * a22 - a12 * a12) - a01 * (a01 * a22 - a12 * a02) + a02 * (a01 * a12 - a11 * a02)
+    return a00 > 0.0 and m2 > 1e-14 * s * s and det > 1e-13 * s * s * s
+
+
 class FeaturePredictor:
     """Kalman filter and predictor of one feature in the world frame.
 
@@ -271,16 +286,18 @@ class FeaturePredictor:
     @staticmethod
     def _check_vector(name: str, value: ArrayLike) -> NDArray[np.float64]:
         arr = np.asarray(value, dtype=float)
-        if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+        if arr.shape != (3,) or not np.isfinite(arr).all():
             raise PredictorConfigError(f"{name} must be 3 finite numbers, got shape {arr.shape}")
         return arr
 
     @staticmethod
     def _check_covariance(name: str, value: ArrayLike) -> NDArray[np.float64]:
         arr = np.asarray(value, dtype=float)
-        if arr.shape != (3, 3) or not np.all(np.isfinite(arr)):
+        if arr.shape != (3, 3) or not np.isfinite(arr).all():
             raise PredictorConfigError(f"{name} must be a finite 3x3 matrix, got shape {arr.shape}")
         arr = 0.5 * (arr + arr.T)
+        if _positive_definite_3x3(arr):
+            return arr  # the usual case, decided without an eigen-decomposition (~5x cheaper)
         if np.min(np.linalg.eigvalsh(arr)) < -1e-12 * max(1.0, float(np.max(np.abs(arr)))):
             raise PredictorConfigError(f"{name} must be positive semi-definite")
         return arr
