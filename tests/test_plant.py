@@ -254,3 +254,40 @@ def test_non_finite_torque_is_rejected(quad):
     plant = Plant(quad, PERIOD)
     with pytest.raises(ValueError, match="finite"):
         plant.step(np.array([0.1, np.nan, 0.1, 0.1]))
+
+
+@pytest.mark.parametrize(
+    "kwargs, key",
+    [
+        (dict(mass_scale=20.0), "mass_scale"),
+        (dict(thrust_coefficient_scale=1e-9), "thrust_coefficient_scale"),
+        (dict(inertia_scale=(1.0, 0.0, 1.0)), "inertia_scale"),
+        (dict(linear_drag=-1.0), "linear_drag"),
+    ],
+)
+def test_disturbances_refuse_through_the_api_what_the_files_refuse(kwargs, key):
+    """The records carry the file keys' ranges: the same reason from Python and from a scenario file."""
+    from pnmpc.errors import ScenarioError
+    from pnmpc.sim import Scenario
+
+    with pytest.raises(ScenarioError) as api:
+        PlantDisturbances(**kwargs)
+    data = {
+        "name": "x", "platform": "quad_x", "duration_s": 1.0, "control_rate_hz": 200,
+        "features": [{"motion": "static", "position": [0, 0, 0]}],
+        "reference": {"type": "hover", "position": [0, 0, 1.5]},
+        "plant": {key: list(v) if isinstance(v, tuple) else v for key, v in kwargs.items()},
+    }
+    with pytest.raises(ScenarioError) as file:
+        Scenario.from_dict(data)
+    assert f"plant.{key}" in str(file.value)
+    assert api.value.reason.split(", got")[0] in str(file.value)
+
+
+def test_plant_time_steps_have_the_file_ranges(quad):
+    from pnmpc.errors import ScenarioError
+
+    with pytest.raises(ScenarioError, match=r"Plant\.substep_s: must be in \[1e-05, 0\.001\] s"):
+        Plant(quad, PERIOD, substep_s=0.01)
+    with pytest.raises(ScenarioError, match=r"Plant\.control_period_s: must be in \[0\.0005, 0\.1\] s"):
+        Plant(quad, 10.0)

@@ -9,29 +9,40 @@ drag, the rotors' inertia effects, a gust, and noise on the state estimate
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, field, replace
-from typing import Sequence
+from dataclasses import replace
+from typing import ClassVar
 
 import numpy as np
 
-from .._bounds import FINITE, FieldValueError, vector3
-from ..errors import ScenarioError, short_repr
+from .._bounds import BOUNDS, Bound, FieldSpec, FieldValueError, check_fields, check_value, flag, not_a_key, quantity, record
+from ..errors import ScenarioError
 from ..platform import Platform
 
-__all__ = ["EstimateNoise", "Gust", "PlantDisturbances"]
+__all__ = ["EstimateNoise", "Gust", "PlantDisturbances", "checked_periods"]
 
 Vec3 = tuple[float, float, float]
 
+#: The control periods a plant accepts: those of the files' control rates (``control_rate_hz``).
+_CONTROL_PERIOD = Bound(1.0 / BOUNDS["control_rate_hz"].hi, 1.0 / BOUNDS["control_rate_hz"].lo, "s")
 
-def _vec3(value: float | Sequence[float], name: str) -> Vec3:
+
+def checked_periods(owner: str, control_period_s: float, substep_s: float) -> tuple[float, float]:
+    """A plant's control period and physics step, checked against the file ranges.
+
+    Raises
+    ------
+    ScenarioError
+        Naming ``owner.control_period_s`` or ``owner.substep_s``, the range and the value.
+    """
     try:
-        return vector3(value, FINITE, name, scalar_ok=True)  # type: ignore[return-value]
+        period = check_value(FieldSpec(bound=_CONTROL_PERIOD), control_period_s, "control_period_s")
+        step = check_value(FieldSpec(bound=BOUNDS["plant.substep_s"]), substep_s, "substep_s")
     except FieldValueError as exc:
-        raise ScenarioError(f"{exc.field}: {exc.reason}", field=exc.field, reason=exc.reason) from None
+        raise ScenarioError(f"{owner}.{exc.field}: {exc.reason}", field=exc.field, reason=exc.reason) from None
+    return float(period), float(step)
 
 
-@dataclass(frozen=True)
+@record
 class Gust:
     """A constant world-frame force acting over a time window.
 
@@ -45,16 +56,15 @@ class Gust:
         Force on the body in W, N.
     """
 
-    start_s: float
-    duration_s: float
-    force_n: Vec3
+    error: ClassVar[type[ScenarioError]] = ScenarioError
+
+    # The ranges of the plant.gust.* file keys (pnmpc._bounds): the API and the files agree.
+    start_s: float = quantity("plant.gust.start_s")
+    duration_s: float = quantity("plant.gust.duration_s")
+    force_n: Vec3 = quantity("plant.gust.force", length=3)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "force_n", _vec3(self.force_n, "gust force_n"))
-        if not (math.isfinite(self.start_s) and self.start_s >= 0.0):
-            raise ScenarioError(f"gust start_s must be >= 0 s, got {short_repr(self.start_s)}")
-        if not (math.isfinite(self.duration_s) and self.duration_s > 0.0):
-            raise ScenarioError(f"gust duration_s must be > 0 s, got {short_repr(self.duration_s)}")
+        check_fields(self)
 
     def force_at(self, t: np.ndarray) -> np.ndarray:
         """Force at times ``t`` (K,), shape (K, 3), N."""
@@ -66,7 +76,7 @@ class Gust:
         return on[:, None] * np.asarray(self.force_n)[None, :]
 
 
-@dataclass(frozen=True)
+@record
 class EstimateNoise:
     """Standard deviations of the noise on the state handed to the controller.
 
@@ -82,20 +92,18 @@ class EstimateNoise:
     thrust : N, on every propeller force
     """
 
-    position: Vec3 = (0.0, 0.0, 0.0)
-    velocity: Vec3 = (0.0, 0.0, 0.0)
-    attitude: Vec3 = (0.0, 0.0, 0.0)
-    angular_rate: Vec3 = (0.0, 0.0, 0.0)
-    thrust: float = 0.0
+    error: ClassVar[type[ScenarioError]] = ScenarioError
+
+    position: Vec3 = quantity("plant.estimate_noise.position", length=3, scalar_ok=True, default=(0.0, 0.0, 0.0))
+    velocity: Vec3 = quantity("plant.estimate_noise.velocity", length=3, scalar_ok=True, default=(0.0, 0.0, 0.0))
+    attitude: Vec3 = quantity("plant.estimate_noise.attitude", length=3, scalar_ok=True, default=(0.0, 0.0, 0.0))
+    angular_rate: Vec3 = quantity(
+        "plant.estimate_noise.angular_rate", length=3, scalar_ok=True, default=(0.0, 0.0, 0.0)
+    )
+    thrust: float = quantity("plant.estimate_noise.thrust", default=0.0)
 
     def __post_init__(self) -> None:
-        for name in ("position", "velocity", "attitude", "angular_rate"):
-            v = _vec3(getattr(self, name), name)
-            if min(v) < 0.0:
-                raise ScenarioError(f"estimate noise {name} must be >= 0, got {v}")
-            object.__setattr__(self, name, v)
-        if not (math.isfinite(self.thrust) and self.thrust >= 0.0):
-            raise ScenarioError(f"estimate noise thrust must be >= 0 N, got {short_repr(self.thrust)}")
+        check_fields(self)
 
     @property
     def body_std(self) -> np.ndarray:
@@ -107,7 +115,7 @@ class EstimateNoise:
         return bool(np.any(self.body_std > 0.0) or self.thrust > 0.0)
 
 
-@dataclass(frozen=True)
+@record
 class PlantDisturbances:
     """Model mismatch and disturbances of the plant; the defaults are all off.
 
@@ -130,29 +138,21 @@ class PlantDisturbances:
     estimate_noise : EstimateNoise
     """
 
-    mass_scale: float = 1.0
-    inertia_scale: Vec3 = (1.0, 1.0, 1.0)
-    thrust_coefficient_scale: float = 1.0
-    drag_coefficient_scale: float = 1.0
-    rotor_inertia_scale: float = 1.0
-    linear_drag: Vec3 = (0.0, 0.0, 0.0)
-    rotor_inertia_effects: bool = False
-    gust: Gust | None = None
-    estimate_noise: EstimateNoise = field(default_factory=EstimateNoise)
+    error: ClassVar[type[ScenarioError]] = ScenarioError
+
+    # The ranges of the plant.* file keys (pnmpc._bounds): the API and the files agree.
+    mass_scale: float = quantity("plant.mass_scale", default=1.0)
+    inertia_scale: Vec3 = quantity("plant.inertia_scale", length=3, scalar_ok=True, default=(1.0, 1.0, 1.0))
+    thrust_coefficient_scale: float = quantity("plant.thrust_coefficient_scale", default=1.0)
+    drag_coefficient_scale: float = quantity("plant.drag_coefficient_scale", default=1.0)
+    rotor_inertia_scale: float = quantity("plant.rotor_inertia_scale", default=1.0)
+    linear_drag: Vec3 = quantity("plant.linear_drag", length=3, scalar_ok=True, default=(0.0, 0.0, 0.0))
+    rotor_inertia_effects: bool = flag(default=False)
+    gust: Gust | None = not_a_key(default=None)
+    estimate_noise: EstimateNoise = not_a_key(default_factory=EstimateNoise)
 
     def __post_init__(self) -> None:
-        for name in ("mass_scale", "thrust_coefficient_scale", "drag_coefficient_scale", "rotor_inertia_scale"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0.0):
-                raise ScenarioError(f"{name} must be > 0, got {short_repr(value)}")
-        scale = _vec3(self.inertia_scale, "inertia_scale")
-        if min(scale) <= 0.0:
-            raise ScenarioError(f"inertia_scale must be > 0, got {scale}")
-        object.__setattr__(self, "inertia_scale", scale)
-        drag = _vec3(self.linear_drag, "linear_drag")
-        if min(drag) < 0.0:
-            raise ScenarioError(f"linear_drag must be >= 0 N s/m, got {drag}")
-        object.__setattr__(self, "linear_drag", drag)
+        check_fields(self)
 
     @property
     def nominal(self) -> bool:

@@ -42,7 +42,7 @@ import numpy as np
 from ..errors import MissingExtraError, ScenarioError, short_repr
 from ..platform import CameraIntrinsics, Platform, rotation_zyx
 from .mjcf import SceneOptions, feet_height, quat_from_matrix, scene_mjcf
-from .plant import DEFAULT_SUBSTEP_S, PlantDisturbances, PlantStep, _true_platform
+from .plant import DEFAULT_SUBSTEP_S, PlantDisturbances, PlantStep, _true_platform, checked_periods
 
 if TYPE_CHECKING:
     from .scenario import Scenario
@@ -150,9 +150,7 @@ class MujocoPlant:
         onboard: CameraIntrinsics | None = None,
     ) -> None:
         mujoco = self._mj = import_mujoco_physics()
-        for name, value in (("control_period_s", control_period_s), ("substep_s", substep_s)):
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ScenarioError(f"{name} must be > 0 s, got {short_repr(value)}")
+        control_period_s, substep_s = checked_periods("MujocoPlant", control_period_s, substep_s)
         self.platform = platform
         self.disturbances = disturbances if disturbances is not None else PlantDisturbances()
         self.true_platform = true = _true_platform(platform, self.disturbances)

@@ -54,7 +54,7 @@ from ..errors import ScenarioError, short_repr
 from ..model import StateLayout, build_model, c_beta_from_pose, rotation_wb
 from ..platform import Platform
 from ._buffered import BufferedFunction
-from .disturbances import EstimateNoise, Gust, PlantDisturbances, _true_platform  # re-exported: defined here first
+from .disturbances import EstimateNoise, Gust, PlantDisturbances, _true_platform, checked_periods  # re-exported: defined here first
 
 __all__ = [
     "EstimateNoise",
@@ -200,10 +200,7 @@ class Plant:
         disturbances: PlantDisturbances | None = None,
         rng: np.random.Generator | int | None = None,
     ) -> None:
-        if not (isinstance(control_period_s, (int, float)) and math.isfinite(control_period_s) and control_period_s > 0):
-            raise ScenarioError(f"control_period_s must be > 0 s, got {short_repr(control_period_s)}")
-        if not (isinstance(substep_s, (int, float)) and math.isfinite(substep_s) and substep_s > 0):
-            raise ScenarioError(f"substep_s must be > 0 s, got {short_repr(substep_s)}")
+        control_period_s, substep_s = checked_periods("Plant", control_period_s, substep_s)
         self.platform = platform
         self.disturbances = disturbances if disturbances is not None else PlantDisturbances()
         self.control_period_s = float(control_period_s)
