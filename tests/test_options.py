@@ -73,7 +73,7 @@ def test_records_keywords_and_their_mix_give_the_same_options():
         NMPCOptions.build(None, {"slack": 1.0})
     with pytest.raises(ControllerArgumentError, match="options must be"):
         NMPCOptions.build({"slack_l1": 1.0})
-    with pytest.raises(ControllerArgumentError, match="'max_consecutive_failures' must be an integer in \\[1, 1000\\]"):
+    with pytest.raises(ControllerArgumentError, match=r"RuntimeOptions\.max_consecutive_failures: must be an integer in \[1, 1000\] steps, got 0"):
         NMPCOptions.build(run, {"max_consecutive_failures": 0})
 
 

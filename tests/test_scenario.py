@@ -312,9 +312,11 @@ from pnmpc.sim.scenario_records import CameraConfig, ControllerConfig, InitialSt
         (PredictorConfig, "predictor", "model", "kalman", "must be one of constant_velocity, constant_acceleration"),
         (InitialState, "initial", "velocity", [0, 0, 1e9], "must be in [-50, 50] m/s, got 1000000000.0"),
         (PlantConfig, "plant", "substep_s", 0.01, "must be in [1e-05, 0.001] s, got 0.01"),
-        # NMPCOptions's own range, reported at the file's key
-        (ControllerConfig, "controller", "slack_l1", 0, "must be a number in (0, 1e+09]"),
-        (ControllerConfig, "controller", "horizon_steps", 1, "must be in [2, 500] steps, got 1"),
+        # RuntimeOptions's own range (options.slack_l1), reported at the file's key
+        (ControllerConfig, "controller", "slack_l1", 0, "must be in (0, 1e+09] (weight), got 0"),
+        (ControllerConfig, "controller", "horizon_steps", 1, "must be an integer in [2, 500] steps, got 1"),
+        (ControllerConfig, "controller", "qp_solver", "hpipm", "must be one of partial_condensing_hpipm, "
+         "full_condensing_hpipm, full_condensing_qpoases, got 'hpipm'"),
         (ControllerConfig, "controller", "perception", "yes", "must be true or false, got 'yes'"),
     ],
 )

@@ -28,8 +28,10 @@ from typing import Any, TypeVar, dataclass_transform
 __all__ = [
     "BOUNDS",
     "Bound",
+    "MAX_FEATURES",
     "MAX_RUN_STEPS",
     "bound",
+    "check_argument",
     "check_fields",
     "choice",
     "flag",
@@ -95,6 +97,8 @@ POSITIVE = Bound(0.0, math.inf, lo_open=True)
 
 #: Most control steps of one run (``duration_s * control_rate_hz``): 5000 s at 200 Hz.
 MAX_RUN_STEPS = 1_000_000
+#: Most features (markers) one NMPC is built for: the parameter vector and the C step's buffers grow with it.
+MAX_FEATURES = 16
 
 # Platform file: see CONVENTIONS.md "Platform file".  Per-rotor propeller keys
 # use the propeller name (e.g. "speed_max"), whether they sit in `propeller` or
@@ -133,7 +137,7 @@ _SCENARIO = {
     "camera.dropout": Bound(0.0, 1.0, "", hi_open=True),
     "camera.tag_size_m": Bound(1e-3, 10.0, "m"),
     "camera.render_scale": Bound(0.05, 4.0, ""),
-    "feature_count": Bound(1, 16, "features", integer=True),
+    "feature_count": Bound(1, MAX_FEATURES, "features", integer=True),
     # feature motions (pnmpc.sim.motions), per key of a `features` entry
     "features.position": Bound(-1e3, 1e3, "m"),
     "features.start": Bound(-1e3, 1e3, "m"),
@@ -151,11 +155,13 @@ _SCENARIO = {
     "reference.position": Bound(-1e3, 1e3, "m"),
     "reference.yaw": Bound(-TWO_PI, TWO_PI, "rad"),
     "reference.yaw_deg": Bound(-360.0, 360.0, "deg"),
-    "reference.feature": Bound(0, 15, "(feature index)", integer=True),
+    "reference.feature": Bound(0, MAX_FEATURES - 1, "(feature index)", integer=True),
+    # also the ranges of NMPC(n_features=, horizon_steps=, horizon_s=) (pnmpc.controller)
+    "controller.n_features": Bound(0, MAX_FEATURES, "features", integer=True),
     "controller.horizon_steps": Bound(2, 500, "steps", integer=True),
     "controller.horizon_s": Bound(0.0, 60.0, "s", lo_open=True),
     "controller.horizon_motor_factor": Bound(0.0, 10.0, "rotor time constants"),
-    # controller.slack_l1, slack_l2: NMPCOptions's ranges (pnmpc.options), checked there.
+    # controller.slack_l1, slack_l2: the option records' ranges ("options.slack_l1", below).
     "initial.position": Bound(-1e3, 1e3, "m"),
     "initial.velocity": Bound(-50.0, 50.0, "m/s"),
     "initial.attitude": Bound(-TWO_PI, TWO_PI, "rad"),
@@ -181,9 +187,30 @@ _SCENARIO = {
     "plant.estimate_noise.thrust": Bound(0.0, 100.0, "N"),
 }
 
-# Option records (pnmpc.options.CostWeights and CBetaWeightLaw), per field; the
-# scenario keys controller.weights.* and controller.c_beta_weight.* use them too.
+# Option records (pnmpc.options), per field; the scenario keys controller.weights.*,
+# controller.c_beta_weight.* and controller.slack_l1/slack_l2 use them too.  Every
+# real-valued option has a finite, physical range, checked before any code is
+# generated (an infinite control period once reached the C step and crashed it).
 _OPTIONS = {
+    # FormulationOptions
+    "options.tilt_limit_rad": Bound(0.1, 1.55, "rad", hi_open=True),  # and < max_abs_attitude_rad
+    "options.tilt_weight": Bound(0.0, 1e9, "1/(unit of cosine)^2/s", lo_open=True),
+    "options.qp_solver_cond_n": Bound(1, 500, "blocks", integer=True),
+    "options.qp_solver_iter_max": Bound(1, 1000, "iterations", integer=True),
+    "options.qp_tol": Bound(0.0, 1.0, "", lo_open=True),
+    "options.sqp_max_iter": Bound(1, 1000, "iterations", integer=True),
+    "options.sqp_tol": Bound(0.0, 1.0, "", lo_open=True),
+    "options.levenberg_marquardt": Bound(0.0, 1e6, ""),
+    "options.control_period_s": Bound(1e-4, 1.0, "s", lo_open=True),
+    "options.max_abs_attitude_rad": Bound(0.0, 1.55, "rad", lo_open=True),
+    "options.max_speed_mps": Bound(0.0, 1000.0, "m/s", lo_open=True),
+    "options.max_rate_radps": Bound(0.0, 1000.0, "rad/s", lo_open=True),
+    # RuntimeOptions
+    "options.slack_l1": Bound(0.0, 1e9, "(weight)", lo_open=True),
+    "options.slack_l2": Bound(0.0, 1e9, "(weight)", lo_open=True),
+    "options.qp_mu0": Bound(0.0, 1e6, "", lo_open=True),
+    "options.max_consecutive_failures": Bound(1, 1000, "steps", integer=True),
+    # CostWeights, CBetaWeightLaw
     "weights.position": Bound(0.0, 1e9, "1/m^2"),
     "weights.velocity": Bound(0.0, 1e9, "s^2/m^2"),
     "weights.attitude": Bound(0.0, 1e9, "1/rad^2"),
@@ -229,7 +256,7 @@ def check_number(value: Any, b: Bound) -> tuple[float | None, str | None]:
     if b.integer and not isinstance(value, int):
         return None, f"must be an integer in {_interval(b)}"
     if not b.contains(value):
-        return None, f"must be in {_interval(b)}"
+        return None, f"must be {'an integer in' if b.integer else 'in'} {_interval(b)}"
     return float(value), None
 
 
@@ -238,27 +265,20 @@ def _interval(b: Bound) -> str:
     return text[len("an integer in "):] if b.integer else text
 
 
-def checked_field(record: str, field: str, value: Any, name: str, length: int | None = None):
-    """Validate one field of an options record against the bound ``name`` (see :func:`check_value`).
-
-    Returns
-    -------
-    float or tuple of float
-        The value normalised to ``float`` (a tuple of floats for a vector).
+def check_argument(name: str, value: Any, key: str) -> None:
+    """Refuse a plain argument (not a record field) outside the bound ``key``, e.g. ``NMPC(horizon_steps=...)``.
 
     Raises
     ------
     pnmpc.ControllerArgumentError
-        Naming ``record.field`` (``field[i]`` for one entry of a vector), with
-        ``field`` and ``reason`` set for the file parsers.
+        ``"<name> must be a number in (0, 60] s, got 0"`` (``"an integer in ..."`` for an integer bound).
     """
-    from .errors import ControllerArgumentError
+    from .errors import ControllerArgumentError, short_repr
 
-    try:
-        return check_value(FieldSpec(bound=BOUNDS[name], length=length), value, field)
-    except FieldValueError as exc:
-        raise ControllerArgumentError(f"{record}.{exc.field}: {exc.reason}", field=exc.field,
-                                      reason=exc.reason) from None
+    b = BOUNDS[key]
+    if check_number(value, b)[1] is not None:
+        reason = f"must be {b.text() if b.integer else 'a number in ' + b.text()}, got {short_repr(value)}"
+        raise ControllerArgumentError(f"{name} {reason}", field=name, reason=reason)
 
 
 # --------------------------------------------------------------------------- declarative fields
@@ -287,9 +307,7 @@ class FieldSpec:
     scalar_ok : bool
         A vector given as one number means that number three times.
     choices : type of Enum or None
-        For a choice: the Enum.
-    by : str
-        Which spelling a choice's message lists: ``"value"`` or ``"name"``.
+        For a choice: the Enum (read and listed by :func:`pnmpc._choices.parse_choice`).
     optional : bool
         None is allowed (it means "the default of whatever uses the record").
     key : bool
@@ -300,7 +318,6 @@ class FieldSpec:
     length: int | None = None
     scalar_ok: bool = False
     choices: type[enum.Enum] | None = None
-    by: str = "value"
     optional: bool = False
     key: bool = True
     boolean: bool = False
@@ -346,9 +363,13 @@ def quantity(
     return _field(spec, default, default_factory)
 
 
-def choice(enum_cls: type[enum.Enum], *, default: Any = MISSING, by: str = "value", optional: bool = False) -> Any:
-    """A dataclass field holding a member of ``enum_cls``; a file may give its value or name (any case)."""
-    return _field(FieldSpec(choices=enum_cls, by=by, optional=optional), default, MISSING)
+def choice(enum_cls: type[enum.Enum], *, default: Any = MISSING, optional: bool = False) -> Any:
+    """A dataclass field holding a member of ``enum_cls``.
+
+    A file spells it by :func:`pnmpc._choices.choice_text` (its lower-case
+    value); the member name of earlier files is still read, in any case.
+    """
+    return _field(FieldSpec(choices=enum_cls, optional=optional), default, MISSING)
 
 
 def flag(*, default: Any = MISSING) -> Any:
@@ -415,19 +436,13 @@ def check_value(spec: FieldSpec, value: Any, name: str) -> Any:
 
 
 def _check_choice(spec: FieldSpec, value: Any, name: str) -> enum.Enum:
-    from .errors import short_repr
+    from ._choices import parse_choice
 
-    kind = spec.choices
-    assert kind is not None
-    if isinstance(value, kind):
-        return value
-    if isinstance(value, str):
-        lowered = value.lower()
-        for m in kind:
-            if lowered in (str(m.value).lower(), m.name.lower()):
-                return m
-    shown = ", ".join(str(m.value if spec.by == "value" else m.name) for m in kind)
-    raise FieldValueError(name, f"must be one of {shown}, got {short_repr(value)}")
+    assert spec.choices is not None
+    try:
+        return parse_choice(spec.choices, value)
+    except ValueError as exc:
+        raise FieldValueError(name, str(exc)) from None
 
 
 def vector3(

@@ -22,6 +22,7 @@ from time import perf_counter
 
 import numpy as np
 
+from ._bounds import bound, check_argument
 from ._fallback import FallbackPolicy
 from ._results import Failure, SolverStatus, StepResult
 from ._solver_handle import ACADOS_MAXITER, ACADOS_NAN, ACADOS_SUCCESS, SolverHandle, apply_runtime_options
@@ -83,7 +84,7 @@ _CMD_PREPARE, _CMD_FEEDBACK, _CMD_SOLVE, _CMD_LOAD, _CMD_SHIFT, _CMD_WEIGHTS, _C
 )
 # The shooting interval T / N the controller accepts, s.
 MIN_SHOOTING_INTERVAL_S, MAX_SHOOTING_INTERVAL_S = 1e-3, 1.0
-MAX_HORIZON_S = 60.0
+MAX_HORIZON_S = bound("controller.horizon_s").hi
 
 _RC_X0_NOT_FINITE, _RC_X0_OUT_OF_RANGE, _RC_PARAMS_NOT_FINITE = (
     int(ReturnCode.X0_NOT_FINITE), int(ReturnCode.X0_OUT_OF_RANGE), int(ReturnCode.PARAMS_NOT_FINITE)
@@ -201,16 +202,8 @@ class NMPC:
     ):
         if not isinstance(platform, Platform):
             raise ControllerArgumentError(f"platform must be a pnmpc.Platform, got {type(platform).__name__}")
-        if isinstance(n_features, bool) or not isinstance(n_features, (int, np.integer)) or not 0 <= n_features <= 16:
-            raise ControllerArgumentError(f"n_features must be an integer in [0, 16], got {n_features!r}")
-        if isinstance(horizon_steps, bool) or not isinstance(horizon_steps, (int, np.integer)) or not 2 <= horizon_steps <= 500:
-            raise ControllerArgumentError(f"horizon_steps must be an integer in [2, 500], got {horizon_steps!r}")
-        if isinstance(horizon_s, bool) or not (
-            isinstance(horizon_s, (int, float, np.floating)) and math.isfinite(horizon_s) and 0 < horizon_s <= MAX_HORIZON_S
-        ):
-            raise ControllerArgumentError(
-                f"horizon_s must be a number in (0, {MAX_HORIZON_S:g}] s, got {short_repr(horizon_s)}"
-            )
+        for name, value in (("n_features", n_features), ("horizon_steps", horizon_steps), ("horizon_s", horizon_s)):
+            check_argument(name, value, f"controller.{name}")  # the ranges of the scenario keys too
         if not MIN_SHOOTING_INTERVAL_S <= horizon_s / horizon_steps <= MAX_SHOOTING_INTERVAL_S:
             raise ControllerArgumentError(
                 f"the shooting interval horizon_s / horizon_steps = {horizon_s / horizon_steps:.4g} s must be in "

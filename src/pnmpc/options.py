@@ -13,14 +13,14 @@ reads the member names of earlier files (``PARTIAL_CONDENSING_HPIPM``).
 
 from __future__ import annotations
 
-import math
+import enum
 import re
 from dataclasses import dataclass, field, fields, replace
 from typing import Any, Mapping
 
 import numpy as np
 
-from ._bounds import checked_field
+from ._bounds import check_fields, field_specs, flag, quantity, record, record_error
 from ._choices import (
     CostModule,
     FovConstraint,
@@ -64,59 +64,55 @@ __all__ = [
 ]
 
 
-@dataclass(frozen=True)
+@record
 class CostWeights:
     """Diagonal weights ``Q`` of the output error (eq. 14a), per component.
 
-    Units are those of the inverse squared error, e.g. 1/m^2 for position.
-    acados integrates each stage cost over its interval (it scales it by
-    ``dt``), so stage weights are per second of horizon; the terminal cost,
-    ``terminal_scale * Q``, is not scaled.
+    Units are those of the inverse squared error, e.g. 1/m^2 for position
+    (each field's range and unit: ``weights.<field>`` in
+    :data:`pnmpc._bounds.BOUNDS`).  acados integrates each stage cost over its
+    interval (it scales it by ``dt``), so stage weights are per second of
+    horizon; the terminal cost, ``terminal_scale * Q``, is not scaled.
+
+    The 3-vector fields, in their order here, are the diagonal of
+    :meth:`reference_diagonal`.
     """
 
-    position: tuple[float, float, float] = (60.0, 60.0, 80.0)  # 1/m^2
-    velocity: tuple[float, float, float] = (3.0, 3.0, 3.0)  # s^2/m^2
+    position: tuple[float, float, float] = quantity("weights.position", default=(60.0, 60.0, 80.0), length=3)
+    velocity: tuple[float, float, float] = quantity("weights.velocity", default=(3.0, 3.0, 3.0), length=3)
     # Attitude, rate and angular acceleration weights keep the plans smooth:
     # with them low, the linearised FoV constraint invites large attitude
     # wiggles that a single RTI step cannot follow (seen as oscillation).
-    attitude: tuple[float, float, float] = (3.0, 3.0, 10.0)  # 1/rad^2 (roll, pitch, yaw)
-    angular_rate: tuple[float, float, float] = (1.0, 1.0, 1.0)  # s^2/rad^2
-    acceleration: tuple[float, float, float] = (0.05, 0.05, 0.05)  # s^4/m^2
-    angular_acceleration: tuple[float, float, float] = (1e-2, 1e-2, 1e-2)  # s^4/rad^2
+    # (roll, pitch, yaw)
+    attitude: tuple[float, float, float] = quantity("weights.attitude", default=(3.0, 3.0, 10.0), length=3)
+    angular_rate: tuple[float, float, float] = quantity("weights.angular_rate", default=(1.0, 1.0, 1.0), length=3)
+    acceleration: tuple[float, float, float] = quantity("weights.acceleration", default=(0.05, 0.05, 0.05), length=3)
+    angular_acceleration: tuple[float, float, float] = quantity(
+        "weights.angular_acceleration", default=(1e-2, 1e-2, 1e-2), length=3
+    )
     # Not in the paper: u does not enter y, so without this the QP Hessian is
-    # singular in u.  Tiny, so that it only regularises.
-    input_rate: float = 1e-4  # (s/N)^2, on gamma_dot
-    terminal_scale: float = 2.0  # terminal weights = terminal_scale * stage weights
+    # singular in u.  Tiny, so that it only regularises.  On gamma_dot.
+    input_rate: float = quantity("weights.input_rate", default=1e-4)
+    terminal_scale: float = quantity("weights.terminal_scale", default=2.0)  # terminal = terminal_scale * stage
 
     def __post_init__(self) -> None:
-        """Check every field against its range (``pnmpc._bounds``) and normalise it to float.
+        """Check every field against its range and normalise it to float (:func:`pnmpc._bounds.check_fields`).
 
         Raises
         ------
         ControllerArgumentError
-            Naming the field, e.g. ``CostWeights.position[1]: must be in [0, 1e+09] 1/m^2, got nan``.
+            Naming the field, e.g. ``CostWeights.position[1]: must be a finite number in [0, 1e+09] 1/m^2, got nan``.
         """
-        for name in ("position", "velocity", "attitude", "angular_rate", "acceleration", "angular_acceleration"):
-            value = checked_field("CostWeights", name, getattr(self, name), f"weights.{name}", 3)
-            object.__setattr__(self, name, value)
-        for name in ("input_rate", "terminal_scale"):
-            object.__setattr__(self, name, checked_field("CostWeights", name, getattr(self, name), f"weights.{name}"))
+        check_fields(self)
 
     def reference_diagonal(self) -> np.ndarray:
-        """The 18 weights of ``[p, v, eta, omega, acc, omega_dot]``."""
+        """The 18 weights of ``[p, v, eta, omega, acc, omega_dot]``: the 3-vector fields in order."""
         return np.concatenate(
-            [
-                self.position,
-                self.velocity,
-                self.attitude,
-                self.angular_rate,
-                self.acceleration,
-                self.angular_acceleration,
-            ]
+            [getattr(self, name) for name, spec in field_specs(self).items() if spec.length == 3]
         ).astype(float)
 
 
-@dataclass(frozen=True)
+@record
 class CBetaWeightLaw:
     """Piecewise-linear adaptive weight ``q_cbeta(c_beta)`` (eq. 12, Fig. 2).
 
@@ -126,10 +122,10 @@ class CBetaWeightLaw:
     ``c = cos(alpha) + fraction * (1 - cos(alpha))``.
     """
 
-    low: float = 2.0  # weight near the centre of the FoV
-    high: float = 400.0  # weight near the border of the FoV
-    high_until_fraction: float = 0.3  # c_high
-    low_from_fraction: float = 0.8  # c_low
+    low: float = quantity("c_beta_weight.low", default=2.0)  # weight near the centre of the FoV
+    high: float = quantity("c_beta_weight.high", default=400.0)  # weight near the border of the FoV
+    high_until_fraction: float = quantity("c_beta_weight.high_until_fraction", default=0.3)  # c_high
+    low_from_fraction: float = quantity("c_beta_weight.low_from_fraction", default=0.8)  # c_low
 
     def __post_init__(self) -> None:
         """Check the fields (ranges in ``pnmpc._bounds``; ``low <= high``; ordered breakpoints).
@@ -139,20 +135,15 @@ class CBetaWeightLaw:
         ControllerArgumentError
             Naming the field.
         """
-        for name in ("low", "high", "high_until_fraction", "low_from_fraction"):
-            value = checked_field("CBetaWeightLaw", name, getattr(self, name), f"c_beta_weight.{name}")
-            object.__setattr__(self, name, value)
+        check_fields(self)
         if not self.low <= self.high:
-            reason = f"must be <= high ({self.high:g}), got {self.low:g}"
-            raise ControllerArgumentError(f"CBetaWeightLaw.low: {reason}", field="low", reason=reason)
+            raise record_error(self, "low", f"must be <= high ({self.high:g}), got {self.low:g}")
         if not self.high_until_fraction < self.low_from_fraction:
             reason = (
                 "need 0 <= high_until_fraction < low_from_fraction <= 1, got "
                 f"{self.high_until_fraction:g} and {self.low_from_fraction:g}"
             )
-            raise ControllerArgumentError(
-                f"CBetaWeightLaw.high_until_fraction: {reason}", field="high_until_fraction", reason=reason
-            )
+            raise record_error(self, "high_until_fraction", reason)
 
     def breakpoints(self, cos_alpha: float) -> tuple[float, float]:
         span = 1.0 - cos_alpha
@@ -165,36 +156,21 @@ class CBetaWeightLaw:
         return c_beta_weight_values(self, cos_alpha, c_beta)
 
 
-# (lower bound, excluded; upper bound, included; unit) of every real-valued option: a
-# finite, physical range, checked before any code is generated (an infinite control
-# period used to reach the C step and crash it).
-_NUMERIC_RANGES: dict[str, tuple[float, float, str]] = {
-    "slack_l1": (0.0, 1e9, ""),
-    "slack_l2": (0.0, 1e9, ""),
-    "tilt_weight": (0.0, 1e9, ""),
-    "sqp_tol": (0.0, 1.0, ""),
-    "qp_mu0": (0.0, 1e6, ""),
-    "qp_tol": (0.0, 1.0, ""),
-    "levenberg_marquardt": (-1e-300, 1e6, ""),
-    "max_abs_attitude_rad": (0.0, 1.55, "rad"),
-    "max_speed_mps": (0.0, 1000.0, "m/s"),
-    "max_rate_radps": (0.0, 1000.0, "rad/s"),
-    "control_period_s": (1e-4, 1.0, "s"),
-}
 _COMPILE_FLAGS = re.compile(r"-[A-Za-z0-9=._+-]+( -[A-Za-z0-9=._+-]+)*")
 
 
-@dataclass(frozen=True)
+@record
 class FormulationOptions:
     """What shapes the generated solver: every field is part of its cache key.
 
     The OCP's cost and constraints, the QP and NLP solvers' compiled
     settings, the guards compiled into the C step (the state range, the
     control period of the motor commands).  Changing any of them builds (or
-    loads) another solver.
+    loads) another solver.  The numbers' ranges: ``options.<field>`` in
+    :data:`pnmpc._bounds.BOUNDS`, checked on construction.
     """
 
-    perception: bool = True  # False drops the FoV constraint and its cost term (ablation)
+    perception: bool = flag(default=True)  # False drops the FoV constraint and its cost term (ablation)
     input_bounds: InputBounds = InputBounds.MOTOR_TORQUE
     # The decision variable; None: MOTOR_TORQUE with motor-torque bounds, THRUST_RATE with constant ones.
     input_variable: InputVariable | None = None
@@ -203,32 +179,48 @@ class FormulationOptions:
     # pnmpc.ocp.tilt_excess): when the reference or the marker asks more than the
     # platform can do, the vehicle stays upright and tracking degrades; it also keeps
     # the plans away from the ZYX singularity.
-    tilt_limit_rad: float = 1.0  # 57 deg
-    tilt_weight: float = 1.0e5  # per (unit of cosine)^2 and second
+    tilt_limit_rad: float = quantity("options.tilt_limit_rad", default=1.0)  # 57 deg
+    tilt_weight: float = quantity("options.tilt_weight", default=1.0e5)  # per (unit of cosine)^2 and second
     nlp_solver: NLPSolver = NLPSolver.SQP_RTI
     qp_solver: QPSolver = QPSolver.PARTIAL_CONDENSING_HPIPM
     integrator: Integrator = Integrator.DISCRETE_RK4
     cost_module: CostModule = CostModule.EXTERNAL_GAUSS_NEWTON
     # Partial condensing horizon (blocks); None: N / 4 rounded (5 at N = 20), so that
     # the cost of a step stays linear in N (a fixed 5 blocks made N = 80 cost 6x N = 20).
-    qp_solver_cond_n: int | None = None
-    qp_solver_iter_max: int = 50
+    qp_solver_cond_n: int | None = quantity("options.qp_solver_cond_n", default=None, optional=True)
+    qp_solver_iter_max: int = quantity("options.qp_solver_iter_max", default=50)
     hpipm_mode: HPIPMMode = HPIPMMode.SPEED_ABS
     # HPIPM tolerance (SPEED_ABS exits on the duality measure alone): 1e-4 takes
     # 3 IPM iterations a step where 1e-6 takes 4, with the same closed loop.
-    qp_tol: float = 1e-4
+    qp_tol: float = quantity("options.qp_tol", default=1e-4)
     qp_warm_start: QPWarmStart = QPWarmStart.PRIMAL
     compile_flags: str = "-O2"  # for the generated CasADi functions
     qp_ric_alg: RiccatiAlgorithm = RiccatiAlgorithm.SQUARE_ROOT
-    sqp_max_iter: int = 100  # only for NLPSolver.SQP
-    sqp_tol: float = 1e-8  # only for NLPSolver.SQP
-    levenberg_marquardt: float = 0.0  # Hessian regularisation mu*I; the GN Hessian is already PD
+    sqp_max_iter: int = quantity("options.sqp_max_iter", default=100)  # only for NLPSolver.SQP
+    sqp_tol: float = quantity("options.sqp_tol", default=1e-8)  # only for NLPSolver.SQP
+    levenberg_marquardt: float = quantity("options.levenberg_marquardt", default=0.0)  # Hessian regularisation mu*I; the GN Hessian is already PD
     # The control period, s: the motor commands' gamma_next (compiled) and the warm-start
     # shift; None = one shooting interval.
-    control_period_s: float | None = None
-    max_abs_attitude_rad: float = 1.45  # a state beyond this is out of range (Euler singularity)
-    max_speed_mps: float = 50.0
-    max_rate_radps: float = 60.0
+    control_period_s: float | None = quantity("options.control_period_s", default=None, optional=True)
+    # a state beyond this is out of range (Euler singularity)
+    max_abs_attitude_rad: float = quantity("options.max_abs_attitude_rad", default=1.45)
+    max_speed_mps: float = quantity("options.max_speed_mps", default=50.0)
+    max_rate_radps: float = quantity("options.max_rate_radps", default=60.0)
+
+    def __post_init__(self) -> None:
+        """Check the numbers against their ranges (:func:`pnmpc._bounds.check_fields`).
+
+        Raises
+        ------
+        ControllerArgumentError
+            Naming the field, e.g. ``FormulationOptions.qp_tol: must be in (0, 1], got 0``.
+        """
+        check_fields(self)
+        if not self.tilt_limit_rad < self.max_abs_attitude_rad:
+            raise record_error(
+                self, "tilt_limit_rad",
+                f"must be < max_abs_attitude_rad ({self.max_abs_attitude_rad:g}) rad, got {self.tilt_limit_rad:g}",
+            )
 
     @property
     def decision_variable(self) -> InputVariable:
@@ -242,7 +234,7 @@ class FormulationOptions:
         return repr(replace(self, input_variable=self.decision_variable))
 
 
-@dataclass(frozen=True)
+@record
 class RuntimeOptions:
     """What the controller reads at run time: none of it is part of the solver's cache key.
 
@@ -256,20 +248,33 @@ class RuntimeOptions:
     weights: CostWeights = field(default_factory=CostWeights)
     c_beta_weight: CBetaWeightLaw = field(default_factory=CBetaWeightLaw)
     # Exact L1 penalty (must exceed the constraint's multiplier) plus a small L2 term.
-    slack_l1: float = 200.0
-    slack_l2: float = 10.0
+    slack_l1: float = quantity("options.slack_l1", default=200.0)
+    slack_l2: float = quantity("options.slack_l2", default=10.0)
 
     # HPIPM's initial barrier parameter: 1e2 takes 4 IPM iterations a step
     # where acados's default takes 6 on the quadrotor benchmark.
-    qp_mu0: float = 1e2
+    qp_mu0: float = quantity("options.qp_mu0", default=1e2)
     warm_start: WarmStart = WarmStart.SHIFT
-    max_consecutive_failures: int = 5  # K: then the safe hover command
+    max_consecutive_failures: int = quantity("options.max_consecutive_failures", default=5)  # K: then safe hover
     step_binding: StepBinding = StepBinding.AUTO
     rti_driver: RTIDriver = RTIDriver.AUTO
+
+    def __post_init__(self) -> None:
+        """Check the numbers against their ranges (:func:`pnmpc._bounds.check_fields`).
+
+        Raises
+        ------
+        ControllerArgumentError
+            Naming the field, e.g. ``RuntimeOptions.max_consecutive_failures: must be an integer in [1, 1000] steps,
+            got 0``.
+        """
+        check_fields(self)
 
 
 _RECORDS = (FormulationOptions, RuntimeOptions)
 _FIELD_RECORD = {f.name: kind for kind in _RECORDS for f in fields(kind)}
+# The choices of the records, by field: the Enum of each default (input_variable's default is None).
+_CHOICE_FIELDS = {f.name: type(f.default) for kind in _RECORDS for f in fields(kind) if isinstance(f.default, enum.Enum)}
 
 
 @dataclass(frozen=True)
@@ -362,53 +367,30 @@ class NMPCOptions:
         return opts
 
     def validate(self) -> None:
-        enums = {
-            "input_bounds": InputBounds,
-            "fov_constraint": FovConstraint,
-            "nlp_solver": NLPSolver,
-            "qp_solver": QPSolver,
-            "integrator": Integrator,
-            "cost_module": CostModule,
-            "hpipm_mode": HPIPMMode,
-            "qp_warm_start": QPWarmStart,
-            "qp_ric_alg": RiccatiAlgorithm,
-            "warm_start": WarmStart,
-            "step_binding": StepBinding,
-            "rti_driver": RTIDriver,
-        }
-        for name, kind in enums.items():
+        """Check what the records' own checks cannot: the Enum types and the rules between fields.
+
+        The numbers' ranges are checked when the records are built
+        (:func:`pnmpc._bounds.check_fields`).
+
+        Raises
+        ------
+        ControllerArgumentError
+            Naming the option.
+        """
+        for name, kind in _CHOICE_FIELDS.items():
             if not isinstance(getattr(self, name), kind):
                 allowed = ", ".join(f"{kind.__name__}.{m.name}" for m in kind)
                 raise ControllerArgumentError(f"option {name!r} must be one of {allowed}, got {getattr(self, name)!r}")
-        for name, (lo, hi, unit) in _NUMERIC_RANGES.items():
-            value = getattr(self, name)
-            if value is None and name == "control_period_s":
-                continue
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
-                math.isfinite(value) and lo < value <= hi
-            ):
+        for name, kind in (("weights", CostWeights), ("c_beta_weight", CBetaWeightLaw)):
+            if not isinstance(getattr(self, name), kind):
                 raise ControllerArgumentError(
-                    f"option {name!r} must be a number in ({lo:g}, {hi:g}] {unit}, got {short_repr(value)}"
+                    f"option {name!r} must be a pnmpc.options.{kind.__name__}, got {type(getattr(self, name)).__name__}"
                 )
-        for name, hi in (("qp_solver_iter_max", 1000), ("sqp_max_iter", 1000), ("max_consecutive_failures", 1000)):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= hi:
-                raise ControllerArgumentError(f"option {name!r} must be an integer in [1, {hi}], got {short_repr(value)}")
         if not isinstance(self.compile_flags, str) or not _COMPILE_FLAGS.fullmatch(self.compile_flags):
             raise ControllerArgumentError(
                 "option 'compile_flags' must be compiler options such as '-O2' or '-O2 -march=native' "
                 f"(dash-prefixed words of letters, digits and = . _ + -), got {short_repr(self.compile_flags)}"
             )
-        if not isinstance(self.perception, bool):
-            raise ControllerArgumentError(f"option 'perception' must be True or False, got {short_repr(self.perception)}")
-        if not (isinstance(self.tilt_limit_rad, (int, float)) and 0.1 <= self.tilt_limit_rad < self.max_abs_attitude_rad):
-            raise ControllerArgumentError(
-                f"option 'tilt_limit_rad' must be in [0.1, max_abs_attitude_rad = {self.max_abs_attitude_rad}) rad, "
-                f"got {self.tilt_limit_rad!r}"
-            )
-        cond = self.qp_solver_cond_n
-        if cond is not None and (isinstance(cond, bool) or not isinstance(cond, int) or not 1 <= cond <= 500):
-            raise ControllerArgumentError(f"option 'qp_solver_cond_n' must be None or an integer in [1, 500], got {cond!r}")
         if self.input_variable is not None and not isinstance(self.input_variable, InputVariable):
             allowed = ", ".join(f"InputVariable.{m.name}" for m in InputVariable)
             raise ControllerArgumentError(f"option 'input_variable' must be None or one of {allowed}, got {self.input_variable!r}")
@@ -434,14 +416,4 @@ class NMPCOptions:
             raise ControllerArgumentError(
                 "option 'rti_driver': RTIDriver.LEAN drives real-time iterations only; it needs "
                 f"nlp_solver=NLPSolver.SQP_RTI, got {self.nlp_solver}"
-            )
-        law = self.c_beta_weight
-        if not (0.0 <= law.high_until_fraction < law.low_from_fraction <= 1.0):
-            raise ControllerArgumentError(
-                "option 'c_beta_weight': need 0 <= high_until_fraction < low_from_fraction <= 1, "
-                f"got {law.high_until_fraction} and {law.low_from_fraction}"
-            )
-        if not (0.0 <= law.low <= law.high):
-            raise ControllerArgumentError(
-                f"option 'c_beta_weight': need 0 <= low <= high, got low={law.low}, high={law.high}"
             )

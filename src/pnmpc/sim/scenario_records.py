@@ -144,10 +144,6 @@ SCENARIO_SLACK_L1 = 5000.0
 SCENARIO_SLACK_L2 = 100.0
 SCENARIO_TERMINAL_SCALE = 0.5
 
-# ControllerConfig fields that are NMPC options as they are: NMPCOptions checks
-# them (one range, one message), and ControllerConfig only maps its error.
-_OPTION_FIELDS = ("slack_l1", "slack_l2")
-
 
 @record
 class ControllerConfig:
@@ -156,7 +152,7 @@ class ControllerConfig:
     ``None`` means "the NMPC's default".  The slack penalties and the terminal
     weight default to the scenario values above.  ``weights`` and
     ``c_beta_weight`` are the option records (their own checks), and
-    ``slack_l1``/``slack_l2`` are checked by :class:`pnmpc.NMPCOptions`.
+    ``slack_l1``/``slack_l2`` have the ranges of :class:`pnmpc.options.RuntimeOptions`.
     """
 
     horizon_steps: int = quantity("controller.horizon_steps", default=20)
@@ -171,20 +167,15 @@ class ControllerConfig:
     # None: the natural one for input_bounds.
     input_variable: InputVariable | None = choice(InputVariable, default=None, optional=True)
     fov_constraint: FovConstraint = choice(FovConstraint, default=FovConstraint.SOFT)
-    qp_solver: QPSolver | None = choice(QPSolver, default=None, by="name", optional=True)
-    nlp_solver: NLPSolver | None = choice(NLPSolver, default=None, by="name", optional=True)
-    slack_l1: float | None = SCENARIO_SLACK_L1
-    slack_l2: float | None = SCENARIO_SLACK_L2
+    qp_solver: QPSolver | None = choice(QPSolver, default=None, optional=True)
+    nlp_solver: NLPSolver | None = choice(NLPSolver, default=None, optional=True)
+    slack_l1: float | None = quantity("options.slack_l1", default=SCENARIO_SLACK_L1, optional=True)
+    slack_l2: float | None = quantity("options.slack_l2", default=SCENARIO_SLACK_L2, optional=True)
     weights: CostWeights | None = CostWeights(terminal_scale=SCENARIO_TERMINAL_SCALE)
     c_beta_weight: CBetaWeightLaw | None = None
 
     def __post_init__(self) -> None:
         check_fields(self, error=ScenarioError)
-        for name in _OPTION_FIELDS:
-            value = getattr(self, name)
-            if value is not None:
-                self._check_option({name: value}, name)
-                object.__setattr__(self, name, float(value))
         self._check_option({"input_bounds": self.input_bounds, "input_variable": self.input_variable}, "input_bounds")
         for name, kind in (("weights", CostWeights), ("c_beta_weight", CBetaWeightLaw)):
             value = getattr(self, name)
