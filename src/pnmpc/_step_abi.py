@@ -19,7 +19,7 @@ from __future__ import annotations
 import enum
 from dataclasses import dataclass
 
-__all__ = ["SEGMENTS", "Command", "HeaderSlot", "ReturnCode", "Segment", "Stat", "StepLayout", "c_header"]
+__all__ = ["SEGMENTS", "Command", "HeaderSlot", "ReturnCode", "Rows", "Segment", "Stat", "StepLayout", "c_header"]
 
 HEADER_NAME = "pnmpc_step_abi.h"
 
@@ -67,6 +67,22 @@ class HeaderSlot(enum.IntEnum):
     SHIFT = 1  # warm-start shift, in shooting nodes (may be fractional)
 
 
+class Rows(enum.Enum):
+    """How many rows a segment has: one, one per shooting interval, or one per node."""
+
+    ONE = "1"
+    N = "N"
+    N_PLUS_1 = "N+1"
+
+    def count(self, N: int) -> int:
+        """The rows for a horizon of ``N`` intervals."""
+        return {Rows.ONE: 1, Rows.N: N, Rows.N_PLUS_1: N + 1}[self]
+
+    def c_expr(self) -> str:
+        """The row count as a C expression of the macro parameter ``n``."""
+        return {Rows.ONE: "1", Rows.N: "(n)", Rows.N_PLUS_1: "((n) + 1)"}[self]
+
+
 @dataclass(frozen=True)
 class Segment:
     """One segment of the buffer: ``rows`` x ``width`` doubles.
@@ -75,43 +91,42 @@ class Segment:
     ----------
     name : str
         Lower-case C-identifier part (``PNMPC_OFF_<NAME>``).
-    rows : str
-        ``"1"``, ``"N"`` or ``"N+1"``.
+    rows : Rows
     width : int or str
         A count, or ``"nx"``, ``"nu"``, ``"np"``.
     doc : str
     """
 
     name: str
-    rows: str
+    rows: Rows
     width: int | str
     doc: str
 
     def size(self, nx: int, nu: int, n_params: int, N: int) -> int:
         """Doubles in the segment for these problem sizes."""
-        rows = {"1": 1, "N": N, "N+1": N + 1}[self.rows]
+        rows = self.rows.count(N)
         width = self.width if isinstance(self.width, int) else {"nx": nx, "nu": nu, "np": n_params}[self.width]
         return rows * width
 
     def c_size(self) -> str:
         """The size as a C expression of the macro parameters ``(nx, nu, np, n)``."""
-        rows = {"1": "1", "N": "(n)", "N+1": "((n) + 1)"}[self.rows]
+        rows = self.rows.c_expr()
         width = str(self.width) if isinstance(self.width, int) else f"({self.width})"
         return f"({rows} * {width})"
 
 
 SEGMENTS: tuple[Segment, ...] = (
-    Segment("header", "1", len(HeaderSlot), "in: HeaderSlot"),
-    Segment("x0", "1", "nx", "in/out: x0 (its c_beta is recomputed from the pose)"),
-    Segment("params", "N+1", "np", "in/out: parameters of every node (the weights are written here)"),
-    Segment("xs", "N+1", "nx", "in/out: state trajectory"),
-    Segment("us", "N", "nu", "in/out: input trajectory, in the decision variable's units"),
-    Segment("stats", "1", len(Stat), "out: Stat"),
-    Segment("gamma_dot", "1", "nu", "out: thrust rates the motor torques give, N/s"),
-    Segment("gamma_next", "1", "nu", "out: forces at the end of the control period, N"),
-    Segment("rotor_speed", "1", "nu", "out: rotor speeds, rad/s"),
-    Segment("motor_torque", "1", "nu", "out: motor torques, always inside the motor's range, N m"),
-    Segment("weight_law", "1", 4, "in: the c_beta weight law, [low, high, c_high, c_low] (pnmpc.model)"),
+    Segment("header", Rows.ONE, len(HeaderSlot), "in: HeaderSlot"),
+    Segment("x0", Rows.ONE, "nx", "in/out: x0 (its c_beta is recomputed from the pose)"),
+    Segment("params", Rows.N_PLUS_1, "np", "in/out: parameters of every node (the weights are written here)"),
+    Segment("xs", Rows.N_PLUS_1, "nx", "in/out: state trajectory"),
+    Segment("us", Rows.N, "nu", "in/out: input trajectory, in the decision variable's units"),
+    Segment("stats", Rows.ONE, len(Stat), "out: Stat"),
+    Segment("gamma_dot", Rows.ONE, "nu", "out: thrust rates the motor torques give, N/s"),
+    Segment("gamma_next", Rows.ONE, "nu", "out: forces at the end of the control period, N"),
+    Segment("rotor_speed", Rows.ONE, "nu", "out: rotor speeds, rad/s"),
+    Segment("motor_torque", Rows.ONE, "nu", "out: motor torques, always inside the motor's range, N m"),
+    Segment("weight_law", Rows.ONE, 4, "in: the c_beta weight law, [low, high, c_high, c_low] (pnmpc.model)"),
 )
 
 
@@ -176,7 +191,7 @@ def c_header() -> str:
     enum_block("Header slots (pnmpc._step_abi.HeaderSlot)", "PNMPC_HDR_", HeaderSlot)
     lines.append("/* Buffer segments in order, offsets in doubles, of (nx, nu, np, n = N):")
     for seg in SEGMENTS:
-        lines.append(f" *   {seg.name:<13} {seg.rows:>3} x {seg.width!s:<3} {seg.doc}")
+        lines.append(f" *   {seg.name:<13} {seg.rows.value:>3} x {seg.width!s:<3} {seg.doc}")
     lines.append(" */")
     previous = "0"
     for seg in SEGMENTS:
