@@ -17,7 +17,7 @@ All quantities are SI: m, s, kg, N, N m, rad.
 from __future__ import annotations
 
 import hashlib
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, is_dataclass
 from functools import cached_property
 from importlib import resources
 from pathlib import Path
@@ -241,20 +241,11 @@ class Platform:
 
     @cached_property
     def _fingerprint(self) -> str:
+        # Every compared field of the records, found from their dataclass fields (a new
+        # field of Platform, Rotor, Propeller, Sensor or CameraIntrinsics is keyed without
+        # a hand-kept list); `source` (compare=False) only says where the file was.
         h = hashlib.sha256()
-        h.update(self.name.encode())
-        for arr in (
-            [self.mass, self.gravity],
-            self.inertia.ravel(),
-            self.sensor.position,
-            self.sensor.rotation.ravel(),
-            [self.sensor.fov_half_angle],
-        ):
-            h.update(np.asarray(arr, float).tobytes())
-        for r in self.rotors:
-            p = r.propeller
-            h.update(np.concatenate([r.position, r.axis, [r.spin]]).tobytes())
-            h.update(np.array([getattr(p, f.name) for f in fields(p)], float).tobytes())
+        _feed(h, self)
         return h.hexdigest()
 
     def __hash__(self) -> int:  # numpy fields make the generated hash fail
@@ -262,3 +253,24 @@ class Platform:
 
     def __eq__(self, other: object) -> bool:
         return isinstance(other, Platform) and self.fingerprint() == other.fingerprint()
+
+
+def _feed(h: Any, value: Any) -> None:
+    """Hash ``value``: a record field by field (name and value), a sequence item by item, numbers as float64."""
+    if is_dataclass(value) and not isinstance(value, type):
+        h.update(f"<{type(value).__name__}".encode())
+        for f in fields(value):
+            if f.compare:
+                h.update(f" {f.name}=".encode())
+                _feed(h, getattr(value, f.name))
+        h.update(b">")
+    elif isinstance(value, (tuple, list)):
+        h.update(f"[{len(value)}".encode())
+        for item in value:
+            _feed(h, item)
+    elif isinstance(value, str) or value is None:
+        h.update(repr(value).encode())
+    else:
+        a = np.asarray(value, float)
+        h.update(f"{a.shape}".encode())
+        h.update(a.tobytes())
