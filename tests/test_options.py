@@ -9,6 +9,7 @@ from __future__ import annotations
 import enum
 from dataclasses import fields
 
+import numpy as np
 import pytest
 
 import pnmpc
@@ -150,3 +151,70 @@ def test_a_weight_sweep_builds_one_solver_and_the_weights_act():
     # 100 x the position weight: the plan closes more of the 0.5 m offset by mid-horizon
     mid = base.N // 2
     assert abs(rs.predicted_x[mid, 0]) < 0.8 * abs(rb.predicted_x[mid, 0])
+
+
+OPTION_RECORDS = (opts.FormulationOptions, opts.RuntimeOptions, opts.CostWeights, opts.CBetaWeightLaw)
+
+
+@pytest.mark.parametrize("kind", OPTION_RECORDS, ids=lambda k: k.__name__)
+def test_every_option_field_is_declared_with_a_check(kind):
+    # a number, a flag or a vector is declared with its range (a new one cannot go
+    # unchecked); an Enum default is checked by NMPCOptions.validate; the rest are named here
+    from pnmpc._bounds import field_specs
+
+    specs = field_specs(kind)
+    for f in fields(kind):
+        if isinstance(f.default, enum.Enum) or f.name in ("input_variable", "compile_flags", "weights", "c_beta_weight"):
+            continue
+        assert f.name in specs and (specs[f.name].bound is not None or specs[f.name].boolean), f.name
+
+
+def _outside(b):
+    """A value just outside the bound ``b`` (its upper end, or past it)."""
+    if b.integer:
+        return int(b.hi) + 1
+    return b.hi if b.hi_open else b.hi * (1 + 1e-9) + 1e-9
+
+
+@pytest.mark.parametrize("kind", OPTION_RECORDS, ids=lambda k: k.__name__)
+def test_each_option_range_refuses_with_field_range_unit_and_value(kind):
+    from pnmpc._bounds import field_specs
+    from pnmpc.errors import short_repr
+
+    for name, spec in field_specs(kind).items():
+        if spec.bound is None:
+            continue
+        bad = _outside(spec.bound)
+        value = (bad,) * spec.length if spec.length else bad
+        with pytest.raises(ControllerArgumentError) as info:
+            kind(**{name: value})
+        text = str(info.value)
+        interval = spec.bound.text().removeprefix("an integer in ")
+        where = f"{name}[0]" if spec.length else name
+        assert text.startswith(f"{kind.__name__}.{where}: must be ") and interval in text, text
+        assert text.endswith(f"got {short_repr(bad)}"), text
+        assert info.value.field == where
+        # and the upper end itself (or just inside it) is accepted
+        if not spec.bound.hi_open and kind is not opts.CBetaWeightLaw:
+            inside = int(spec.bound.hi) if spec.bound.integer else spec.bound.hi
+            kind(**{name: (inside,) * spec.length if spec.length else inside})
+
+
+def test_keywords_give_the_records_errors():
+    with pytest.raises(ControllerArgumentError, match=r"^FormulationOptions\.qp_tol: must be in \(0, 1\], got 0\.0$"):
+        NMPCOptions.from_kwargs({"qp_tol": 0.0})
+    with pytest.raises(ControllerArgumentError, match=r"control_period_s: must be a finite number in \(0\.0001, 1\] s"):
+        NMPCOptions.from_kwargs({"control_period_s": float("inf")})
+    with pytest.raises(ControllerArgumentError, match=r"tilt_limit_rad: must be < max_abs_attitude_rad \(1\.2\) rad"):
+        NMPCOptions.from_kwargs({"tilt_limit_rad": 1.3, "max_abs_attitude_rad": 1.2})
+    with pytest.raises(ControllerArgumentError, match=r"CBetaWeightLaw\.low: must be <= high \(1\), got 2"):
+        opts.CBetaWeightLaw(low=2.0, high=1.0)
+    with pytest.raises(ControllerArgumentError, match=r"CBetaWeightLaw\.high_until_fraction: need 0 <= high_until"):
+        opts.CBetaWeightLaw(high_until_fraction=0.9, low_from_fraction=0.5)
+    assert NMPCOptions.from_kwargs({"qp_solver_cond_n": np.int64(4)}).qp_solver_cond_n == 4
+
+
+def test_reference_diagonal_is_the_vector_fields_in_order():
+    w = opts.CostWeights(position=(1, 2, 3), velocity=(4, 5, 6), attitude=(7, 8, 9), angular_rate=(10, 11, 12),
+                         acceleration=(13, 14, 15), angular_acceleration=(16, 17, 18))
+    assert w.reference_diagonal().tolist() == [float(i) for i in range(1, 19)]

@@ -83,3 +83,12 @@ def test_c_sources_index_the_buffer_by_name_only(name):
     assert not re.search(r"\bPNMPC_CMD_\w+\s*=", code), "a command bit defined outside pnmpc._step_abi"
     assert not re.search(r"\bPNMPC_RC_\w+\s*=", code), "a return code defined outside pnmpc._step_abi"
     assert "N_STATS 9" not in code and "+ 9" not in code
+
+
+def test_segment_rows_are_an_enum_of_the_three_counts():
+    from pnmpc._step_abi import Rows
+
+    assert {seg.rows for seg in SEGMENTS} == set(Rows)
+    assert [Rows.ONE.count(20), Rows.N.count(20), Rows.N_PLUS_1.count(20)] == [1, 20, 21]
+    layout = StepLayout(nx=17, nu=4, n_params=30, N=20)
+    assert layout.size("xs") == 21 * 17 and layout.size("us") == 20 * 4 and layout.size("stats") == len(Stat)
