@@ -277,8 +277,15 @@ def check_argument(name: str, value: Any, key: str) -> None:
 
     b = BOUNDS[key]
     if check_number(value, b)[1] is not None:
-        reason = f"must be {b.text() if b.integer else 'a number in ' + b.text()}, got {short_repr(value)}"
+        reason = argument_reason(b, value)
         raise ControllerArgumentError(f"{name} {reason}", field=name, reason=reason)
+
+
+def argument_reason(b: Bound, value: Any) -> str:
+    """Why an argument (or an option) is refused: ``"must be a number in (0, 60] s, got 0"``."""
+    from .errors import short_repr
+
+    return f"must be {b.text() if b.integer else 'a number in ' + b.text()}, got {short_repr(value)}"
 
 
 # --------------------------------------------------------------------------- declarative fields
@@ -512,15 +519,22 @@ def check_fields(record: Any, where: str | None = None, error: type[Exception] |
     ------
     PnmpcError
         ``"<where>.<field>: <reason>"``, with ``field`` and ``reason`` set so
-        that a file parser can name its own key instead.
+        that a file parser can name its own key instead.  A record whose class
+        sets ``as_option = True`` (the NMPC's option records) is reported as
+        the keyword argument it is: ``"option 'qp_tol' must be a number in
+        (0, 1], got 0"``.
     """
     for name, spec in field_specs(record).items():
         if spec.bound is None and spec.choices is None and not spec.boolean:
             continue
+        value = getattr(record, name)
         try:
-            value = check_value(spec, getattr(record, name), name)
+            value = check_value(spec, value, name)
         except FieldValueError as exc:
-            raise record_error(record, exc.field, exc.reason, where, error) from None
+            reason = exc.reason
+            if getattr(record, "as_option", False) and spec.bound is not None and spec.length is None:
+                reason = argument_reason(spec.bound, value)
+            raise record_error(record, exc.field, reason, where, error) from None
         object.__setattr__(record, name, value)
 
 
@@ -530,6 +544,8 @@ def record_error(record: Any, field_name: str, reason: str, where: str | None = 
     from .errors import ControllerArgumentError
 
     kind: Any = error or getattr(record, "error", None) or ControllerArgumentError
+    if getattr(record, "as_option", False) and where is None:
+        return kind(f"option {field_name!r} {reason}", field=field_name, reason=reason)
     label = where or type(record).__name__
     return kind(f"{label}.{field_name}: {reason}", field=field_name, reason=reason)
 

@@ -16,7 +16,7 @@ from __future__ import annotations
 import enum
 import re
 from dataclasses import dataclass, field, fields, replace
-from typing import Any, Mapping
+from typing import Any, ClassVar, Mapping
 
 import numpy as np
 
@@ -170,6 +170,8 @@ class FormulationOptions:
     :data:`pnmpc._bounds.BOUNDS`, checked on construction.
     """
 
+    as_option: ClassVar[bool] = True  # errors name the keyword argument (pnmpc._bounds.check_fields)
+
     perception: bool = flag(default=True)  # False drops the FoV constraint and its cost term (ablation)
     input_bounds: InputBounds = InputBounds.MOTOR_TORQUE
     # The decision variable; None: MOTOR_TORQUE with motor-torque bounds, THRUST_RATE with constant ones.
@@ -198,7 +200,8 @@ class FormulationOptions:
     qp_ric_alg: RiccatiAlgorithm = RiccatiAlgorithm.SQUARE_ROOT
     sqp_max_iter: int = quantity("options.sqp_max_iter", default=100)  # only for NLPSolver.SQP
     sqp_tol: float = quantity("options.sqp_tol", default=1e-8)  # only for NLPSolver.SQP
-    levenberg_marquardt: float = quantity("options.levenberg_marquardt", default=0.0)  # Hessian regularisation mu*I; the GN Hessian is already PD
+    # Hessian regularisation mu*I; the GN Hessian is already PD
+    levenberg_marquardt: float = quantity("options.levenberg_marquardt", default=0.0)
     # The control period, s: the motor commands' gamma_next (compiled) and the warm-start
     # shift; None = one shooting interval.
     control_period_s: float | None = quantity("options.control_period_s", default=None, optional=True)
@@ -213,7 +216,7 @@ class FormulationOptions:
         Raises
         ------
         ControllerArgumentError
-            Naming the field, e.g. ``FormulationOptions.qp_tol: must be in (0, 1], got 0``.
+            Naming the option, e.g. ``option 'qp_tol' must be a number in (0, 1], got 0``.
         """
         check_fields(self)
         if not self.tilt_limit_rad < self.max_abs_attitude_rad:
@@ -245,6 +248,8 @@ class RuntimeOptions:
     patience and how the step reaches the C code.
     """
 
+    as_option: ClassVar[bool] = True  # errors name the keyword argument (pnmpc._bounds.check_fields)
+
     weights: CostWeights = field(default_factory=CostWeights)
     c_beta_weight: CBetaWeightLaw = field(default_factory=CBetaWeightLaw)
     # Exact L1 penalty (must exceed the constraint's multiplier) plus a small L2 term.
@@ -265,7 +270,7 @@ class RuntimeOptions:
         Raises
         ------
         ControllerArgumentError
-            Naming the field, e.g. ``RuntimeOptions.max_consecutive_failures: must be an integer in [1, 1000] steps,
+            Naming the option, e.g. ``option 'max_consecutive_failures' must be an integer in [1, 1000] steps,
             got 0``.
         """
         check_fields(self)
@@ -274,7 +279,9 @@ class RuntimeOptions:
 _RECORDS = (FormulationOptions, RuntimeOptions)
 _FIELD_RECORD = {f.name: kind for kind in _RECORDS for f in fields(kind)}
 # The choices of the records, by field: the Enum of each default (input_variable's default is None).
-_CHOICE_FIELDS = {f.name: type(f.default) for kind in _RECORDS for f in fields(kind) if isinstance(f.default, enum.Enum)}
+_CHOICE_FIELDS = {
+    f.name: type(f.default) for kind in _RECORDS for f in fields(kind) if isinstance(f.default, enum.Enum)
+}
 
 
 @dataclass(frozen=True)
