@@ -653,48 +653,50 @@ def test_camera_intrinsics_api_and_file_refuse_with_the_same_reason(tmp_path):
     assert str(file.value) == f"{path}: key 'sensor.intrinsics.width': must be a whole number of pixels, got 640.5"
 
 
-def _leaf_edits(record, path=()):
-    """(path, edited copy maker) for every compared number of a record tree, found from its dataclass fields."""
+def _leaves(record, path=()):
+    """The path (field names; 0 for the first rotor) of every compared leaf of a record tree, from its fields."""
     import dataclasses
 
     for f in dataclasses.fields(record):
-        if not f.compare:
-            continue
         value = getattr(record, f.name)
+        if not f.compare or value is None:
+            continue
         if dataclasses.is_dataclass(value):
-            for sub, make in _leaf_edits(value, (*path, f.name)):
-                yield sub, (lambda make=make, f=f: lambda r: dataclasses.replace(r, **{f.name: make()(getattr(r, f.name))}))
-        elif isinstance(value, tuple):
-            for i, item in enumerate(value):
-                for sub, make in _leaf_edits(item, (*path, f"{f.name}[{i}]")):
-                    def edit(r, make=make, f=f, i=i):
-                        items = list(getattr(r, f.name))
-                        items[i] = make()(items[i])
-                        return dataclasses.replace(r, **{f.name: tuple(items)})
-                    yield sub, (lambda edit=edit: edit)
-                break  # one rotor is enough: they are fed alike
-        elif isinstance(value, str):
-            yield (*path, f.name), (lambda f=f: lambda r: dataclasses.replace(r, **{f.name: getattr(r, f.name) + "x"}))
-        elif value is not None:
-            def bump(r, f=f):
-                v = getattr(r, f.name)
-                if isinstance(v, (int, np.integer)):
-                    new = -v if abs(v) == 1 else v + 2  # spin; a pixel count
-                else:  # a relative change far inside every range
-                    new = np.asarray(v, float) * (1 + 1e-6) + 1e-9 if isinstance(v, np.ndarray) else v * (1 + 1e-6) + 1e-12
-                return dataclasses.replace(r, **{f.name: new})
-            yield (*path, f.name), (lambda bump=bump: bump)
+            yield from _leaves(value, (*path, f.name))
+        elif isinstance(value, tuple):  # the rotors: they are fed alike, the first one is enough
+            yield from _leaves(value[0], (*path, f.name, 0))
+        else:
+            yield (*path, f.name)
+
+
+def _bumped(value):
+    """``value`` changed a little, far inside every range."""
+    if isinstance(value, str):
+        return value + "x"
+    if isinstance(value, (int, np.integer)):
+        return -value if abs(value) == 1 else value + 2  # the spin; a pixel count
+    return np.asarray(value, float) * (1 + 1e-6) + 1e-9 if isinstance(value, np.ndarray) else value * (1 + 1e-6) + 1e-9
+
+
+def _edited(record, path):
+    import dataclasses
+
+    name, rest = path[0], path[1:]
+    value = getattr(record, name)
+    if isinstance(value, tuple):  # (name, 0, ...): the first rotor
+        return dataclasses.replace(record, **{name: (_edited(value[0], rest[1:]), *value[1:])})
+    return dataclasses.replace(record, **{name: _edited(value, rest) if rest else _bumped(value)})
 
 
 def test_fingerprint_covers_every_field_of_the_records(quad):
     # Every compared field of Platform, Rotor, Propeller, Sensor and CameraIntrinsics
     # changes the key, including the camera intrinsics (keyed since the key is derived).
-    edits = list(_leaf_edits(quad))
-    names = {".".join(p) for p, _ in edits}
-    assert {"mass", "gravity", "inertia", "name", "rotors[0].spin", "rotors[0].propeller.rotor_inertia",
+    paths = list(_leaves(quad))
+    names = {".".join(map(str, p)) for p in paths}
+    assert {"mass", "gravity", "inertia", "name", "rotors.0.spin", "rotors.0.propeller.rotor_inertia",
             "sensor.fov_half_angle", "sensor.intrinsics.fx"} <= names, names
     assert "source" not in names
     base = quad.fingerprint()
-    for path, make in edits:
-        assert make()(quad).fingerprint() != base, path
+    for path in paths:
+        assert _edited(quad, path).fingerprint() != base, path
     assert quad.fingerprint() == Platform.preset("quad_x").fingerprint()  # and it is deterministic

@@ -273,7 +273,7 @@ def check_argument(name: str, value: Any, key: str) -> None:
     pnmpc.ControllerArgumentError
         ``"<name> must be a number in (0, 60] s, got 0"`` (``"an integer in ..."`` for an integer bound).
     """
-    from .errors import ControllerArgumentError, short_repr
+    from .errors import ControllerArgumentError
 
     b = BOUNDS[key]
     if check_number(value, b)[1] is not None:

@@ -334,17 +334,17 @@ class NMPCOptions:
         """
         base = cls()
         records = options if isinstance(options, (tuple, list)) else () if options is None else (options,)
-        for record in records:
-            if isinstance(record, NMPCOptions):
-                base = record
-            elif isinstance(record, FormulationOptions):
-                base = cls(record, base.runtime)
-            elif isinstance(record, RuntimeOptions):
-                base = cls(base.formulation, record)
+        for given in records:
+            if isinstance(given, NMPCOptions):
+                base = given
+            elif isinstance(given, FormulationOptions):
+                base = cls(given, base.runtime)
+            elif isinstance(given, RuntimeOptions):
+                base = cls(base.formulation, given)
             else:
                 raise ControllerArgumentError(
                     "options must be a pnmpc.options.NMPCOptions, FormulationOptions, RuntimeOptions or a tuple of "
-                    f"them, got {type(record).__name__}"
+                    f"them, got {type(given).__name__}"
                 )
         return cls.from_kwargs(kwargs or {}, base=base)
 
@@ -388,10 +388,12 @@ class NMPCOptions:
             if not isinstance(getattr(self, name), kind):
                 allowed = ", ".join(f"{kind.__name__}.{m.name}" for m in kind)
                 raise ControllerArgumentError(f"option {name!r} must be one of {allowed}, got {getattr(self, name)!r}")
-        for name, kind in (("weights", CostWeights), ("c_beta_weight", CBetaWeightLaw)):
-            if not isinstance(getattr(self, name), kind):
+        records: tuple[tuple[str, type], ...] = (("weights", CostWeights), ("c_beta_weight", CBetaWeightLaw))
+        for name, record_cls in records:
+            if not isinstance(getattr(self, name), record_cls):
                 raise ControllerArgumentError(
-                    f"option {name!r} must be a pnmpc.options.{kind.__name__}, got {type(getattr(self, name)).__name__}"
+                    f"option {name!r} must be a pnmpc.options.{record_cls.__name__}, "
+                    f"got {type(getattr(self, name)).__name__}"
                 )
         if not isinstance(self.compile_flags, str) or not _COMPILE_FLAGS.fullmatch(self.compile_flags):
             raise ControllerArgumentError(
