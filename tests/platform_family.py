@@ -258,7 +258,7 @@ def _rotors(spec: FamilySpec) -> list[dict]:
 
 
 def platform_dict(spec: FamilySpec) -> dict:
-    """The platform-file mapping of ``spec`` (keys of ``CONVENTIONS.md``)."""
+    """The platform-file mapping of ``spec`` (keys of ``docs/formats.md``)."""
     cos_tilt = math.cos(math.radians(spec.tilt_deg))
     # all rotors at speed_max give a purely vertical force (the tilts and drag moments cancel)
     f_max = spec.thrust_to_weight * spec.mass_kg * _GRAVITY / (spec.n_rotors * cos_tilt)

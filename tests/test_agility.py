@@ -98,7 +98,7 @@ def test_x_quad_motor_figures():
     lo, hi = constant_thrust_rate_bounds(p)
     assert_allclose(ag.gamma_dot_min_nps, lo, rtol=0, atol=0)
     assert_allclose(ag.gamma_dot_max_nps, hi, rtol=0, atol=0)
-    # ... which are the CONVENTIONS formula 2 c_f w (tau - c_tau w^2) / J_r
+    # ... which are the formula of docs/formats.md, 2 c_f w (tau - c_tau w^2) / J_r
     j_r, c_tau, c_f = 3.0e-5, kw["c_tau"], kw["c_f"]
     assert_allclose(hi, 2 * c_f * w_h * (0.25 - c_tau * w_h**2) / j_r, rtol=1e-12)
     assert_allclose(lo, 2 * c_f * w_h * (0.0 - c_tau * w_h**2) / j_r, rtol=1e-12)

@@ -1,6 +1,6 @@
 """Tests of the symbolic multirotor model (pnmpc.model), issue 2.
 
-Everything is checked against CONVENTIONS.md written out by hand here:
+Everything is checked against docs/formats.md written out by hand here:
 ``x = [p, v, eta, omega, gamma, c_beta]``, ``R_WB = Rz Ry Rx``,
 ``eta_dot = T(eta) omega``, eq. 5-6 for the body, ``gamma_dot = u`` and the
 perception cosine ``c_beta = (R_WB z_S) . d / |d|``.
@@ -48,7 +48,7 @@ def r_wb(eta):
 
 
 def t_matrix(eta):
-    """T(eta) of CONVENTIONS.md, eta_dot = T omega."""
+    """T(eta) of docs/formats.md, eta_dot = T omega."""
     ph, th = eta[0], eta[1]
     return np.array(
         [
@@ -60,7 +60,7 @@ def t_matrix(eta):
 
 
 def c_beta_ref(platform, p, eta, M):
-    """Algebraic c_beta straight from CONVENTIONS.md."""
+    """Algebraic c_beta straight from docs/formats.md."""
     R = r_wb(eta)
     s = platform.sensor
     d = M - (p + R @ s.position)
@@ -444,7 +444,7 @@ def test_numeric_motor_model_broadcasts_and_inverts():
     u = rng.uniform(-300, 300, (5, p.n_rotors))
     tau = motor_torque_values(p, gamma, u)
     w = np.sqrt(gamma / p.thrust_coefficients)
-    # CONVENTIONS.md: tau_m = J_r u / (2 c_f w) + c_tau w^2, rounding only
+    # docs/formats.md: tau_m = J_r u / (2 c_f w) + c_tau w^2, rounding only
     assert_allclose(tau, p.rotor_inertias * u / (2 * p.thrust_coefficients * w) + p.drag_coefficients * w**2,
                     rtol=1e-12)
     assert_allclose(thrust_rate_values(p, gamma, tau), u, rtol=1e-12, atol=1e-9)

@@ -1,6 +1,6 @@
 """Tests of the platform description (pnmpc.platform), issue 2.
 
-Conventions under test (CONVENTIONS.md): ``G[0:3, i] = a_i``,
+Conventions under test (docs/formats.md): ``G[0:3, i] = a_i``,
 ``G[3:6, i] = r_i x a_i - s_i kappa a_i``; ``f = c_f w^2``; the motor model
 ``J_r w_dot = tau_m - c_tau w^2``; the loader's refusals, each naming the file
 and the key.
@@ -239,7 +239,7 @@ def test_random_tilt_hex_hover(mags, noise, mass, speed_min):
         assert "random_hex.yaml" in str(exc) and "hover" in str(exc)
         # Refused: then no thrusts within a slightly *shrunk* box (0.1 % of the
         # range, to stay clear of borderline cases) may hold the hover wrench.
-        # G is rebuilt here from CONVENTIONS.md, independently of the loader.
+        # G is rebuilt here from docs/formats.md, independently of the loader.
         kappa = 1.1e-7 / 6.5e-6
         cols = []
         for r in data["rotors"]:
@@ -289,7 +289,7 @@ def test_hex_that_just_cannot_hover_is_refused(tmp_path, capsys):
     """hex_tilted with speed_min 762.2 rad/s: gamma_min = 6.5e-6 * 762.2^2 = 3.77617 N,
     above every one of the unique (G is square and regular) exact hover forces,
     3.77588 .. 3.77590 N.  No thrusts in the box hold the hover wrench, so the
-    loader must refuse it (CONVENTIONS.md: "a platform that cannot hover")."""
+    loader must refuse it (docs/formats.md: "a platform that cannot hover")."""
     data = preset_dict("hex_tilted")
     data["propeller"]["speed_min"] = 762.2
     G = Platform.preset("hex_tilted").allocation_matrix()
@@ -391,7 +391,7 @@ def test_motor_conversions_round_trip(name, frac, u):
     assert_allclose(p.thrust_from_speed(w), gamma, rtol=1e-13)
 
     tau = motor_torque_values(p, gamma, u)
-    # tau_m = J_r u / (2 c_f w) + c_tau w^2 (CONVENTIONS.md); rounding only
+    # tau_m = J_r u / (2 c_f w) + c_tau w^2 (docs/formats.md); rounding only
     assert_allclose(tau, J_r * u / (2 * c_f * w) + c_tau * w**2, rtol=1e-12, atol=1e-15)
     # u -> tau -> u: |u| up to 500 N/s; the absolute error is ~eps * (|u| + 2 c_f w c_tau w^2/J_r)
     # where the second term is < 1e4 N/s, hence atol 1e-9 N/s.

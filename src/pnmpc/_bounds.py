@@ -100,7 +100,7 @@ MAX_RUN_STEPS = 1_000_000
 #: Most features (markers) one NMPC is built for: the parameter vector and the C step's buffers grow with it.
 MAX_FEATURES = 16
 
-# Platform file: see CONVENTIONS.md "Platform file".  Per-rotor propeller keys
+# Platform file: see docs/formats.md "Platform file".  Per-rotor propeller keys
 # use the propeller name (e.g. "speed_max"), whether they sit in `propeller` or
 # in a rotor.
 _PLATFORM = {
@@ -126,7 +126,7 @@ _PLATFORM = {
     "principal_point": Bound(-1e6, 1e6, "px"),
 }
 
-# Scenario file: keys as they are written, dotted (CONVENTIONS.md "Scenario file").
+# Scenario file: keys as they are written, dotted (docs/formats.md "Scenario file").
 _SCENARIO = {
     "duration_s": Bound(0.0, 3600.0, "s", lo_open=True),
     "control_rate_hz": Bound(10.0, 2000.0, "Hz"),

@@ -1,6 +1,6 @@
 """The platform file's validator: raw ``yaml.safe_load`` data to a :class:`pnmpc.Platform`.
 
-The format is that of ``CONVENTIONS.md`` ("Platform file").  Every error is a
+The format is that of ``docs/formats.md`` ("Platform file").  Every error is a
 :class:`pnmpc.PlatformError` that names the file and the dotted key; the
 records (:mod:`pnmpc.platform_parts`) check their own numbers and the parser
 reports their errors at the file's key.

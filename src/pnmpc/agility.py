@@ -2,7 +2,7 @@
 
 :class:`Agility` condenses a :class:`~pnmpc.platform.Platform` into a few
 figures a user can compare with a manoeuvre, all computed at (or around) a
-level hover from the motor model and the thrust box of ``CONVENTIONS.md``:
+level hover from the motor model and the thrust box of ``docs/formats.md``:
 
 - the thrust-rate bounds at hover (eq. 9 at the hover forces) and the motor's
   time constant there;

@@ -10,7 +10,7 @@ expressions built here:
                thrust rate, or ``gamma_dot = 2 c_f w (tau - c_tau w^2) / J_r``
                when it is the motor torque itself (:class:`InputVariable`);
 * perception:  ``c_beta_j_dot`` from the feature's position and velocity
-               (augmented state of eq. 13, derivative in ``CONVENTIONS.md``).
+               (augmented state of eq. 13, derivative in ``docs/formats.md``).
 
 The features' world positions and velocities ``[M_j, M_j_dot]`` enter as
 parameters (P x 6, flattened row-major).  Within one shooting interval the

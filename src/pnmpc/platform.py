@@ -1,7 +1,7 @@
 """Multirotor platform description: geometry, mass, propellers, motors and sensor.
 
 A :class:`Platform` is immutable data, loaded from the YAML format of
-``CONVENTIONS.md`` (or from a shipped preset).  It derives everything the
+``docs/formats.md`` (or from a shipped preset).  It derives everything the
 model and the controller need from the parameters: the allocation matrix
 ``G`` (6 x n), the hover forces, the thrust limits and both kinds of bound on
 the input ``u = gamma_dot`` (constant, and the state-dependent motor-torque
@@ -81,7 +81,7 @@ class Platform:
 
     @classmethod
     def from_yaml(cls, path: str | Path) -> "Platform":
-        """Load and validate a platform file (format in ``CONVENTIONS.md``).
+        """Load and validate a platform file (format in ``docs/formats.md``).
 
         The file must be a regular file of at most 1 MiB of UTF-8 text
         (:func:`pnmpc._yaml_io.read_text_file`); anything else raises

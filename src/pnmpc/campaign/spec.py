@@ -1,6 +1,6 @@
 """Campaign files: a base scenario, its axes, plant perturbations and seeds.
 
-A campaign file (``CONVENTIONS.md``, "Command line", ``pnmpc campaign``) is
+A campaign file (``docs/formats.md``, "Campaign file"; ``docs/campaigns.md``) is
 YAML, read with the safe loader and checked key by key; every error is one
 line naming the campaign file and the key (:class:`pnmpc.errors.CampaignError`)::
 

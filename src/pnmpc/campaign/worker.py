@@ -28,7 +28,7 @@ __all__ = ["RunStatus", "execute_run", "first_loss", "problem_key", "warm_solver
 
 
 class RunStatus(enum.Enum):
-    """How a run ended: the ``status`` column's values (``CONVENTIONS.md``).
+    """How a run ended: the ``status`` column's values (``docs/formats.md``).
 
     Records and the table hold the ``value`` (``"completed"``, ...).
     """

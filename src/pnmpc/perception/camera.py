@@ -1,6 +1,6 @@
 """Pinhole virtual camera with frame rate, latency, dropout and AprilTag-like noise.
 
-Frames (see ``CONVENTIONS.md``): world W (z up), body B (FLU), sensor S fixed in
+Frames (see ``docs/formats.md``): world W (z up), body B (FLU), sensor S fixed in
 B with orientation ``R_BS`` and origin ``r_S`` (in B). The camera image uses the
 usual computer-vision convention *in S*: x_S to the image right, y_S down the
 image, z_S along the optical axis, so a point ``M_S = [X, Y, Z]`` projects to

@@ -1,7 +1,7 @@
 """The run log (``log.csv``), its reader, and the run summary (``summary.json``).
 
 ``log.csv`` has one row per control step.  Its first columns are exactly those
-of ``CONVENTIONS.md``, in this order::
+of ``docs/formats.md``, in this order::
 
     t, px py pz vx vy vz roll pitch yaw wx wy wz, f1..fn, u1..un, tau1..taun,
     cb1..cbP, ref_px ref_py ref_pz, feat1_x feat1_y feat1_z ..., solve_ms, status
@@ -84,7 +84,7 @@ class LogColumns:
 
     @cached_property
     def core(self) -> tuple[str, ...]:
-        """The ``CONVENTIONS.md`` columns, in order (``status`` last)."""
+        """The ``docs/formats.md`` columns, in order (``status`` last)."""
         n, P = self.n_rotors, self.n_features
         cols = ["t", *_BODY]
         cols += [f"f{i + 1}" for i in range(n)]
@@ -501,7 +501,7 @@ def summarize(
     return out
 
 
-# A command counts as outside the motor's range beyond this fraction of torque_max (CONVENTIONS.md).
+# A command counts as outside the motor's range beyond this fraction of torque_max (docs/formats.md).
 TORQUE_OUTSIDE_TOLERANCE = 0.01
 
 

@@ -6,7 +6,7 @@ four landing feet) with its RK4 integrator at the physics step ``substep_s``
 (1 ms by default, so >= 1 kHz).  The motors stay at torque level and run
 beside it, one physics step at a time:
 
-* each motor obeys ``J_r w_dot = tau_m - c_tau w^2`` (``CONVENTIONS.md``),
+* each motor obeys ``J_r w_dot = tau_m - c_tau w^2`` (``docs/formats.md``),
   with ``tau_m`` saturated at ``[tau_min, tau_max]`` and ``w`` held in the
   platform's speed bounds as the built-in plant does (at a bound, a derivative
   that would leave the interval is zero).  With the torque held, this Riccati

@@ -100,7 +100,7 @@ class PlantProtocol(Protocol):
 
     @property
     def body(self) -> np.ndarray:
-        """True ``[p, v, eta, omega]`` (12,), ``CONVENTIONS.md`` frames."""
+        """True ``[p, v, eta, omega]`` (12,), ``docs/formats.md`` frames."""
         ...
 
     def reset(

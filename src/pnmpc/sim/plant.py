@@ -2,7 +2,7 @@
 
 The plant is the "real" vehicle the controller flies.  Its state is the rigid
 body ``[p (3), v (3), eta (3), omega (3)]`` (the first 12 entries of the
-controller's state, same frames and units as ``CONVENTIONS.md``) plus the
+controller's state, same frames and units as ``docs/formats.md``) plus the
 rotor speeds ``w`` (n, rad/s).  Its input is the motor torque ``tau_m`` (n, N m),
 held constant over one control period (zero-order hold):
 

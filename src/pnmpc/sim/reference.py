@@ -1,7 +1,7 @@
 """Reference generators: the ``(N+1, 18)`` reference of the NMPC from the feature prediction.
 
 A reference row is ``[p (3), v (3), eta (3), omega (3), acc (3), omega_dot (3)]``
-(``pnmpc.model.REFERENCE_DIM``), in the frames and units of ``CONVENTIONS.md``.
+(``pnmpc.model.REFERENCE_DIM``), in the frames and units of ``docs/formats.md``.
 Every generator is called once per control step with the node times and the
 predicted features at those nodes; it has no hidden state.
 """

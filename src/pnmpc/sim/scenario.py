@@ -1,6 +1,6 @@
 """Scenario files: what to fly, with which platform, camera, predictor and controller.
 
-A scenario is a YAML file (``CONVENTIONS.md``, "Scenario file") loaded with
+A scenario is a YAML file (``docs/formats.md``, "Scenario file") loaded with
 ``yaml.safe_load`` into a frozen :class:`Scenario`.  Every key is checked:
 unknown keys, wrong types and values out of range raise
 :class:`pnmpc.ScenarioError` with a message that names the file, the key and

@@ -135,7 +135,7 @@ class PredictorConfig:
 
 
 # Scenario defaults differ from the NMPC's in two places, tuned on the
-# CONVENTIONS.md example (a 3 m/s back-and-forth marker under a 1 s horizon):
+# docs/formats.md example (a 3 m/s back-and-forth marker under a 1 s horizon):
 # a stiff FoV slack, so that the soft constraint is effectively hard when a
 # marker runs away, and a light terminal cost, because the terminal node sits
 # on the least reliable part of the marker's prediction.  The NMPC keeps the
