@@ -35,7 +35,9 @@ def controller_sequence(steps: int = 120) -> dict[str, np.ndarray]:
     x[12 : 12 + n] = quad.hover_thrusts()
     x[-1:] = c_beta_from_pose(quad, x, np.zeros(6))
     ref = ctrl.hover_reference((0.0, 0.0, 1.5))
-    out: dict[str, list[np.ndarray]] = {k: [] for k in ("u", "motor_torque", "predicted_x", "predicted_input", "status", "counts")}
+    out: dict[str, list[np.ndarray]] = {
+        k: [] for k in ("u", "motor_torque", "predicted_x", "predicted_input", "status", "counts")
+    }
     for k in range(steps):
         feat = np.zeros((N + 1, 1, 6))
         feat[:, 0, 0] = 0.5 * np.sin(0.05 * k)
@@ -52,7 +54,7 @@ def controller_sequence(steps: int = 120) -> dict[str, np.ndarray]:
     return {f"controller/{k}": np.stack(v) for k, v in out.items()}
 
 
-def closed_loop_cases() -> dict[str, "object"]:
+def closed_loop_cases() -> dict[str, object]:
     """The short closed-loop scenarios: name -> Scenario."""
     from pnmpc.sim import BackAndForthMotion, Scenario
 

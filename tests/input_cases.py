@@ -16,8 +16,7 @@ SCENARIO_BASE = {
     "control_rate_hz": 200,
     "camera": {"rate_hz": 60, "latency_s": 0.0, "pixel_noise": 0.5},
     "features": [
-        {"motion": "back_and_forth", "start": [0, 0, 0], "end": [2, 0, 0], "speed_start_mps": 0.3,
-         "speed_end_mps": 3.0}
+        {"motion": "back_and_forth", "start": [0, 0, 0], "end": [2, 0, 0], "speed_start_mps": 0.3, "speed_end_mps": 3.0}
     ],
     "reference": {"type": "follow_feature", "offset": [0, 0, 1.5]},
     "controller": {"horizon_steps": 20, "horizon_s": 1.0},

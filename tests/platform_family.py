@@ -69,9 +69,9 @@ from pnmpc.agility import Agility
 
 __all__ = [
     "DEFAULT_SEED",
+    "RANGES",
     "FamilyKind",
     "FamilySpec",
-    "RANGES",
     "agility_table",
     "build_platform",
     "family_specs",
@@ -175,10 +175,18 @@ def _speed_max(arm: float, jitter: float) -> float:
 
 def _spec(kind, mass, arm, tw, j_r, fov, tilt, kappa, smin, margin, jitter, corner="", speed_max=None) -> FamilySpec:
     return FamilySpec(
-        name=_name(kind, mass, tw, tilt), kind=kind, mass_kg=float(mass), arm_m=float(arm),
-        thrust_to_weight=float(tw), rotor_inertia=float(j_r), fov_half_angle_deg=float(fov),
-        tilt_deg=float(tilt), kappa_m=float(kappa), speed_min_fraction=float(smin),
-        torque_margin=float(margin), corner=corner,
+        name=_name(kind, mass, tw, tilt),
+        kind=kind,
+        mass_kg=float(mass),
+        arm_m=float(arm),
+        thrust_to_weight=float(tw),
+        rotor_inertia=float(j_r),
+        fov_half_angle_deg=float(fov),
+        tilt_deg=float(tilt),
+        kappa_m=float(kappa),
+        speed_min_fraction=float(smin),
+        torque_margin=float(margin),
+        corner=corner,
         speed_max=float(_speed_max(arm, jitter) if speed_max is None else speed_max),
     )
 
@@ -214,19 +222,68 @@ def family_specs(seed: int = DEFAULT_SEED) -> list[FamilySpec]:
     for i in range(_N_SAMPLED):
         kind = FamilyKind.QUAD_X if i % 2 == 0 else FamilyKind.HEX_TILTED
         tilt = float(tilts[i // 2]) if kind is FamilyKind.HEX_TILTED else 0.0
-        specs.append(_spec(kind, cols["mass_kg"][i], cols["arm_m"][i], cols["thrust_to_weight"][i],
-                           cols["rotor_inertia"][i], cols["fov_half_angle_deg"][i], tilt, cols["kappa_m"][i],
-                           cols["speed_min_fraction"][i], cols["torque_margin"][i], jitter[i]))
+        specs.append(
+            _spec(
+                kind,
+                cols["mass_kg"][i],
+                cols["arm_m"][i],
+                cols["thrust_to_weight"][i],
+                cols["rotor_inertia"][i],
+                cols["fov_half_angle_deg"][i],
+                tilt,
+                cols["kappa_m"][i],
+                cols["speed_min_fraction"][i],
+                cols["torque_margin"][i],
+                jitter[i],
+            )
+        )
     quad, hex_ = FamilyKind.QUAD_X, FamilyKind.HEX_TILTED
     specs += [
-        _spec(quad, 0.6, 0.15, 2.2, 1e-4, 40.0, 0.0, 0.015, 0.07, 1.3, jitter[8],
-              corner="slowest motors: J_r 1e-4 on a light vehicle"),
-        _spec(hex_, 3.0, 0.3, 1.8, 6e-5, 40.0, 30.0, 0.017, 0.08, 1.3, jitter[9],
-              corner="heavy hexarotor at thrust-to-weight 1.8"),
+        _spec(
+            quad,
+            0.6,
+            0.15,
+            2.2,
+            1e-4,
+            40.0,
+            0.0,
+            0.015,
+            0.07,
+            1.3,
+            jitter[8],
+            corner="slowest motors: J_r 1e-4 on a light vehicle",
+        ),
+        _spec(
+            hex_,
+            3.0,
+            0.3,
+            1.8,
+            6e-5,
+            40.0,
+            30.0,
+            0.017,
+            0.08,
+            1.3,
+            jitter[9],
+            corner="heavy hexarotor at thrust-to-weight 1.8",
+        ),
         # fast motors: the lightest rotor, the most drag (kappa 0.02 m) and torque margin (1.6), and a
         # larger, slower propeller than the size rule gives (the time constant J_r w / (2 kappa f) falls with w)
-        _spec(quad, 0.5, 0.1, 3.5, 1e-5, 42.0, 0.0, 0.02, 0.06, 1.6, jitter[10],
-              corner="small quadrotor with fast motors", speed_max=900.0),
+        _spec(
+            quad,
+            0.5,
+            0.1,
+            3.5,
+            1e-5,
+            42.0,
+            0.0,
+            0.02,
+            0.06,
+            1.6,
+            jitter[10],
+            corner="small quadrotor with fast motors",
+            speed_max=900.0,
+        ),
     ]
     names = [s.name for s in specs]
     assert len(set(names)) == len(names), names  # readable names must stay unique
@@ -243,8 +300,10 @@ def _inertia(mass: float, arm: float) -> list[float]:
 def _rotors(spec: FamilySpec) -> list[dict]:
     if spec.kind is FamilyKind.QUAD_X:  # quad_x's order: front-left, rear-left, rear-right, front-right
         d = spec.arm_m / math.sqrt(2.0)
-        return [{"position": [sx * d, sy * d, 0.0], "axis": [0.0, 0.0, 1.0], "spin": s}
-                for sx, sy, s in ((1, 1, 1), (-1, 1, -1), (-1, -1, 1), (1, -1, -1))]
+        return [
+            {"position": [sx * d, sy * d, 0.0], "axis": [0.0, 0.0, 1.0], "spin": s}
+            for sx, sy, s in ((1, 1, 1), (-1, 1, -1), (-1, -1, 1), (1, -1, -1))
+        ]
     beta = math.radians(spec.tilt_deg)
     rotors = []
     for k in range(6):
@@ -252,8 +311,13 @@ def _rotors(spec: FamilySpec) -> list[dict]:
         side = 1 if k % 2 == 0 else -1  # tilt side; the spin follows it
         tangent = np.array([-math.sin(ang), math.cos(ang), 0.0])
         axis = np.array([0.0, 0.0, math.cos(beta)]) + side * math.sin(beta) * tangent
-        rotors.append({"position": [spec.arm_m * math.cos(ang), spec.arm_m * math.sin(ang), 0.0],
-                       "axis": [float(v) for v in axis], "spin": side})
+        rotors.append(
+            {
+                "position": [spec.arm_m * math.cos(ang), spec.arm_m * math.sin(ang), 0.0],
+                "axis": [float(v) for v in axis],
+                "spin": side,
+            }
+        )
     return rotors
 
 
@@ -284,8 +348,14 @@ def platform_dict(spec: FamilySpec) -> dict:
             "position": [0.0, 0.0, -0.05],
             "rotation_rpy_deg": [180.0, 0.0, 0.0],  # looks straight down
             "fov_half_angle_deg": spec.fov_half_angle_deg,
-            "intrinsics": {"width": cam.width, "height": cam.height, "fx": cam.fx, "fy": cam.fy,
-                           "cx": cam.cx, "cy": cam.cy},
+            "intrinsics": {
+                "width": cam.width,
+                "height": cam.height,
+                "fx": cam.fx,
+                "fy": cam.fy,
+                "cx": cam.cx,
+                "cy": cam.cy,
+            },
         },
     }
 

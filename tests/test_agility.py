@@ -32,20 +32,41 @@ from pnmpc.sim import Scenario
 G0 = 9.81
 
 
-def x_quad(mass=1.2, arm=0.2, c_f=8.0e-6, c_tau=1.2e-7, j_r=3.0e-5, w_min=120.0, w_max=1000.0,
-           tau_max=0.25, inertia=(0.011, 0.013, 0.02), name="test_x") -> Platform:
+def x_quad(
+    mass=1.2,
+    arm=0.2,
+    c_f=8.0e-6,
+    c_tau=1.2e-7,
+    j_r=3.0e-5,
+    w_min=120.0,
+    w_max=1000.0,
+    tau_max=0.25,
+    inertia=(0.011, 0.013, 0.02),
+    name="test_x",
+) -> Platform:
     """Symmetric X quadrotor (quad_x's rotor order and spins)."""
     d = arm / math.sqrt(2.0)
-    return Platform.from_dict({
-        "name": name,
-        "mass": mass,
-        "inertia": list(inertia),
-        "propeller": {"thrust_coefficient": c_f, "drag_coefficient": c_tau, "rotor_inertia": j_r,
-                      "speed_min": w_min, "speed_max": w_max, "torque_min": 0.0, "torque_max": tau_max},
-        "rotors": [{"position": [sx * d, sy * d, 0.0], "axis": [0, 0, 1], "spin": s}
-                   for sx, sy, s in ((1, 1, 1), (-1, 1, -1), (-1, -1, 1), (1, -1, -1))],
-        "sensor": {"position": [0, 0, -0.05], "rotation_rpy_deg": [180, 0, 0], "fov_half_angle_deg": 40},
-    })
+    return Platform.from_dict(
+        {
+            "name": name,
+            "mass": mass,
+            "inertia": list(inertia),
+            "propeller": {
+                "thrust_coefficient": c_f,
+                "drag_coefficient": c_tau,
+                "rotor_inertia": j_r,
+                "speed_min": w_min,
+                "speed_max": w_max,
+                "torque_min": 0.0,
+                "torque_max": tau_max,
+            },
+            "rotors": [
+                {"position": [sx * d, sy * d, 0.0], "axis": [0, 0, 1], "spin": s}
+                for sx, sy, s in ((1, 1, 1), (-1, 1, -1), (-1, -1, 1), (1, -1, -1))
+            ],
+            "sensor": {"position": [0, 0, -0.05], "rotation_rpy_deg": [180, 0, 0], "fov_half_angle_deg": 40},
+        }
+    )
 
 
 def hand_x(mass, arm, c_f, c_tau, w_min, w_max, inertia):
@@ -66,10 +87,12 @@ def hand_x(mass, arm, c_f, c_tau, w_min, w_max, inertia):
 # Two regimes: a light, strong quad whose roll optimum is limited by f_min
 # (T/W 2.7), and a heavy one limited by f_max (T/W 1.36).
 X_CASES = {
-    "light_fmin_limited": dict(mass=1.2, arm=0.2, c_f=8.0e-6, c_tau=1.2e-7, w_min=120.0, w_max=1000.0,
-                               inertia=(0.011, 0.013, 0.02)),
-    "heavy_fmax_limited": dict(mass=2.4, arm=0.3, c_f=8.0e-6, c_tau=1.2e-7, w_min=120.0, w_max=1000.0,
-                               inertia=(0.03, 0.032, 0.05)),
+    "light_fmin_limited": dict(
+        mass=1.2, arm=0.2, c_f=8.0e-6, c_tau=1.2e-7, w_min=120.0, w_max=1000.0, inertia=(0.011, 0.013, 0.02)
+    ),
+    "heavy_fmax_limited": dict(
+        mass=2.4, arm=0.3, c_f=8.0e-6, c_tau=1.2e-7, w_min=120.0, w_max=1000.0, inertia=(0.03, 0.032, 0.05)
+    ),
 }
 
 
@@ -104,8 +127,14 @@ def test_x_quad_motor_figures():
     assert_allclose(lo, 2 * c_f * w_h * (0.0 - c_tau * w_h**2) / j_r, rtol=1e-12)
     assert_allclose(ag.motor_time_constant_s, j_r / (2 * c_tau * w_h), rtol=1e-12)
     # hover -> max thrust at full torque: the closed form against an integration of the ODE
-    sol = solve_ivp(lambda t, w: [(0.25 - c_tau * w[0] ** 2) / j_r], (0.0, 1.0), [w_h],
-                    events=lambda t, w: w[0] - kw["w_max"], rtol=1e-10, atol=1e-8)
+    sol = solve_ivp(
+        lambda t, w: [(0.25 - c_tau * w[0] ** 2) / j_r],
+        (0.0, 1.0),
+        [w_h],
+        events=lambda t, w: w[0] - kw["w_max"],
+        rtol=1e-10,
+        atol=1e-8,
+    )
     assert_allclose(ag.ramp_to_max_thrust_s, sol.t_events[0][0], rtol=1e-6)
 
 
@@ -113,8 +142,14 @@ def test_spin_time_closed_forms_against_integration():
     j_r, c = 2e-5, 1e-7
     cases = [(0.2, 500.0, 1300.0), (0.2, 1600.0, 1450.0), (0.0, 800.0, 150.0), (-0.02, 800.0, 150.0)]
     for tau, w0, w1 in cases:
-        sol = solve_ivp(lambda t, w: [(tau - c * w[0] ** 2) / j_r], (0.0, 50.0), [w0],
-                        events=lambda t, w: w[0] - w1, rtol=1e-11, atol=1e-9)
+        sol = solve_ivp(
+            lambda t, w, tau=tau: [(tau - c * w[0] ** 2) / j_r],
+            (0.0, 50.0),
+            [w0],
+            events=lambda t, w, w1=w1: w[0] - w1,
+            rtol=1e-11,
+            atol=1e-9,
+        )
         assert_allclose(spin_time(j_r, c, tau, w0, w1), sol.t_events[0][0], rtol=1e-6), (tau, w0, w1)
     # the steady state sqrt(tau / c) = 1414 rad/s is never reached, nor passed; zero torque never spins up
     assert spin_time(j_r, c, 0.2, 500.0, math.sqrt(0.2 / c)) == math.inf
@@ -147,8 +182,15 @@ def test_tilt_time_is_bang_bang_plus_ramp():
 def test_quad_x_preset_figures():
     p = Platform.preset("quad_x")
     ag = Agility.from_platform(p)
-    acc, tw = hand_x(mass=1.0, arm=0.12 * math.sqrt(2), c_f=6.5e-6, c_tau=1.1e-7, w_min=100.0,
-                     w_max=1100.0, inertia=(0.0082, 0.0082, 0.0149))
+    acc, tw = hand_x(
+        mass=1.0,
+        arm=0.12 * math.sqrt(2),
+        c_f=6.5e-6,
+        c_tau=1.1e-7,
+        w_min=100.0,
+        w_max=1100.0,
+        inertia=(0.0082, 0.0082, 0.0149),
+    )
     assert_allclose(ag.angular_acc_radps2, acc, rtol=1e-7)
     assert_allclose(ag.max_horizontal_acc_tilted_mps2, G0 * math.sqrt(tw**2 - 1), rtol=1e-9)
     assert ag.max_horizontal_acc_level_mps2 == 0.0
@@ -286,7 +328,12 @@ def test_simulate_prints_the_warning_before_running(capsys, monkeypatch, tmp_pat
 def test_platform_show_prints_the_agility_block(capsys):
     assert main(["platform", "show", "quad_x"]) == 0
     out = capsys.readouterr().out
-    block = out[out.index("agility"):]
-    for fragment in ("thrust rate at hover", "motor time constant", "roll 139.8", "time to tilt 30 deg",
-                     "29.89 m/s^2 tilted, 0 m/s^2 level"):
+    block = out[out.index("agility") :]
+    for fragment in (
+        "thrust rate at hover",
+        "motor time constant",
+        "roll 139.8",
+        "time to tilt 30 deg",
+        "29.89 m/s^2 tilted, 0 m/s^2 level",
+    ):
         assert fragment in block

@@ -187,7 +187,9 @@ def test_a_step_binding_that_never_imports_is_a_typed_error(cache, monkeypatch):
 
     monkeypatch.setattr(_stepper, "_import", broken_import)
     before = _solver_cache.entry_id(cache.stepper)
-    with pytest.raises(_stepper.StepperUnavailable, match=rf"does not import .*undefined symbol.*; delete {cache.stepper}"):
+    with pytest.raises(
+        _stepper.StepperUnavailable, match=rf"does not import .*undefined symbol.*; delete {cache.stepper}"
+    ):
         _stepper.load_stepper_module.__wrapped__()
     assert len(imports) == 2 and _solver_cache.entry_id(cache.stepper) != before
 
@@ -336,8 +338,10 @@ def test_reject_rebuilds_an_entry_that_failed_to_load_once(tmp_path):
     assert built and len(log) == 2 and _solver_cache.entry_id(final) != first
 
 
-@pytest.mark.parametrize("umask, dirs, files, executables", [(0o022, 0o755, 0o644, 0o755), (0o002, 0o775, 0o664, 0o775),
-                                                              (0o077, 0o700, 0o600, 0o700)])
+@pytest.mark.parametrize(
+    "umask, dirs, files, executables",
+    [(0o022, 0o755, 0o644, 0o755), (0o002, 0o775, 0o664, 0o775), (0o077, 0o700, 0o600, 0o700)],
+)
 def test_entry_permissions_follow_the_umask(tmp_path, umask, dirs, files, executables):
     old = os.umask(umask)
     try:
@@ -383,6 +387,6 @@ def test_a_cache_root_that_is_a_file_is_a_typed_error(tmp_path):
 
 def test_a_build_that_does_not_produce_its_files_leaves_nothing(tmp_path):
     root = tmp_path / "root"
-    with pytest.raises(SolverBuildError, match="did not produce data.json"):
+    with pytest.raises(SolverBuildError, match=r"did not produce data.json"):
         _solver_cache.atomic_build(root, "k", lambda tmp, final: (tmp / "lib.so").write_text("x"), FILES)
     assert sorted(p.name for p in root.iterdir()) == ["k.lock"]

@@ -23,6 +23,7 @@ def _test_faults_allowed(monkeypatch):
     """The campaign files of these tests may hold the test-only ``test_faults`` key."""
     monkeypatch.setenv(TEST_FAULTS_ENV, "1")
 
+
 # 2 speeds x 2 perception modes x 3 seeds = 12 runs; one raises, one kills its worker (twice: it is
 # retried once), one reports a divergence.
 SMALL = """\
@@ -39,8 +40,15 @@ test_faults:
   - {seed: 2, fault: diverge, where: {features.0.speed_end_mps: 2.5, controller.perception: false}}
 """
 # The table's metrics that a run must reproduce bit for bit in-process (solve times excluded: wall clock).
-DETERMINISTIC = ("min_c_beta", "time_out_of_view_s", "tracking_rms_x_m", "tracking_rms_3d_m",
-                 "torque_command_outside_steps", "marker_peak_speed_mps", "tilt_max_deg")
+DETERMINISTIC = (
+    "min_c_beta",
+    "time_out_of_view_s",
+    "tracking_rms_x_m",
+    "tracking_rms_3d_m",
+    "torque_command_outside_steps",
+    "marker_peak_speed_mps",
+    "tilt_max_deg",
+)
 
 
 def _write(tmp_path: Path, text: str, name: str = "c.yaml") -> Path:
@@ -93,9 +101,11 @@ def test_bad_base_scenario_and_duration(tmp_path):
 
 
 def test_expansion_overrides_and_perturbations():
-    spec = parse_campaign(BASE + "grid:\n  features.0.speed_end_mps: [1.0, 2.0]\n  perturbations.mass: [-0.2, 0.1]\n"
-                          "random: {samples: 3, seed: 7, ranges: {camera.latency_s: [0.0, 0.03]}}\nseeds: [0, 4]\n",
-                          source="c.yaml")
+    spec = parse_campaign(
+        BASE + "grid:\n  features.0.speed_end_mps: [1.0, 2.0]\n  perturbations.mass: [-0.2, 0.1]\n"
+        "random: {samples: 3, seed: 7, ranges: {camera.latency_s: [0.0, 0.03]}}\nseeds: [0, 4]\n",
+        source="c.yaml",
+    )
     assert len(spec.runs) == 2 * 2 * 3 * 2
     assert spec.axis_keys == ("features.0.speed_end_mps", "perturbations.mass", "camera.latency_s")
     from pnmpc import Platform
@@ -220,9 +230,20 @@ def test_campaign_on_two_workers_faults_interrupt_resume_and_table(client, tmp_p
     rows = {r["run_id"]: r for r in read_table(out)}
     assert len(rows) == 12
     csv_header = (out / "campaign.csv").read_text().splitlines()[0].split(",")
-    for col in ("run_id", "features.0.speed_end_mps", "controller.perception", "seed", "status", "error",
-                "min_c_beta", "time_out_of_view_s", "tracking_rms_x_m", "torque_command_outside_steps",
-                "solve_ms_median", "solve_ms_p99"):
+    for col in (
+        "run_id",
+        "features.0.speed_end_mps",
+        "controller.perception",
+        "seed",
+        "status",
+        "error",
+        "min_c_beta",
+        "time_out_of_view_s",
+        "tracking_rms_x_m",
+        "torque_command_outside_steps",
+        "solve_ms_median",
+        "solve_ms_p99",
+    ):
         assert col in csv_header
     faults = {r.run_id: r.fault.value for r in spec.runs if r.fault is not None}
     for run_id, fault in faults.items():
@@ -273,8 +294,9 @@ def test_a_run_cancelled_on_the_cluster_is_recorded_and_the_campaign_goes_on(cli
         if len(seen) == 1:
             client.cancel([Future(k, client) for k in list(client.futures) if str(k).startswith(f"run-{target}")])
 
-    outcome = run_campaign(spec, tmp_path, client=client, progress=False, warm=False, on_result=cancel_last,
-                           echo=lambda m: None)
+    outcome = run_campaign(
+        spec, tmp_path, client=client, progress=False, warm=False, on_result=cancel_last, echo=lambda m: None
+    )
     rows = {r["run_id"]: r for r in read_table(tmp_path)}
     assert len(rows) == 4 and len(outcome.executed) == 4
     assert rows[target]["status"] == "failed" and "cancelled on the cluster" in rows[target]["error"]
@@ -294,10 +316,11 @@ def test_a_scheduler_that_retries_crashes_itself_is_not_retried_on_top(tmp_path)
     spec = parse_campaign(BASE + "test_faults: [{seed: 0, fault: segfault}]\n", source="c.yaml")
     said = []
     # An external scheduler's setting: it runs a task whose worker died up to 2 more times by itself.
-    with dask.config.set({"distributed.scheduler.allowed-failures": 2,
-                          "distributed.scheduler.worker-saturation": 1.0}), \
-            LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster, \
-            Client(cluster) as c:
+    with (
+        dask.config.set({"distributed.scheduler.allowed-failures": 2, "distributed.scheduler.worker-saturation": 1.0}),
+        LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster,
+        Client(cluster) as c,
+    ):
         run_campaign(spec, tmp_path, client=c, progress=False, warm=False, echo=said.append)
     (row,) = read_table(tmp_path)
     # 3 deaths, all the scheduler's: no resubmission (that would make 6).
@@ -311,8 +334,10 @@ def test_multi_threaded_workers_are_refused(tmp_path):
     from pnmpc.campaign import run_campaign
 
     spec = parse_campaign(BASE, source="c.yaml")
-    with LocalCluster(n_workers=1, threads_per_worker=2, processes=False, dashboard_address=":0") as cluster, \
-            Client(cluster) as two_threads:
+    with (
+        LocalCluster(n_workers=1, threads_per_worker=2, processes=False, dashboard_address=":0") as cluster,
+        Client(cluster) as two_threads,
+    ):
         with pytest.raises(CampaignError) as err:
             run_campaign(spec, tmp_path, client=two_threads, progress=False, echo=lambda m: None)
     msg = str(err.value)
@@ -325,8 +350,11 @@ def test_report_draws_every_axis(client, tmp_path):
     from pnmpc.campaign import run_campaign
     from pnmpc.campaign.report import write_report
 
-    spec = parse_campaign(BASE + "grid:\n  controller.perception: [true, false]\n"
-                          "random: {samples: 2, seed: 1, ranges: {camera.latency_s: [0.0, 0.03]}}\n", source="r.yaml")
+    spec = parse_campaign(
+        BASE + "grid:\n  controller.perception: [true, false]\n"
+        "random: {samples: 2, seed: 1, ranges: {camera.latency_s: [0.0, 0.03]}}\n",
+        source="r.yaml",
+    )
     run_campaign(spec, tmp_path, client=client, progress=False, echo=lambda m: None)
     written = write_report(tmp_path)
     assert (tmp_path / "report-camera.latency_s.png") in written
@@ -357,8 +385,13 @@ def test_first_loss_reports_the_speed_reached_before_the_view_was_lost():
 
     t = np.arange(6) * 0.1
     speed = np.array([0.5, 2.0, 1.0, 0.2, 3.0, 3.0])  # lost at t = 0.3, near a turn-around
-    log = {"t": t, "cb1": np.array([0.9, 0.9, 0.8, 0.7, 0.6, 0.9]),
-           "featv1_x": speed, "featv1_y": np.zeros(6), "featv1_z": np.zeros(6)}
+    log = {
+        "t": t,
+        "cb1": np.array([0.9, 0.9, 0.8, 0.7, 0.6, 0.9]),
+        "featv1_x": speed,
+        "featv1_y": np.zeros(6),
+        "featv1_z": np.zeros(6),
+    }
     got = first_loss(log, cos_alpha=0.75)
     assert got == {"first_loss_t_s": pytest.approx(0.3, abs=1e-15), "first_loss_marker_peak_speed_mps": 2.0}
     assert first_loss(log, cos_alpha=0.5) == {"first_loss_t_s": None, "first_loss_marker_peak_speed_mps": None}
@@ -410,8 +443,9 @@ def test_a_diverged_run_gets_its_metrics_from_a_second_pass_with_a_log(monkeypat
         if out_dir is not None:  # what the loop leaves next to a log when it diverges
             out = Path(out_dir)
             out.mkdir(parents=True, exist_ok=True)
-            (out / "log.csv").write_text("t,cb1,featv1_x,featv1_y,featv1_z,status\n"
-                                         "0,0.9,1.0,0,0,ok\n0.005,0.9,2.5,0,0,ok\n0.01,0.5,1.5,0,0,ok\n")
+            (out / "log.csv").write_text(
+                "t,cb1,featv1_x,featv1_y,featv1_z,status\n0,0.9,1.0,0,0,ok\n0.005,0.9,2.5,0,0,ok\n0.01,0.5,1.5,0,0,ok\n"
+            )
             write_summary(out / "summary.json", {"status": "failed: diverged", "min_c_beta": 0.5, "cos_alpha": 0.766})
         raise SimulationDivergedError("diverged at t = 0.015 s")
 

@@ -58,11 +58,18 @@ def test_scenarios_lists_the_three_builtins(capsys):
 
 def test_simulate_with_a_bad_scenario_file_is_one_line(capsys, tmp_path):
     path = tmp_path / "mine.yaml"
-    path.write_text(yaml.safe_dump({
-        "name": "mine", "platform": "quad_x", "duration_s": 1.0, "control_rate_hz": -5,
-        "features": [{"motion": "static", "position": [0, 0, 0]}],
-        "reference": {"type": "hover", "position": [0, 0, 1.5]},
-    }))
+    path.write_text(
+        yaml.safe_dump(
+            {
+                "name": "mine",
+                "platform": "quad_x",
+                "duration_s": 1.0,
+                "control_rate_hz": -5,
+                "features": [{"motion": "static", "position": [0, 0, 0]}],
+                "reference": {"type": "hover", "position": [0, 0, 1.5]},
+            }
+        )
+    )
     code, _, err = run(capsys, "simulate", str(path), "--quiet")
     assert_one_line_error(code, err, "mine.yaml", "control_rate_hz")
 
@@ -80,8 +87,9 @@ def test_simulate_unknown_scenario_and_bad_options(capsys):
 
 def test_simulate_writes_log_summary_and_plots_and_compare_overlays(capsys, tmp_path):
     out = tmp_path / "run"
-    code, stdout, err = run(capsys, "simulate", "increasing-speed", "--duration", "0.5", "--seed", "3",
-                            "--out", str(out), "--quiet")
+    code, stdout, err = run(
+        capsys, "simulate", "increasing-speed", "--duration", "0.5", "--seed", "3", "--out", str(out), "--quiet"
+    )
     assert code == 0, err
     assert err == ""  # --quiet: no progress bar
     for name in ("log.csv", "summary.json", "tracking.png", "timing.png"):

@@ -23,7 +23,6 @@ from pnmpc.model import (
     _numeric_functions,
     c_beta_from_pose,
     motor_torque_values,
-    state_derivative,
     thrust_rate_values,
 )
 from pnmpc.ocp import hover_state
@@ -32,7 +31,6 @@ from pnmpc.options import (
     CostModule,
     CostWeights,
     HPIPMMode,
-    InputBounds,
     InputVariable,
     NLPSolver,
     QPSolver,
@@ -373,7 +371,7 @@ def test_split_rti_equals_step(quad):
     a = pnmpc.NMPC(quad, n_features=1, control_period_s=CONTROL_PERIOD)
     b = pnmpc.NMPC(quad, n_features=1, control_period_s=CONTROL_PERIOD)
     x, ref, feats = fixed_problem(quad, a)
-    for k in range(5):
+    for _ in range(5):
         ra = a.step(x, ref, feats)
         b.prepare(ref, feats)
         rb = b.feedback(x)
@@ -382,7 +380,9 @@ def test_split_rti_equals_step(quad):
         x = ra.predicted_x[1].copy()
 
 
-@pytest.mark.parametrize("weights", [None, CostWeights(position=(600.0, 20.0, 80.0), input_rate=1e-3, terminal_scale=5.0)])
+@pytest.mark.parametrize(
+    "weights", [None, CostWeights(position=(600.0, 20.0, 80.0), input_rate=1e-3, terminal_scale=5.0)]
+)
 def test_external_gauss_newton_cost_gives_the_nonlinear_ls_steps(quad, weights):
     # The default cost module hands acados the Gauss-Newton Hessian written out
     # by CasADi; it must be the same QP as acados's own NONLINEAR_LS module.
@@ -396,7 +396,9 @@ def test_external_gauss_newton_cost_gives_the_nonlinear_ls_steps(quad, weights):
     for _ in range(6):
         ra, rb = a.step(x, ref, feats), b.step(x, ref, feats)
         assert ra.qp_iterations == rb.qp_iterations
-        assert_allclose(ra.predicted_input, rb.predicted_input, rtol=0, atol=1e-8 * max(1.0, np.abs(rb.predicted_input).max()))
+        assert_allclose(
+            ra.predicted_input, rb.predicted_input, rtol=0, atol=1e-8 * max(1.0, np.abs(rb.predicted_input).max())
+        )
         assert_allclose(ra.predicted_x, rb.predicted_x, rtol=0, atol=1e-9)
         x = ra.predicted_x[1].copy()
 
@@ -482,7 +484,11 @@ def test_bad_step_arguments_raise_typed_errors(quad, ctrl, kwargs, match):
         (dict(no_such_option=1), "unknown NMPC option 'no_such_option'"),
         (dict(qp_warm_start=QPWarmStart.PRIMAL_DUAL), "PRIMAL_DUAL needs hpipm_mode=HPIPMMode.SPEED"),
         (
-            dict(qp_warm_start=QPWarmStart.PRIMAL_DUAL, qp_solver=QPSolver.FULL_CONDENSING_QPOASES, hpipm_mode=HPIPMMode.SPEED),
+            dict(
+                qp_warm_start=QPWarmStart.PRIMAL_DUAL,
+                qp_solver=QPSolver.FULL_CONDENSING_QPOASES,
+                hpipm_mode=HPIPMMode.SPEED,
+            ),
             "PRIMAL_DUAL is refused with QPSolver.FULL_CONDENSING_QPOASES",
         ),
         (dict(step_binding="ctypes"), "option 'step_binding' must be one of StepBinding.AUTO"),
@@ -732,7 +738,7 @@ def test_auto_binding_falls_back_to_ctypes_with_a_warning(quad, monkeypatch):
     assert c.step_binding is StepBinding.CTYPES
     x, ref, feats = fixed_problem(quad, c)
     assert c.step(x, ref, feats).ok
-    with pytest.raises(stepper.StepperUnavailable, match="Python.h"):
+    with pytest.raises(stepper.StepperUnavailable, match=r"Python.h"):
         pnmpc.NMPC(quad, n_features=1, control_period_s=CONTROL_PERIOD, step_binding=StepBinding.EXTENSION)
 
 
@@ -794,8 +800,9 @@ def test_hard_fov_constraint_holds_on_every_node_and_an_infeasible_qp_falls_back
 def test_commands_from_stopped_rotors_are_finite_and_inside_the_motor_range():
     """speed_min = 0: a stopped rotor (gamma = 0) used to give an infinite torque (J_r u / (2 c_f w)).
     Every command, solved or fallback, stays finite and within [tau_min, tau_max]."""
-    import yaml
     from importlib import resources
+
+    import yaml
 
     data = yaml.safe_load((resources.files("pnmpc") / "presets" / "quad_x.yaml").read_text())
     data["name"] = "quad_idle0"
@@ -911,5 +918,6 @@ def test_the_longest_horizon_solves_from_hover(quad):
     for _ in range(3):
         r = ctrl.step(x, ctrl.hover_reference((0.0, 0.0, 1.0)), feats)
         assert r.status is SolverStatus.SUCCESS and r.qp_iterations < 10
-        assert_allclose(r.motor_torque, quad.drag_coefficients * quad.speed_from_thrust(quad.hover_thrusts()) ** 2,
-                        rtol=1e-3)
+        assert_allclose(
+            r.motor_torque, quad.drag_coefficients * quad.speed_from_thrust(quad.hover_thrusts()) ** 2, rtol=1e-3
+        )

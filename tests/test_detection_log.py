@@ -15,7 +15,7 @@ def test_detection_rate_is_detected_frames_over_rendered_frames():
     quad = Platform.preset("quad_x")
     P = 2
     cols = LogColumns(quad.n_rotors, P, source=detection_columns(P))
-    assert cols.names[-len(cols.source):] == cols.source  # appended last
+    assert cols.names[-len(cols.source) :] == cols.source  # appended last
     assert cols.source[:2] == ("frame", "det1") and "det2_rot_err_deg" in cols.source
     K = 6
     log = {c: np.zeros(K) for c in cols.numeric}
@@ -28,8 +28,7 @@ def test_detection_rate_is_detected_frames_over_rendered_frames():
     log["det2_pos_err_m"] = np.array([nan, nan, 0.004, nan, nan, 0.005])
     log["status"] = np.array(["success"] * K)
     log["fallback"] = np.array(["none"] * K)
-    s = summarize(log, platform=quad, scenario_name="x", seed=0, perception=True, status="completed",
-                  wall_time_s=1.0)
+    s = summarize(log, platform=quad, scenario_name="x", seed=0, perception=True, status="completed", wall_time_s=1.0)
     assert s["frames_rendered"] == 4
     assert s["detection_rate_per_feature"] == [0.75, 0.5]
     assert s["detection_rate"] == pytest.approx(5 / 8)

@@ -71,8 +71,13 @@ def _run(platform, scenario_name: str, perception: bool):
 
 
 CASES = [
-    pytest.param(p, s, perception, id=f"{p.name}-{s}-{'fov' if perception else 'ablation'}",
-                 marks=pytest.mark.xdist_group(p.name))
+    pytest.param(
+        p,
+        s,
+        perception,
+        id=f"{p.name}-{s}-{'fov' if perception else 'ablation'}",
+        marks=pytest.mark.xdist_group(p.name),
+    )
     for p in FAMILY
     for s in SCENARIOS
     for perception in (True, False)

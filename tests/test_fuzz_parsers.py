@@ -21,21 +21,21 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from input_cases import PRESETS, SCENARIOS, scenario_dict, set_path, short_one_line
 from pnmpc import Platform, PnmpcError
 from pnmpc.sim import Scenario
-
-from input_cases import PRESETS, SCENARIOS, scenario_dict, set_path, short_one_line
-
-
-
 
 _FUZZ_SCALE = float(os.environ.get("PNMPC_FUZZ_SCALE", "1"))
 
 
 def fuzz(examples: int):
     """Hypothesis settings of the fuzz tests: a 5 s deadline per example, reproducible by default."""
-    return settings(max_examples=max(1, int(examples * _FUZZ_SCALE)), deadline=timedelta(seconds=5),
-                    suppress_health_check=list(HealthCheck), derandomize=not os.environ.get("PNMPC_FUZZ_RANDOM"))
+    return settings(
+        max_examples=max(1, int(examples * _FUZZ_SCALE)),
+        deadline=timedelta(seconds=5),
+        suppress_health_check=list(HealthCheck),
+        derandomize=not os.environ.get("PNMPC_FUZZ_RANDOM"),
+    )
 
 
 def typed_or_valid(fn, *args, kind=(Platform, Scenario)):
@@ -53,22 +53,65 @@ def typed_or_valid(fn, *args, kind=(Platform, Scenario)):
 
 
 scalars = st.one_of(
-    st.none(), st.booleans(), st.integers(), st.integers(min_value=-(10**600), max_value=10**600),
-    st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=30),
-    st.sampled_from(["quad_x", "hex_tilted", "static", "circle", "hover", "follow_feature", "constant",
-                     "motor_torque", "1e308", "-0", ".nan", "~", "", "features", "rotors"]),
+    st.none(),
+    st.booleans(),
+    st.integers(),
+    st.integers(min_value=-(10**600), max_value=10**600),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.text(max_size=30),
+    st.sampled_from(
+        [
+            "quad_x",
+            "hex_tilted",
+            "static",
+            "circle",
+            "hover",
+            "follow_feature",
+            "constant",
+            "motor_torque",
+            "1e308",
+            "-0",
+            ".nan",
+            "~",
+            "",
+            "features",
+            "rotors",
+        ]
+    ),
 )
 junk = st.recursive(
     scalars,
-    lambda children: st.one_of(st.lists(children, max_size=5),
-                               st.dictionaries(st.text(max_size=10), children, max_size=5)),
+    lambda children: st.one_of(
+        st.lists(children, max_size=5), st.dictionaries(st.text(max_size=10), children, max_size=5)
+    ),
     max_leaves=20,
 )
 documents = st.dictionaries(
-    st.sampled_from(["name", "mass", "inertia", "gravity", "propeller", "rotors", "sensor", "platform",
-                     "duration_s", "control_rate_hz", "features", "reference", "controller", "camera",
-                     "plant", "predictor", "initial", "seed", "other"]),
-    junk, max_size=8,
+    st.sampled_from(
+        [
+            "name",
+            "mass",
+            "inertia",
+            "gravity",
+            "propeller",
+            "rotors",
+            "sensor",
+            "platform",
+            "duration_s",
+            "control_rate_hz",
+            "features",
+            "reference",
+            "controller",
+            "camera",
+            "plant",
+            "predictor",
+            "initial",
+            "seed",
+            "other",
+        ]
+    ),
+    junk,
+    max_size=8,
 )
 
 
@@ -120,8 +163,31 @@ def leaf_paths(node, prefix=()):
 
 
 extreme = st.one_of(
-    st.sampled_from([0, -1, 1e308, -1e308, 1e-308, 5e-324, 10**400, -(10**400), float("nan"), float("inf"),
-                     True, None, "", "abc", [], {}, [1.0e308] * 3, [[[]]], {"a": {"b": {"c": 1}}}, 2**63, 1e9]),
+    st.sampled_from(
+        [
+            0,
+            -1,
+            1e308,
+            -1e308,
+            1e-308,
+            5e-324,
+            10**400,
+            -(10**400),
+            float("nan"),
+            float("inf"),
+            True,
+            None,
+            "",
+            "abc",
+            [],
+            {},
+            [1.0e308] * 3,
+            [[[]]],
+            {"a": {"b": {"c": 1}}},
+            2**63,
+            1e9,
+        ]
+    ),
     junk,
 )
 
@@ -135,8 +201,9 @@ def _mutate(base: dict, data) -> dict:
 
 
 PLATFORM_BASES = [yaml.safe_load((PRESETS / f"{n}.yaml").read_text()) for n in ("quad_x", "hex_tilted")]
-SCENARIO_BASES = [scenario_dict()] + [yaml.safe_load((SCENARIOS / f"{n}.yaml").read_text())
-                                      for n in ("increasing-speed", "circle-hover", "flight")]
+SCENARIO_BASES = [scenario_dict()] + [
+    yaml.safe_load((SCENARIOS / f"{n}.yaml").read_text()) for n in ("increasing-speed", "circle-hover", "flight")
+]
 
 
 @fuzz(300)
@@ -179,8 +246,15 @@ def _platform_number_paths(doc: dict) -> list[tuple[tuple, str]]:
     paths += [(("sensor", "position", j), "sensor_position") for j in range(3)]
     paths += [(("sensor", "rotation_rpy_deg", j), "sensor_rotation_deg") for j in range(3)]
     paths += [(("sensor", "fov_half_angle_deg"), "fov_half_angle_deg")]
-    paths += [(("sensor", "intrinsics", k), n) for k, n in
-              (("fx", "focal_length"), ("fy", "focal_length"), ("cx", "principal_point"), ("cy", "principal_point"))]
+    paths += [
+        (("sensor", "intrinsics", k), n)
+        for k, n in (
+            ("fx", "focal_length"),
+            ("fy", "focal_length"),
+            ("cx", "principal_point"),
+            ("cy", "principal_point"),
+        )
+    ]
     return paths
 
 
@@ -189,10 +263,14 @@ SCENARIO_FULL = {
     "seed": 1,
     "initial": {"position": [0.0, 0.0, 1.5], "velocity": [0.0, 0.0, 0.0], "attitude_deg": [0.0, 0.0, 0.0]},
     "predictor": {"process_noise": 100.0, "initial_position_std_m": 1.0, "lost_after_s": 0.25, "preview_s": 0.4},
-    "plant": {"substep_s": 0.001, "mass_scale": 1.0, "inertia_scale": 1.0, "linear_drag": 0.0,
-              "gust": {"start_s": 1.0, "duration_s": 0.5, "force": [1.0, 0.0, 0.0]},
-              "estimate_noise": {"position": 0.0, "velocity": 0.0, "attitude": 0.0, "angular_rate": 0.0,
-                                 "thrust": 0.0}},
+    "plant": {
+        "substep_s": 0.001,
+        "mass_scale": 1.0,
+        "inertia_scale": 1.0,
+        "linear_drag": 0.0,
+        "gust": {"start_s": 1.0, "duration_s": 0.5, "force": [1.0, 0.0, 0.0]},
+        "estimate_noise": {"position": 0.0, "velocity": 0.0, "attitude": 0.0, "angular_rate": 0.0, "thrust": 0.0},
+    },
 }
 
 
@@ -238,8 +316,13 @@ def test_fuzz_in_range_extremes_of_scenarios(data):
     edits = data.draw(st.lists(st.sampled_from(paths), min_size=1, max_size=6), label="keys")
     for path, name in edits:
         value = data.draw(st.sampled_from(_edges(name)), label=str(path))
-        set_path(doc, list(path), int(value) if isinstance(base_value(doc, path), int) and name in (
-            "seed", "controller.horizon_steps") else value)
+        set_path(
+            doc,
+            list(path),
+            int(value)
+            if isinstance(base_value(doc, path), int) and name in ("seed", "controller.horizon_steps")
+            else value,
+        )
     typed_or_valid(Scenario.from_dict, doc)
 
 

@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 import yaml
 
+from input_cases import PRESETS, scenario_dict, set_path, short_one_line
 from pnmpc import Platform, PnmpcError
 from pnmpc._yaml_io import MAX_YAML_BYTES
 from pnmpc.cli import main
@@ -28,14 +29,11 @@ from pnmpc.options import CBetaWeightLaw, CostWeights
 from pnmpc.sim import LogColumns, RunLog, Scenario, read_log
 from pnmpc.sim.log import LOG_CHUNK_ROWS
 
-from input_cases import PRESETS, scenario_dict, set_path, short_one_line
-
 QUAD_TEXT = (PRESETS / "quad_x.yaml").read_text()
 
 
 def quad_dict() -> dict:
     return yaml.safe_load(QUAD_TEXT)
-
 
 
 def cli(capsys, *argv):
@@ -102,13 +100,16 @@ def test_invalid_utf8_log_is_a_log_format_error_and_compare_exits_2(tmp_path, ca
     assert_one_line_error(code, err, "log.csv", "UTF-8")
 
 
-@pytest.mark.parametrize("content, fragment", [
-    (b"", "empty log"),
-    (b"a,b\n1,2\n", "no column 't'"),
-    (b"t,px,py,pz,ref_px,ref_py,ref_pz,roll,pitch,yaw\n0,a,0,0,0,0,0,0,0,0\n", "not numbers"),
-    (b'"' + b"x" * 200_000 + b'"\n', "CSV"),
-    (b"t,px,py,pz,ref_px,ref_py,ref_pz,roll,pitch,yaw\n0,1e308,0,0,inf,0,0,0,0,0\n", "beyond"),
-])
+@pytest.mark.parametrize(
+    "content, fragment",
+    [
+        (b"", "empty log"),
+        (b"a,b\n1,2\n", "no column 't'"),
+        (b"t,px,py,pz,ref_px,ref_py,ref_pz,roll,pitch,yaw\n0,a,0,0,0,0,0,0,0,0\n", "not numbers"),
+        (b'"' + b"x" * 200_000 + b'"\n', "CSV"),
+        (b"t,px,py,pz,ref_px,ref_py,ref_pz,roll,pitch,yaw\n0,1e308,0,0,inf,0,0,0,0,0\n", "beyond"),
+    ],
+)
 def test_compare_of_a_malformed_log_is_one_line(tmp_path, capsys, content, fragment):
     run = tmp_path / "run"
     run.mkdir()
@@ -117,7 +118,9 @@ def test_compare_of_a_malformed_log_is_one_line(tmp_path, capsys, content, fragm
     assert_one_line_error(code, err, fragment)
 
 
-@pytest.mark.parametrize("summary", [b"\xff", b"[" * 100_000, b"[1, 2]", b'{"platform": [1, 2], "tracking_rms_3d_m": "x"}'])
+@pytest.mark.parametrize(
+    "summary", [b"\xff", b"[" * 100_000, b"[1, 2]", b'{"platform": [1, 2], "tracking_rms_3d_m": "x"}']
+)
 def test_compare_with_a_hostile_summary_json(tmp_path, capsys, summary):
     run = tmp_path / "run"
     run.mkdir()
@@ -131,18 +134,21 @@ def test_compare_with_a_hostile_summary_json(tmp_path, capsys, summary):
         assert_one_line_error(code, err, "summary.json")
 
 
-@pytest.mark.parametrize("text, fragment", [
-    ("? [1, 2]\n: 3\n", "a list cannot be a key"),
-    ("? {a: 1}\n: 3\n", "a mapping cannot be a key"),
-    ("name: x\nmass: {[1]: 2}\n", "a list cannot be a key"),
-    ("? !!set {a}\n: 1\n", "cannot be a key"),
-    ("name: " + "[" * 20_000, "nested more than"),
-    ("name: " + "{a: " * 5_000, "nested more than"),
-    ("name: &a [*a]\n", "recursive alias"),
-    ("mass: " + "1" * 5000 + "\n", "integer literal"),
-    ("mass: 2001-13-45\n", "cannot convert"),
-    ("mass: \x00\n", "unacceptable character"),
-])
+@pytest.mark.parametrize(
+    "text, fragment",
+    [
+        ("? [1, 2]\n: 3\n", "a list cannot be a key"),
+        ("? {a: 1}\n: 3\n", "a mapping cannot be a key"),
+        ("name: x\nmass: {[1]: 2}\n", "a list cannot be a key"),
+        ("? !!set {a}\n: 1\n", "cannot be a key"),
+        ("name: " + "[" * 20_000, "nested more than"),
+        ("name: " + "{a: " * 5_000, "nested more than"),
+        ("name: &a [*a]\n", "recursive alias"),
+        ("mass: " + "1" * 5000 + "\n", "integer literal"),
+        ("mass: 2001-13-45\n", "cannot convert"),
+        ("mass: \x00\n", "unacceptable character"),
+    ],
+)
 def test_pathological_yaml_is_refused_with_a_position(text, fragment):
     for parse, error in ((Platform.from_yaml_text, PlatformError), (Scenario.from_yaml_text, ScenarioError)):
         t0 = time.perf_counter()
@@ -163,8 +169,12 @@ def test_dev_zero_a_fifo_and_a_huge_file_are_refused_at_once(tmp_path, kind):
     huge = tmp_path / "huge.yaml"
     with open(huge, "wb") as fh:  # sparse: 8 MiB of NUL bytes
         fh.truncate(8 * MAX_YAML_BYTES)
-    for path, fragment in (("/dev/zero", "not a regular file"), (fifo, "not a regular file"),
-                           (huge, "too large"), (tmp_path, "Is a directory")):
+    for path, fragment in (
+        ("/dev/zero", "not a regular file"),
+        (fifo, "not a regular file"),
+        (huge, "too large"),
+        (tmp_path, "Is a directory"),
+    ):
         t0 = time.perf_counter()
         with pytest.raises(error) as info:
             load(path)
@@ -205,15 +215,29 @@ def test_billion_laughs_yaml_is_refused_at_load_quickly():
 
 
 def test_small_alias_sharing_still_loads():
-    text = QUAD_TEXT.replace("propeller:", "propeller: &prop").replace(
-        "  - {position: [ 0.120,  0.120, 0.0], axis: [0, 0, 1], spin:  1}",
-        "  - {position: &p [ 0.120,  0.120, 0.0], axis: &z [0, 0, 1], spin:  1}",
-    ).replace("axis: [0, 0, 1], spin: -1}", "axis: *z, spin: -1}")
+    text = (
+        QUAD_TEXT.replace("propeller:", "propeller: &prop")
+        .replace(
+            "  - {position: [ 0.120,  0.120, 0.0], axis: [0, 0, 1], spin:  1}",
+            "  - {position: &p [ 0.120,  0.120, 0.0], axis: &z [0, 0, 1], spin:  1}",
+        )
+        .replace("axis: [0, 0, 1], spin: -1}", "axis: *z, spin: -1}")
+    )
     assert Platform.from_yaml_text(text) == Platform.preset("quad_x")
 
 
-@pytest.mark.parametrize("path", [("mass",), ("inertia",), ("rotors", 0, "position"), ("rotors", 1, "spin"),
-                                  ("name",), ("sensor", "fov_half_angle_deg"), ("propeller", "speed_max")])
+@pytest.mark.parametrize(
+    "path",
+    [
+        ("mass",),
+        ("inertia",),
+        ("rotors", 0, "position"),
+        ("rotors", 1, "spin"),
+        ("name",),
+        ("sensor", "fov_half_angle_deg"),
+        ("propeller", "speed_max"),
+    ],
+)
 def test_an_alias_bomb_as_a_platform_value_is_summarised_not_expanded(path):
     data = set_path(quad_dict(), list(path), billion_laughs_object())
     t0 = time.perf_counter()
@@ -225,10 +249,24 @@ def test_an_alias_bomb_as_a_platform_value_is_summarised_not_expanded(path):
     short_one_line(msg)
 
 
-@pytest.mark.parametrize("path", [("duration_s",), ("platform",), ("features",), ("features", 0),
-                                  ("features", 0, "motion"), ("features", 0, "start"), ("reference", "type"),
-                                  ("reference", "offset"), ("controller", "input_bounds"), ("camera", "rate_hz"),
-                                  ("name",), ("description",), ("seed",)])
+@pytest.mark.parametrize(
+    "path",
+    [
+        ("duration_s",),
+        ("platform",),
+        ("features",),
+        ("features", 0),
+        ("features", 0, "motion"),
+        ("features", 0, "start"),
+        ("reference", "type"),
+        ("reference", "offset"),
+        ("controller", "input_bounds"),
+        ("camera", "rate_hz"),
+        ("name",),
+        ("description",),
+        ("seed",),
+    ],
+)
 def test_an_alias_bomb_as_a_scenario_value_is_summarised_not_expanded(path):
     data = set_path(scenario_dict(), list(path), billion_laughs_object())
     t0 = time.perf_counter()
@@ -243,8 +281,19 @@ def test_short_repr_is_bounded_for_every_kind_of_value():
     recursive.append(recursive)
     looped: dict = {}
     looped["self"] = looped
-    values = [billion_laughs_object(), recursive, looped, "x" * 10**6, b"\xff" * 10**6, 10**4000, -(10**400),
-              {str(i): i for i in range(10**4)}, set(range(10**4)), np.zeros((1000, 1000)), object()]
+    values = [
+        billion_laughs_object(),
+        recursive,
+        looped,
+        "x" * 10**6,
+        b"\xff" * 10**6,
+        10**4000,
+        -(10**400),
+        {str(i): i for i in range(10**4)},
+        set(range(10**4)),
+        np.zeros((1000, 1000)),
+        object(),
+    ]
     for v in values:
         t0 = time.perf_counter()
         text = short_repr(v)
@@ -294,14 +343,17 @@ PLATFORM_EXTREMES = [
 ]
 
 
-@pytest.mark.parametrize("path, value, key, unit", PLATFORM_EXTREMES, ids=[c[2] + "=" + short_repr(c[1], 20)
-                                                                            for c in PLATFORM_EXTREMES])
+@pytest.mark.parametrize(
+    "path, value, key, unit", PLATFORM_EXTREMES, ids=[c[2] + "=" + short_repr(c[1], 20) for c in PLATFORM_EXTREMES]
+)
 def test_extreme_platform_numbers_are_refused_with_key_range_and_unit(tmp_path, path, value, key, unit):
     data = set_path(quad_dict(), list(path), value)
     file = tmp_path / "extreme.yaml"
-    file.write_text(yaml.safe_dump(data) if not isinstance(value, int) or abs(value) < 1e300 else
-                    yaml.safe_dump(set_path(quad_dict(), list(path), 0)).replace(
-                        f"{path[-1]}: 0", f"{path[-1]}: {value}"))
+    file.write_text(
+        yaml.safe_dump(data)
+        if not isinstance(value, int) or abs(value) < 1e300
+        else yaml.safe_dump(set_path(quad_dict(), list(path), 0)).replace(f"{path[-1]}: 0", f"{path[-1]}: {value}")
+    )
     t0 = time.perf_counter()
     for load in (lambda: Platform.from_yaml(file), lambda: Platform.from_dict(data, source=str(file))):
         with pytest.raises(PlatformError) as info:
@@ -348,8 +400,7 @@ SCENARIO_EXTREMES = [
 ]
 
 
-@pytest.mark.parametrize("path, value, key, fragment", SCENARIO_EXTREMES,
-                         ids=[c[2] for c in SCENARIO_EXTREMES])
+@pytest.mark.parametrize("path, value, key, fragment", SCENARIO_EXTREMES, ids=[c[2] for c in SCENARIO_EXTREMES])
 def test_extreme_scenario_numbers_are_refused_with_key_range_and_unit(path, value, key, fragment):
     data = set_path(scenario_dict(), list(path), value)
     with pytest.raises(ScenarioError) as info:
@@ -367,13 +418,19 @@ def test_big_int_literal_in_a_scenario_file(tmp_path):
 
 
 # ===================================================================== class 4: run length
-@pytest.mark.parametrize("changes, key, fragment", [
-    ({"duration_s": 1e9}, "duration_s", "(0, 3600] s"),
-    ({"control_rate_hz": 1e9}, "control_rate_hz", "[10, 2000] Hz"),
-    ({"control_rate_hz": 1}, "control_rate_hz", "[10, 2000] Hz"),
-    ({"duration_s": 3600, "control_rate_hz": 2000, "controller": {"horizon_steps": 20, "horizon_s": 0.01}},
-     "duration_s", "at most 1000000"),
-])
+@pytest.mark.parametrize(
+    "changes, key, fragment",
+    [
+        ({"duration_s": 1e9}, "duration_s", "(0, 3600] s"),
+        ({"control_rate_hz": 1e9}, "control_rate_hz", "[10, 2000] Hz"),
+        ({"control_rate_hz": 1}, "control_rate_hz", "[10, 2000] Hz"),
+        (
+            {"duration_s": 3600, "control_rate_hz": 2000, "controller": {"horizon_steps": 20, "horizon_s": 0.01}},
+            "duration_s",
+            "at most 1000000",
+        ),
+    ],
+)
 def test_run_length_is_bounded(changes, key, fragment):
     data = scenario_dict()
     data.update(changes)
@@ -553,18 +610,21 @@ def test_a_swallowed_interrupt_is_repeated_by_a_later_sigint(tmp_path):
 
 
 # ===================================================================== class 7: option records
-@pytest.mark.parametrize("kwargs, field", [
-    ({"position": "abc"}, "position"),
-    ({"position": (1.0, float("nan"), 1.0)}, "position[1]"),
-    ({"velocity": (-1.0, 0.0, 0.0)}, "velocity[0]"),
-    ({"attitude": (1.0, 1.0)}, "attitude"),
-    ({"angular_rate": [1, 1, 10**400]}, "angular_rate[2]"),
-    ({"input_rate": 0.0}, "input_rate"),
-    ({"input_rate": "tiny"}, "input_rate"),
-    ({"terminal_scale": -1.0}, "terminal_scale"),
-    ({"terminal_scale": float("inf")}, "terminal_scale"),
-    ({"acceleration": billion_laughs_object()}, "acceleration"),
-])
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        ({"position": "abc"}, "position"),
+        ({"position": (1.0, float("nan"), 1.0)}, "position[1]"),
+        ({"velocity": (-1.0, 0.0, 0.0)}, "velocity[0]"),
+        ({"attitude": (1.0, 1.0)}, "attitude"),
+        ({"angular_rate": [1, 1, 10**400]}, "angular_rate[2]"),
+        ({"input_rate": 0.0}, "input_rate"),
+        ({"input_rate": "tiny"}, "input_rate"),
+        ({"terminal_scale": -1.0}, "terminal_scale"),
+        ({"terminal_scale": float("inf")}, "terminal_scale"),
+        ({"acceleration": billion_laughs_object()}, "acceleration"),
+    ],
+)
 def test_cost_weights_validate_themselves(kwargs, field):
     with pytest.raises(ControllerArgumentError) as info:
         CostWeights(**kwargs)
@@ -573,15 +633,18 @@ def test_cost_weights_validate_themselves(kwargs, field):
     short_one_line(str(err))
 
 
-@pytest.mark.parametrize("kwargs, field", [
-    ({"low": -1.0}, "low"),
-    ({"low": 500.0, "high": 400.0}, "low"),
-    ({"high": float("nan")}, "high"),
-    ({"high": "a lot"}, "high"),
-    ({"high_until_fraction": 0.9}, "high_until_fraction"),
-    ({"low_from_fraction": 1.5}, "low_from_fraction"),
-    ({"high_until_fraction": -0.1}, "high_until_fraction"),
-])
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        ({"low": -1.0}, "low"),
+        ({"low": 500.0, "high": 400.0}, "low"),
+        ({"high": float("nan")}, "high"),
+        ({"high": "a lot"}, "high"),
+        ({"high_until_fraction": 0.9}, "high_until_fraction"),
+        ({"low_from_fraction": 1.5}, "low_from_fraction"),
+        ({"high_until_fraction": -0.1}, "high_until_fraction"),
+    ],
+)
 def test_c_beta_weight_law_validates_itself(kwargs, field):
     with pytest.raises(ControllerArgumentError) as info:
         CBetaWeightLaw(**kwargs)

@@ -117,8 +117,9 @@ def random_state(platform, rng, n_features):
 
 def random_features(rng, n_features):
     """Features [M, M_dot] on the ground around the origin, moving slowly."""
-    M = np.column_stack([rng.uniform(-3, 3, n_features), rng.uniform(-3, 3, n_features),
-                         rng.uniform(-6, -4, n_features)])
+    M = np.column_stack(
+        [rng.uniform(-3, 3, n_features), rng.uniform(-3, 3, n_features), rng.uniform(-6, -4, n_features)]
+    )
     return np.hstack([M, rng.uniform(-1, 1, (n_features, 3))])
 
 
@@ -288,8 +289,15 @@ class _Trajectory:
         eta = self._poly(self.ce, t)
         eta_dot = self._dpoly(self.ce, t)
         omega = np.linalg.solve(t_matrix(eta), eta_dot)
-        x = make_state(platform, p=self._poly(self.cp, t), v=self._dpoly(self.cp, t), eta=eta,
-                       omega=omega, gamma=np.full(platform.n_rotors, 3.0), c_beta=[0.0, 0.0])
+        x = make_state(
+            platform,
+            p=self._poly(self.cp, t),
+            v=self._dpoly(self.cp, t),
+            eta=eta,
+            omega=omega,
+            gamma=np.full(platform.n_rotors, 3.0),
+            c_beta=[0.0, 0.0],
+        )
         feats = np.array([np.concatenate([self._poly(c, t), self._dpoly(c, t)]) for c in self.cm])
         return x, feats
 
@@ -309,7 +317,7 @@ def test_c_beta_dot_matches_finite_difference(platform, seed):
         # central difference: truncation h^2/6 |c'''| ~ 1e-9, rounding eps/h ~ 1e-12;
         # |c_beta_dot| is O(0.1-1), so rtol 1e-5 plus atol 1e-8 is generous yet would
         # catch a missing or wrong-signed term (O(0.01) at least).
-        assert_allclose(xd[12 + n:], fd, rtol=1e-5, atol=1e-8)
+        assert_allclose(xd[12 + n :], fd, rtol=1e-5, atol=1e-8)
 
 
 # --------------------------------------------------------------------- Jacobians
@@ -318,7 +326,8 @@ def test_symbolic_jacobians_match_finite_differences(platform):
     P = 2
     model = build_model(platform, P)
     jac = ca.Function(
-        "jacobians", [model.x, model.u, model.features],
+        "jacobians",
+        [model.x, model.u, model.features],
         [ca.jacobian(model.x_dot, model.x), ca.jacobian(model.x_dot, model.u)],
     )
     rng = np.random.default_rng(5)
@@ -334,21 +343,23 @@ def test_symbolic_jacobians_match_finite_differences(platform):
         for k in range(x.size):
             e = np.zeros(x.size)
             e[k] = h
-            A_fd[:, k] = (state_derivative(platform, x + e, u, feats)
-                          - state_derivative(platform, x - e, u, feats)) / (2 * h)
+            A_fd[:, k] = (state_derivative(platform, x + e, u, feats) - state_derivative(platform, x - e, u, feats)) / (
+                2 * h
+            )
         B_fd = np.empty_like(B)
         for k in range(n):
             e = np.zeros(n)
             e[k] = h
-            B_fd[:, k] = (state_derivative(platform, x, u + e, feats)
-                          - state_derivative(platform, x, u - e, feats)) / (2 * h)
+            B_fd[:, k] = (state_derivative(platform, x, u + e, feats) - state_derivative(platform, x, u - e, feats)) / (
+                2 * h
+            )
         # step 1e-6: truncation h^2/6 |f'''| <= 1e-12 * O(100), rounding
         # eps |f| / h <= 2e-16 * 100 / 1e-6 = 2e-8, with |f| <= ~100 (omega_dot).
         # atol 1e-6 is 50x the rounding bound; a wrong entry is off by >= 1e-3.
         assert_allclose(A, A_fd, rtol=1e-6, atol=1e-6)
         assert_allclose(B, B_fd, rtol=1e-6, atol=1e-6)
         # the actuator block: d gamma_dot / d u = I, exactly
-        assert_allclose(B[12:12 + n], np.eye(n), atol=0)
+        assert_allclose(B[12 : 12 + n], np.eye(n), atol=0)
 
 
 # --------------------------------------------------------------------- integration
@@ -358,10 +369,10 @@ def _rk4_case(platform, seed=9):
     n = platform.n_rotors
     lo, hi = platform.thrust_bounds
     x0 = random_state(platform, rng, P)
-    x0[12:12 + n] = rng.uniform(lo + 1.0, hi - 1.0)  # stay inside the box over dt
+    x0[12 : 12 + n] = rng.uniform(lo + 1.0, hi - 1.0)  # stay inside the box over dt
     feats = random_features(rng, P)
     feats[:, 3:] = rng.uniform(-2, 2, (P, 3))  # features move at up to 2 m/s
-    x0[12 + n:] = c_beta_from_pose(platform, x0, feats)
+    x0[12 + n :] = c_beta_from_pose(platform, x0, feats)
     u = rng.uniform(-40, 40, n)
     return build_model(platform, P), x0, u, feats
 
@@ -393,7 +404,7 @@ def test_rk4_step_matches_fine_integration(platform):
     # and the perception state stays consistent with the pose at t = dt
     moved = feats.copy()
     moved[:, :3] += dt * feats[:, 3:]
-    assert_allclose(got[12 + n:], c_beta_from_pose(platform, got, moved), atol=1e-6)
+    assert_allclose(got[12 + n :], c_beta_from_pose(platform, got, moved), atol=1e-6)
 
 
 def test_rk4_step_is_fourth_order():
@@ -445,8 +456,9 @@ def test_numeric_motor_model_broadcasts_and_inverts():
     tau = motor_torque_values(p, gamma, u)
     w = np.sqrt(gamma / p.thrust_coefficients)
     # docs/formats.md: tau_m = J_r u / (2 c_f w) + c_tau w^2, rounding only
-    assert_allclose(tau, p.rotor_inertias * u / (2 * p.thrust_coefficients * w) + p.drag_coefficients * w**2,
-                    rtol=1e-12)
+    assert_allclose(
+        tau, p.rotor_inertias * u / (2 * p.thrust_coefficients * w) + p.drag_coefficients * w**2, rtol=1e-12
+    )
     assert_allclose(thrust_rate_values(p, gamma, tau), u, rtol=1e-12, atol=1e-9)
     u_lo, u_hi = thrust_rate_bounds(p, gamma)
     t_lo, t_hi = p.torque_bounds

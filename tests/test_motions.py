@@ -53,15 +53,24 @@ def test_back_and_forth_velocity_is_exact_derivative(t, v0, v1, ramp):
 
 
 @settings(max_examples=60, deadline=None)
-@given(t=times, center=coords, radius=st.floats(min_value=0.1, max_value=5.0), v=speeds,
-       phase=st.floats(min_value=-7.0, max_value=7.0))
+@given(
+    t=times,
+    center=coords,
+    radius=st.floats(min_value=0.1, max_value=5.0),
+    v=speeds,
+    phase=st.floats(min_value=-7.0, max_value=7.0),
+)
 def test_circle_velocity_is_exact_derivative(t, center, radius, v, phase):
     assert_velocity_is_derivative(CircleMotion(center, radius, v, phase), t)
 
 
 @settings(max_examples=60, deadline=None)
-@given(t=times, center=coords, size=st.floats(min_value=0.1, max_value=5.0),
-       period=st.floats(min_value=1.0, max_value=30.0))
+@given(
+    t=times,
+    center=coords,
+    size=st.floats(min_value=0.1, max_value=5.0),
+    period=st.floats(min_value=1.0, max_value=30.0),
+)
 def test_figure_eight_velocity_is_exact_derivative(t, center, size, period):
     assert_velocity_is_derivative(FigureEightMotion(center, size, period), t)
 
@@ -132,8 +141,7 @@ def test_circle_radius_speed_and_direction_exact():
     assert_allclose(np.linalg.norm(x[:, 3:], axis=1), 2.0, rtol=1e-12)
     # Counter-clockwise seen from +z: (M - c) x M_dot points up with |.| = r v.
     assert_allclose(np.cross(rel, x[:, 3:])[:, 2], 1.5 * 2.0, rtol=1e-12)
-    assert_allclose(m.state(0.0)[:3], c + 1.5 * np.array([math.cos(0.3), math.sin(0.3), 0.0]),
-                    atol=1e-15)
+    assert_allclose(m.state(0.0)[:3], c + 1.5 * np.array([math.cos(0.3), math.sin(0.3), 0.0]), atol=1e-15)
 
 
 def test_figure_eight_key_points():
@@ -150,20 +158,37 @@ WHERE = "scenario.yaml: features[0]"
 
 
 def test_motion_from_spec_builds_each_type():
-    m = motion_from_spec({"motion": "back_and_forth", "start": [0, 0, 0], "end": [2, 0, 0],
-                          "speed_start_mps": 0.3, "speed_end_mps": 3.0}, WHERE)
+    m = motion_from_spec(
+        {
+            "motion": "back_and_forth",
+            "start": [0, 0, 0],
+            "end": [2, 0, 0],
+            "speed_start_mps": 0.3,
+            "speed_end_mps": 3.0,
+        },
+        WHERE,
+    )
     assert m == BackAndForthMotion((0, 0, 0), (2, 0, 0), 0.3, 3.0, 20.0)
-    m = motion_from_spec({"motion": "back_and_forth", "start": [0, 0, 0], "end": [2, 0, 0],
-                          "speed_start_mps": 0.3, "speed_end_mps": 3.0, "ramp_time_s": 5}, WHERE)
+    m = motion_from_spec(
+        {
+            "motion": "back_and_forth",
+            "start": [0, 0, 0],
+            "end": [2, 0, 0],
+            "speed_start_mps": 0.3,
+            "speed_end_mps": 3.0,
+            "ramp_time_s": 5,
+        },
+        WHERE,
+    )
     assert m.ramp_time_s == 5.0
     m = motion_from_spec({"motion": "static", "position": [1, 2, 3]}, WHERE)
     assert m == StaticMotion((1.0, 2.0, 3.0))
-    m = motion_from_spec({"motion": "circle", "center": [0, 0, 0], "radius": 1,
-                          "speed_mps": 0.5, "phase_deg": 90}, WHERE)
+    m = motion_from_spec(
+        {"motion": "circle", "center": [0, 0, 0], "radius": 1, "speed_mps": 0.5, "phase_deg": 90}, WHERE
+    )
     assert isinstance(m, CircleMotion)
     assert_allclose(m.phase0, math.pi / 2, rtol=1e-15)
-    m = motion_from_spec({"motion": "figure_eight", "center": [0, 0, 0], "size": 1,
-                          "period_s": 10}, WHERE)
+    m = motion_from_spec({"motion": "figure_eight", "center": [0, 0, 0], "size": 1, "period_s": 10}, WHERE)
     assert m == FigureEightMotion((0.0, 0.0, 0.0), 1.0, 10.0)
 
 
@@ -185,14 +210,41 @@ BASE = {"motion": "circle", "center": [0, 0, 0], "radius": 1.0, "speed_mps": 0.5
         ({**BASE, "radius": -1.0}, ["'radius'", "[0.001, 1000] m", "got -1.0"]),
         ({**BASE, "speed_mps": 0}, ["'speed_mps'", "(0, 100] m/s", "got 0"]),
         ({**BASE, "radius": True}, ["'radius'", "number"]),
-        ({"motion": "figure_eight", "center": [0, 0, 0], "size": 1, "period_s": -2},
-         ["'period_s'", "[0.01, 3600] s", "got -2"]),
-        ({"motion": "back_and_forth", "start": [1, 1, 1], "end": [1, 1, 1],
-          "speed_start_mps": 1, "speed_end_mps": 2}, ["'start'", "'end'", "differ"]),
-        ({"motion": "back_and_forth", "start": [0, 0, 0], "end": [1, 1, 1],
-          "speed_start_mps": -1, "speed_end_mps": 2}, ["'speed_start_mps'", "(0, 100] m/s"]),
-        ({"motion": "back_and_forth", "start": [0, 0, 0], "end": [1, 1, 1],
-          "speed_start_mps": 1, "speed_end_mps": 2, "ramp_time_s": -1}, ["'ramp_time_s'", "[0, 3600] s"]),
+        (
+            {"motion": "figure_eight", "center": [0, 0, 0], "size": 1, "period_s": -2},
+            ["'period_s'", "[0.01, 3600] s", "got -2"],
+        ),
+        (
+            {
+                "motion": "back_and_forth",
+                "start": [1, 1, 1],
+                "end": [1, 1, 1],
+                "speed_start_mps": 1,
+                "speed_end_mps": 2,
+            },
+            ["'start'", "'end'", "differ"],
+        ),
+        (
+            {
+                "motion": "back_and_forth",
+                "start": [0, 0, 0],
+                "end": [1, 1, 1],
+                "speed_start_mps": -1,
+                "speed_end_mps": 2,
+            },
+            ["'speed_start_mps'", "(0, 100] m/s"],
+        ),
+        (
+            {
+                "motion": "back_and_forth",
+                "start": [0, 0, 0],
+                "end": [1, 1, 1],
+                "speed_start_mps": 1,
+                "speed_end_mps": 2,
+                "ramp_time_s": -1,
+            },
+            ["'ramp_time_s'", "[0, 3600] s"],
+        ),
         ({"motion": "static", "position": [0, 0, float("nan")]}, ["'position[2]'", "finite"]),
         ([1, 2, 3], ["mapping"]),
     ],

@@ -10,9 +10,9 @@ import pytest
 if importlib.util.find_spec("mujoco") is None:  # not importorskip: mujoco must be imported after MUJOCO_GL is set
     pytest.skip("the [mujoco] extra is not installed", allow_module_level=True)
 
-from pnmpc import Platform  # noqa: E402
-from pnmpc.sim.mujoco_plant import MujocoPlant  # noqa: E402
-from pnmpc.sim.plant import Gust, Plant, PlantDisturbances  # noqa: E402
+from pnmpc import Platform
+from pnmpc.sim.mujoco_plant import MujocoPlant
+from pnmpc.sim.plant import Gust, Plant, PlantDisturbances
 
 TC = 0.005  # s, control period
 
@@ -104,9 +104,16 @@ def test_mismatch_and_gust_apply_to_the_mujoco_plant():
     """20 % heavier, other inertia, c_f -10 %, c_tau +10 %, J_r +30 %, drag, rotor gyroscopics and a 3 N
     gust along x: same response in both engines (within 1 mm over 0.5 s)."""
     quad = Platform.preset("quad_x")
-    dist = PlantDisturbances(mass_scale=1.2, inertia_scale=(1.1, 0.9, 1.0), linear_drag=(0.2, 0.2, 0.1),
-                             thrust_coefficient_scale=0.9, drag_coefficient_scale=1.1, rotor_inertia_scale=1.3,
-                             rotor_inertia_effects=True, gust=Gust(0.1, 0.2, (3.0, 0.0, 0.0)))
+    dist = PlantDisturbances(
+        mass_scale=1.2,
+        inertia_scale=(1.1, 0.9, 1.0),
+        linear_drag=(0.2, 0.2, 0.1),
+        thrust_coefficient_scale=0.9,
+        drag_coefficient_scale=1.1,
+        rotor_inertia_scale=1.3,
+        rotor_inertia_effects=True,
+        gust=Gust(0.1, 0.2, (3.0, 0.0, 0.0)),
+    )
     builtin, mj = Plant(quad, TC, disturbances=dist), MujocoPlant(quad, TC, disturbances=dist)
     assert mj.model.body_mass[mj._body_id] == pytest.approx(1.2 * quad.mass)
     np.testing.assert_allclose(builtin.thrusts, quad.hover_thrusts())  # the nominal hover forces at the start
@@ -130,8 +137,9 @@ def test_cli_simulate_engine_mujoco(capsys, tmp_path):
 
     from pnmpc.cli import main
 
-    code = main(["simulate", "increasing-speed", "--engine", "mujoco", "--duration", "0.5", "--quiet",
-                 "--out", str(tmp_path)])
+    code = main(
+        ["simulate", "increasing-speed", "--engine", "mujoco", "--duration", "0.5", "--quiet", "--out", str(tmp_path)]
+    )
     capsys.readouterr()
     assert code == 0
     summary = json.loads((tmp_path / "summary.json").read_text())
@@ -145,17 +153,21 @@ def test_rendered_camera_needs_the_mujoco_engine(tmp_path):
     from pnmpc.sim import Scenario
 
     spec = {
-        "name": "r", "platform": "quad_x", "duration_s": 1.0, "control_rate_hz": 200,
-        "camera": {"model": "rendered"}, "features": [{"motion": "static", "position": [0, 0, 0]}],
+        "name": "r",
+        "platform": "quad_x",
+        "duration_s": 1.0,
+        "control_rate_hz": 200,
+        "camera": {"model": "rendered"},
+        "features": [{"motion": "static", "position": [0, 0, 0]}],
         "reference": {"type": "hover", "position": [0, 0, 1.5]},
     }
-    with pytest.raises(ScenarioError, match="camera.model.*plant.engine: mujoco"):
+    with pytest.raises(ScenarioError, match=r"camera.model.*plant.engine: mujoco"):
         Scenario.from_dict(spec)
     spec["plant"] = {"engine": "mujoco"}
     sc = Scenario.from_dict(spec)
     assert sc.plant.engine.value == "mujoco" and sc.camera.model.value == "rendered"
     spec["plant"] = {"engine": "bullet"}
-    with pytest.raises(ScenarioError, match="plant.engine.*builtin, mujoco"):
+    with pytest.raises(ScenarioError, match=r"plant.engine.*builtin, mujoco"):
         Scenario.from_dict(spec)
 
 

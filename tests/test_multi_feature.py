@@ -68,9 +68,7 @@ def two_markers_apart() -> Scenario:
 
 def square_corners() -> Scenario:
     corners = [(0.2, 0.2), (-0.2, 0.2), (-0.2, -0.2), (0.2, -0.2)]
-    features = [
-        {"motion": "circle", "center": [x - 0.6, y, 0.0], "radius": 0.6, "speed_mps": 1.0} for x, y in corners
-    ]
+    features = [{"motion": "circle", "center": [x - 0.6, y, 0.0], "radius": 0.6, "speed_mps": 1.0} for x, y in corners]
     return _scenario("square", features, [0.0, 0.0, 0.8], 3.0)
 
 
@@ -126,8 +124,13 @@ def test_follow_centroid_in_a_file_and_its_errors():
     sc = two_markers_apart()
     assert sc.reference.type is ReferenceType.FOLLOW_CENTROID
     np.testing.assert_allclose(sc.initial_body_state()[0:3], [0.0, 0.0, 1.0])  # above the centroid
-    base = {"name": "x", "platform": "quad_x", "duration_s": 1.0, "control_rate_hz": 200,
-            "features": [{"motion": "static", "position": [0, 0, 0]}, {"motion": "static", "position": [0.4, 0, 0]}]}
+    base = {
+        "name": "x",
+        "platform": "quad_x",
+        "duration_s": 1.0,
+        "control_rate_hz": 200,
+        "features": [{"motion": "static", "position": [0, 0, 0]}, {"motion": "static", "position": [0.4, 0, 0]}],
+    }
     ok = Scenario.from_dict({**base, "reference": {"type": "follow_centroid", "offset": [0, 0, 1.5], "yaw_deg": 90}})
     assert ok.reference.generator.yaw == pytest.approx(math.pi / 2)
     np.testing.assert_allclose(ok.initial_body_state()[0:3], [0.2, 0.0, 1.5])
@@ -173,7 +176,8 @@ def test_the_summary_per_feature_figures_are_those_of_the_log(runs, P):
     outside = cb < cos_alpha
     assert s["time_out_of_view_per_feature_s"] == pytest.approx(list(outside.sum(axis=0) * dt), abs=1e-9)
     assert s["time_out_of_view_after_settle_per_feature_s"] == pytest.approx(
-        list((outside & after[:, None]).sum(axis=0) * dt), abs=1e-9)
+        list((outside & after[:, None]).sum(axis=0) * dt), abs=1e-9
+    )
     assert s["time_out_of_view_s"] == pytest.approx(outside.any(axis=1).sum() * dt, abs=1e-9)
     # and the file on disk says the same
     on_disk = json.loads((res.out_dir / "summary.json").read_text())
@@ -200,7 +204,8 @@ def test_the_reference_is_the_predicted_centroid_plus_offset(runs, P):
     after = log["t"] >= SETTLE_S
     assert np.percentile(centroid_err[after], 95) <= 0.03 and centroid_err[after].max() <= 0.08
     assert res.summary["tracking_rms_3d_true_m"] == pytest.approx(
-        np.sqrt(np.mean(np.sum((_cols(log, ["px", "py", "pz"]) - true.mean(axis=1) - offset) ** 2, axis=1))))
+        np.sqrt(np.mean(np.sum((_cols(log, ["px", "py", "pz"]) - true.mean(axis=1) - offset) ** 2, axis=1)))
+    )
 
 
 @pytest.mark.parametrize("P", [2, 4])
@@ -224,9 +229,16 @@ def test_commanded_torques_stay_inside_the_motor_range(runs, P):
 def test_log_csv_has_every_feature_column_in_the_conventions_order(runs, P):
     res = runs[P]
     header = (res.out_dir / "log.csv").read_text().splitlines()[0].split(",")
-    core = (["t", *BODY] + [f"f{i}" for i in range(1, 5)] + [f"u{i}" for i in range(1, 5)]
-            + [f"tau{i}" for i in range(1, 5)] + [f"cb{j}" for j in range(1, P + 1)] + ["ref_px", "ref_py", "ref_pz"]
-            + [f"feat{j}_{a}" for j in range(1, P + 1) for a in "xyz"] + ["solve_ms", "status"])
+    core = (
+        ["t", *BODY]
+        + [f"f{i}" for i in range(1, 5)]
+        + [f"u{i}" for i in range(1, 5)]
+        + [f"tau{i}" for i in range(1, 5)]
+        + [f"cb{j}" for j in range(1, P + 1)]
+        + ["ref_px", "ref_py", "ref_pz"]
+        + [f"feat{j}_{a}" for j in range(1, P + 1) for a in "xyz"]
+        + ["solve_ms", "status"]
+    )
     assert header[: len(core)] == core
     assert header == list(LogColumns(4, P).names)
     log = read_log(res.out_dir / "log.csv")

@@ -39,22 +39,44 @@ def test_every_field_belongs_to_exactly_one_record():
     run = {f.name for f in fields(RuntimeOptions)}
     assert not form & run
     # what the brief calls run time: none of it reaches the generated code
-    assert run == {"qp_mu0", "warm_start", "max_consecutive_failures", "step_binding", "rti_driver",
-                   "weights", "c_beta_weight", "slack_l1", "slack_l2"}
+    assert run == {
+        "qp_mu0",
+        "warm_start",
+        "max_consecutive_failures",
+        "step_binding",
+        "rti_driver",
+        "weights",
+        "c_beta_weight",
+        "slack_l1",
+        "slack_l2",
+    }
 
 
 @pytest.mark.parametrize(
-    "change", [{"max_consecutive_failures": 2}, {"step_binding": StepBinding.CTYPES}, {"qp_mu0": 10.0},
-               {"warm_start": WarmStart.PREVIOUS}, {"slack_l1": 100.0}, {"c_beta_weight": CBetaWeightLaw(low=1.0)},
-               {"weights": CostWeights(position=(1.0, 2.0, 3.0))}],
+    "change",
+    [
+        {"max_consecutive_failures": 2},
+        {"step_binding": StepBinding.CTYPES},
+        {"qp_mu0": 10.0},
+        {"warm_start": WarmStart.PREVIOUS},
+        {"slack_l1": 100.0},
+        {"c_beta_weight": CBetaWeightLaw(low=1.0)},
+        {"weights": CostWeights(position=(1.0, 2.0, 3.0))},
+    ],
 )
 def test_run_time_fields_leave_the_key_alone(change):
     assert NMPCOptions.build(None, change).code_key() == NMPCOptions().code_key()
 
 
 @pytest.mark.parametrize(
-    "change", [{"tilt_weight": 1e4}, {"qp_solver": QPSolver.FULL_CONDENSING_HPIPM}, {"control_period_s": 0.01},
-               {"perception": False}, {"max_speed_mps": 20.0}],
+    "change",
+    [
+        {"tilt_weight": 1e4},
+        {"qp_solver": QPSolver.FULL_CONDENSING_HPIPM},
+        {"control_period_s": 0.01},
+        {"perception": False},
+        {"max_speed_mps": 20.0},
+    ],
 )
 def test_formulation_fields_change_the_key(change):
     assert NMPCOptions.build(None, change).code_key() != NMPCOptions().code_key()
@@ -63,8 +85,9 @@ def test_formulation_fields_change_the_key(change):
 def test_records_keywords_and_their_mix_give_the_same_options():
     form = FormulationOptions(tilt_weight=2e4, input_bounds=InputBounds.CONSTANT)
     run = RuntimeOptions(max_consecutive_failures=3)
-    by_kwargs = NMPCOptions.build(None, {"tilt_weight": 2e4, "input_bounds": InputBounds.CONSTANT,
-                                         "max_consecutive_failures": 3})
+    by_kwargs = NMPCOptions.build(
+        None, {"tilt_weight": 2e4, "input_bounds": InputBounds.CONSTANT, "max_consecutive_failures": 3}
+    )
     assert NMPCOptions.build((form, run)) == by_kwargs
     assert NMPCOptions.build(NMPCOptions(form, run)) == by_kwargs
     assert NMPCOptions.build(form, {"max_consecutive_failures": 3}) == by_kwargs
@@ -74,8 +97,10 @@ def test_records_keywords_and_their_mix_give_the_same_options():
         NMPCOptions.build(None, {"slack": 1.0})
     with pytest.raises(ControllerArgumentError, match="options must be"):
         NMPCOptions.build({"slack_l1": 1.0})
-    with pytest.raises(ControllerArgumentError,
-                       match=r"^option 'max_consecutive_failures' must be an integer in \[1, 1000\] steps, got 0$"):
+    with pytest.raises(
+        ControllerArgumentError,
+        match=r"^option 'max_consecutive_failures' must be an integer in \[1, 1000\] steps, got 0$",
+    ):
         NMPCOptions.build(run, {"max_consecutive_failures": 0})
 
 
@@ -105,8 +130,17 @@ def test_one_spelling_in_files_and_the_old_one_still_read(kind):
 
 def test_cache_key_sources_are_found_from_the_imports():
     sources = formulation_sources()
-    for name in ("platform.py", "model.py", "ocp.py", "options.py", "_step_abi.py", "_solver_cache.py",
-                 "csrc/pnmpc_rti.c", "csrc/pnmpc_rti.h", "csrc/pnmpc_lean_rti.c"):
+    for name in (
+        "platform.py",
+        "model.py",
+        "ocp.py",
+        "options.py",
+        "_step_abi.py",
+        "_solver_cache.py",
+        "csrc/pnmpc_rti.c",
+        "csrc/pnmpc_rti.h",
+        "csrc/pnmpc_lean_rti.c",
+    ):
         assert name in sources
     # the step and the closed loop do not shape the generated code
     assert "controller.py" not in sources and not any(s.startswith("sim/") for s in sources)
@@ -115,8 +149,13 @@ def test_cache_key_sources_are_found_from_the_imports():
 def test_a_run_time_change_loads_the_same_solver():
     quad = Platform.preset("quad_x")
     a = pnmpc.NMPC(quad, n_features=1, control_period_s=0.01)
-    b = pnmpc.NMPC(quad, n_features=1, control_period_s=0.01, options=RuntimeOptions(max_consecutive_failures=2),
-                   warm_start=WarmStart.PREVIOUS)
+    b = pnmpc.NMPC(
+        quad,
+        n_features=1,
+        control_period_s=0.01,
+        options=RuntimeOptions(max_consecutive_failures=2),
+        warm_start=WarmStart.PREVIOUS,
+    )
     assert b.cache_entry.directory == a.cache_entry.directory and not b.cache_entry.built_now
     assert b.options.max_consecutive_failures == 2 and b._shift_nodes == 0.0
 
@@ -129,9 +168,15 @@ def test_a_weight_sweep_builds_one_solver_and_the_weights_act():
 
     quad = Platform.preset("quad_x")
     base = pnmpc.NMPC(quad, n_features=1, control_period_s=0.01)
-    stiff = pnmpc.NMPC(quad, n_features=1, control_period_s=0.01,
-                       weights=CostWeights(position=(6e3, 6e3, 8e3)), slack_l1=50.0, slack_l2=1.0,
-                       c_beta_weight=CBetaWeightLaw(low=50.0, high=50.0))
+    stiff = pnmpc.NMPC(
+        quad,
+        n_features=1,
+        control_period_s=0.01,
+        weights=CostWeights(position=(6e3, 6e3, 8e3)),
+        slack_l1=50.0,
+        slack_l2=1.0,
+        c_beta_weight=CBetaWeightLaw(low=50.0, high=50.0),
+    )
     assert stiff.cache_entry.directory == base.cache_entry.directory and not stiff.cache_entry.built_now
     # the weights each node's cost reads: 100 x the position weight, the terminal scaled
     w = stiff.node_cost_weights()
@@ -207,8 +252,9 @@ def test_each_option_range_refuses_with_field_range_unit_and_value(kind):
 def test_keywords_give_the_records_errors():
     with pytest.raises(ControllerArgumentError, match=r"^option 'qp_tol' must be a number in \(0, 1\], got 0\.0$"):
         NMPCOptions.from_kwargs({"qp_tol": 0.0})
-    with pytest.raises(ControllerArgumentError,
-                       match=r"^option 'control_period_s' must be a number in \(0\.0001, 1\] s, got inf$"):
+    with pytest.raises(
+        ControllerArgumentError, match=r"^option 'control_period_s' must be a number in \(0\.0001, 1\] s, got inf$"
+    ):
         NMPCOptions.from_kwargs({"control_period_s": float("inf")})
     with pytest.raises(ControllerArgumentError, match=r"^option 'tilt_limit_rad' must be < max_abs_attitude_rad"):
         NMPCOptions.from_kwargs({"tilt_limit_rad": 1.3, "max_abs_attitude_rad": 1.2})
@@ -220,6 +266,12 @@ def test_keywords_give_the_records_errors():
 
 
 def test_reference_diagonal_is_the_vector_fields_in_order():
-    w = opts.CostWeights(position=(1, 2, 3), velocity=(4, 5, 6), attitude=(7, 8, 9), angular_rate=(10, 11, 12),
-                         acceleration=(13, 14, 15), angular_acceleration=(16, 17, 18))
+    w = opts.CostWeights(
+        position=(1, 2, 3),
+        velocity=(4, 5, 6),
+        attitude=(7, 8, 9),
+        angular_rate=(10, 11, 12),
+        acceleration=(13, 14, 15),
+        angular_acceleration=(16, 17, 18),
+    )
     assert w.reference_diagonal().tolist() == [float(i) for i in range(1, 19)]

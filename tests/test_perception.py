@@ -86,7 +86,7 @@ def test_platform_and_camera_share_one_intrinsics_record():
     class Record:  # same fields, but not the record: refused with a clear message
         width, height, fx, fy, cx, cy = 320, 240, 200.0, 200.0, 160.0, 120.0
 
-    with pytest.raises(CameraConfigError, match="intrinsics must be a pnmpc.CameraIntrinsics, got Record"):
+    with pytest.raises(CameraConfigError, match=r"intrinsics must be a pnmpc.CameraIntrinsics, got Record"):
         VirtualCamera(Record(), R_DOWN, np.zeros(3))
 
 
@@ -208,9 +208,7 @@ def test_noise_sample_covariance_matches_model():
     M_S = cam.to_camera_frame(p_WB, np.eye(3), M_W)
     uv_true, Z, _ = cam.project(p_WB, np.eye(3), M_W)
     n = 20000
-    samples = np.array(
-        [cam.poll(i / 60.0, p_WB, np.eye(3), M_W)[0].position_S for i in range(n)]
-    )
+    samples = np.array([cam.poll(i / 60.0, p_WB, np.eye(3), M_W)[0].position_S for i in range(n)])
     model = cam.measurement_covariance_S(Z, uv_true)
     assert_allclose(model[2, 2], (Z**2 * sigma_px / (k.fx * 0.1)) ** 2, rtol=1e-12)
     sample = np.cov(samples.T)
@@ -225,11 +223,9 @@ def test_noise_sample_covariance_matches_model():
 
 
 # --------------------------------------------------------------------- predictor
-def simulate_tracking(truth, predictor, *, t_end, h=2.0, noise=0.5, latency=0.05, seed=0,
-                      on_step=None):
+def simulate_tracking(truth, predictor, *, t_end, h=2.0, noise=0.5, latency=0.05, seed=0, on_step=None):
     """Camera at 60 Hz over a hovering vehicle feeding ``predictor``; 200 Hz control clock."""
-    cam = make_camera(rate_hz=60.0, latency_s=latency, pixel_noise_px=noise,
-                      rng=np.random.default_rng(seed))
+    cam = make_camera(rate_hz=60.0, latency_s=latency, pixel_noise_px=noise, rng=np.random.default_rng(seed))
     p_WB = np.array([0.0, 0.0, h])
     dt = 1.0 / 200.0
     for i in range(int(round(t_end / dt)) + 1):
@@ -251,8 +247,7 @@ def cv_truth(t):
 
 
 def test_predictor_tracks_constant_velocity_with_latency_and_noise():
-    f = simulate_tracking(cv_truth, FeaturePredictor(MotionModel.CONSTANT_VELOCITY, 0.01),
-                          t_end=2.0)
+    f = simulate_tracking(cv_truth, FeaturePredictor(MotionModel.CONSTANT_VELOCITY, 0.01), t_end=2.0)
     assert f.fused_count == 118 and f.rejected_count == 0  # captures k/60 <= 1.95 s
     pred = f.predict([2.5])[0]
     err = pred - cv_truth(2.5)
@@ -294,8 +289,7 @@ def test_predictor_covariance_is_consistent_nees():
 
 
 def test_covariance_grows_without_measurements():
-    f = simulate_tracking(cv_truth, FeaturePredictor(MotionModel.CONSTANT_VELOCITY, 0.01),
-                          t_end=1.0)
+    f = simulate_tracking(cv_truth, FeaturePredictor(MotionModel.CONSTANT_VELOCITY, 0.01), t_end=1.0)
     t0 = f.time
     ts = t0 + np.linspace(0.0, 1.0, 101)
     var = np.array([np.diag(f.covariance_at(t)) for t in ts])
@@ -342,8 +336,9 @@ def test_constant_acceleration_beats_constant_velocity_on_circle_noise_free():
         def on_step(i, t, f=f, errs=errs):
             if t >= 1.0 and i % 4 == 0:
                 pred = f.predict_horizon(t, 0.015, 20)
-                errs.append(np.max(np.linalg.norm(
-                    pred[:, :3] - circle.state(t + 0.015 * np.arange(21))[:, :3], axis=1)))
+                errs.append(
+                    np.max(np.linalg.norm(pred[:, :3] - circle.state(t + 0.015 * np.arange(21))[:, :3], axis=1))
+                )
 
         simulate_tracking(circle.state, f, t_end=2.0, h=1.0, noise=0.0, on_step=on_step)
         worst[model] = max(errs)

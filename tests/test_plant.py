@@ -62,8 +62,15 @@ def test_rotor_speed_step_response_matches_the_motor_ode(quad):
         times.append(plant.t)
         speeds.append(plant.rotor_speeds)
     times, speeds = np.array(times), np.array(speeds)
-    ref = solve_ivp(lambda t, w: (tau - c_tau * w**2) / J_r, (0.0, times[-1]), w0, t_eval=times,
-                    rtol=1e-12, atol=1e-10, method="DOP853")
+    ref = solve_ivp(
+        lambda t, w: (tau - c_tau * w**2) / J_r,
+        (0.0, times[-1]),
+        w0,
+        t_eval=times,
+        rtol=1e-12,
+        atol=1e-10,
+        method="DOP853",
+    )
     assert_allclose(speeds, ref.y.T, atol=1e-6)
     w_ss = np.sqrt(tau / c_tau)
     a = np.sqrt(tau * c_tau) / J_r
@@ -147,8 +154,9 @@ def test_one_control_period_is_rk4_of_the_model(quad):
 
     def f(s):
         x = np.concatenate([s[:12], c_f * s[12:] ** 2])
-        return np.concatenate([state_derivative(quad, x, np.zeros(4), np.zeros((0, 6)))[:12],
-                               (tau - c_tau * s[12:] ** 2) / J_r])
+        return np.concatenate(
+            [state_derivative(quad, x, np.zeros(4), np.zeros((0, 6)))[:12], (tau - c_tau * s[12:] ** 2) / J_r]
+        )
 
     s, h = np.concatenate([body0, w0]), plant.substep_s
     for _ in range(plant.n_substeps):
@@ -219,8 +227,13 @@ def test_rotor_inertia_effects_add_the_reaction_torque(quad):
 
 # --------------------------------------------------------------------- estimate noise and seeds
 def test_estimate_noise_is_seeded_and_deterministic(quad):
-    noise = EstimateNoise(position=(0.01, 0.01, 0.02), velocity=(0.05, 0.05, 0.05), attitude=(0.01, 0.01, 0.01),
-                          angular_rate=(0.02, 0.02, 0.02), thrust=0.05)
+    noise = EstimateNoise(
+        position=(0.01, 0.01, 0.02),
+        velocity=(0.05, 0.05, 0.05),
+        attitude=(0.01, 0.01, 0.01),
+        angular_rate=(0.02, 0.02, 0.02),
+        thrust=0.05,
+    )
     dist = PlantDisturbances(estimate_noise=noise)
 
     def draws(seed):
@@ -273,7 +286,10 @@ def test_disturbances_refuse_through_the_api_what_the_files_refuse(kwargs, key):
     with pytest.raises(ScenarioError) as api:
         PlantDisturbances(**kwargs)
     data = {
-        "name": "x", "platform": "quad_x", "duration_s": 1.0, "control_rate_hz": 200,
+        "name": "x",
+        "platform": "quad_x",
+        "duration_s": 1.0,
+        "control_rate_hz": 200,
         "features": [{"motion": "static", "position": [0, 0, 0]}],
         "reference": {"type": "hover", "position": [0, 0, 1.5]},
         "plant": {key: list(v) if isinstance(v, tuple) else v for key, v in kwargs.items()},

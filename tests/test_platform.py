@@ -199,9 +199,7 @@ def _tilted_hex_dict(tilts, mass, speed_min, radius=0.25):
         arm = np.array([math.cos(ang), math.sin(ang), 0.0])
         # Rodrigues rotation of z_B about the (horizontal) arm: z cos t + (arm x z) sin t
         axis = np.array([0.0, 0.0, math.cos(t)]) + np.cross(arm, [0.0, 0.0, 1.0]) * math.sin(t)
-        rotors.append(
-            {"position": (radius * arm).tolist(), "axis": axis.tolist(), "spin": 1 if i % 2 == 0 else -1}
-        )
+        rotors.append({"position": (radius * arm).tolist(), "axis": axis.tolist(), "spin": 1 if i % 2 == 0 else -1})
     data = preset_dict("hex_tilted")
     data["name"] = "random_hex"
     data["mass"] = float(mass)
@@ -375,8 +373,10 @@ PRESETS = {name: Platform.preset(name) for name in ("quad_x", "hex_tilted")}
 
 @pytest.mark.parametrize("name", ["quad_x", "hex_tilted"])
 @settings(max_examples=50, deadline=None)
-@given(frac=st.lists(st.floats(0.0, 1.0), min_size=6, max_size=6),
-       u=st.lists(st.floats(-500.0, 500.0), min_size=6, max_size=6))
+@given(
+    frac=st.lists(st.floats(0.0, 1.0), min_size=6, max_size=6),
+    u=st.lists(st.floats(-500.0, 500.0), min_size=6, max_size=6),
+)
 def test_motor_conversions_round_trip(name, frac, u):
     p = PRESETS[name]
     n = p.n_rotors
@@ -572,7 +572,7 @@ def test_malformed_yaml_names_file_and_line(tmp_path, capsys, text, line):
 
 def test_missing_file_is_platform_error(tmp_path):
     path = tmp_path / "absent.yaml"
-    with pytest.raises(PlatformError, match="absent.yaml"):
+    with pytest.raises(PlatformError, match=r"absent.yaml"):
         Platform.from_yaml(path)
 
 
@@ -610,8 +610,15 @@ def test_platform_module_does_not_import_the_cli_or_agility():
 
 
 # --------------------------------------------------------------------- one declaration per range (#12)
-_QUAD_PROPELLER = dict(thrust_coefficient=6.5e-6, drag_coefficient=1.1e-7, rotor_inertia=1.5e-5, speed_min=100.0,
-                       speed_max=1100.0, torque_min=0.0, torque_max=0.2)
+_QUAD_PROPELLER = dict(
+    thrust_coefficient=6.5e-6,
+    drag_coefficient=1.1e-7,
+    rotor_inertia=1.5e-5,
+    speed_min=100.0,
+    speed_max=1100.0,
+    torque_min=0.0,
+    torque_max=0.2,
+)
 
 
 @pytest.mark.parametrize(
@@ -693,8 +700,16 @@ def test_fingerprint_covers_every_field_of_the_records(quad):
     # changes the key, including the camera intrinsics (keyed since the key is derived).
     paths = list(_leaves(quad))
     names = {".".join(map(str, p)) for p in paths}
-    assert {"mass", "gravity", "inertia", "name", "rotors.0.spin", "rotors.0.propeller.rotor_inertia",
-            "sensor.fov_half_angle", "sensor.intrinsics.fx"} <= names, names
+    assert {
+        "mass",
+        "gravity",
+        "inertia",
+        "name",
+        "rotors.0.spin",
+        "rotors.0.propeller.rotor_inertia",
+        "sensor.fov_half_angle",
+        "sensor.intrinsics.fx",
+    } <= names, names
     assert "source" not in names
     base = quad.fingerprint()
     for path in paths:

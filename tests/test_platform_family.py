@@ -110,8 +110,7 @@ def _measured(p: Platform) -> dict[str, float]:
 def test_family_spans_the_ranges(platform_family):
     measured = [_measured(p) for p in platform_family]
     for key, (lo, hi) in family.RANGES.items():
-        values = [m[key] for m, p in zip(measured, platform_family)
-                  if key != "tilt_deg" or p.allocation_rank() == 6]
+        values = [m[key] for m, p in zip(measured, platform_family) if key != "tilt_deg" or p.allocation_rank() == 6]
         assert min(values) >= lo * (1 - 1e-9) and max(values) <= hi * (1 + 1e-9), (key, values)
         coverage = (max(values) - min(values)) / (hi - lo)
         assert coverage >= 0.7, (key, coverage, values)

@@ -12,10 +12,10 @@ import pytest
 import yaml
 from numpy.testing import assert_allclose
 
+from input_cases import SCENARIO_BASE as BASE
 from pnmpc import Platform, PlatformError, ScenarioError
 from pnmpc.options import CBetaWeightLaw, CostWeights, InputBounds, QPSolver
 from pnmpc.perception import MotionModel
-from pnmpc.sim.scenario import SCENARIO_SLACK_L2
 from pnmpc.sim import (
     BackAndForthMotion,
     FollowFeatureReference,
@@ -24,8 +24,7 @@ from pnmpc.sim import (
     Scenario,
     builtin_scenarios,
 )
-
-from input_cases import SCENARIO_BASE as BASE  # noqa: E402
+from pnmpc.sim.scenario import SCENARIO_SLACK_L2
 
 
 def write(tmp_path: Path, data, name: str = "scenario.yaml") -> Path:
@@ -160,9 +159,14 @@ def test_feature_outside_the_view_but_in_front_is_allowed(tmp_path):
 
 @pytest.mark.parametrize(
     "dotted, named",
-    [("bogus", "bogus"), ("camera__iso", "camera.iso"), ("controller__gain", "controller.gain"),
-     ("controller__weights__jerk", "controller.weights.jerk"), ("plant__wind", "plant.wind"),
-     ("predictor__order", "predictor.order")],
+    [
+        ("bogus", "bogus"),
+        ("camera__iso", "camera.iso"),
+        ("controller__gain", "controller.gain"),
+        ("controller__weights__jerk", "controller.weights.jerk"),
+        ("plant__wind", "plant.wind"),
+        ("predictor__order", "predictor.order"),
+    ],
 )
 def test_unknown_keys_are_rejected(tmp_path, dotted, named):
     msg = load_error(tmp_path, variant(**{dotted: 1}))
@@ -189,7 +193,7 @@ def test_bad_enum_values_list_the_choices(tmp_path):
 
 def test_bad_platform_file_raises_platform_error_naming_it(tmp_path):
     (tmp_path / "bad.yaml").write_text("name: bad\nmass: -1\n")
-    with pytest.raises(PlatformError, match="bad.yaml"):
+    with pytest.raises(PlatformError, match=r"bad.yaml"):
         Scenario.load(write(tmp_path, variant(platform="bad.yaml")))
 
 
@@ -212,14 +216,16 @@ def test_relative_platform_path_resolves_against_the_scenario_folder(tmp_path, m
 
 def test_controller_options_map_to_nmpc_arguments(tmp_path):
     data = variant()
-    data["controller"].update({
-        "input_bounds": "motor_torque",
-        "qp_solver": "FULL_CONDENSING_QPOASES",
-        "slack_l1": 1000.0,
-        "weights": {"position": [10, 20, 30], "terminal_scale": 0.5},
-        "c_beta_weight": {"high": 100, "low": 1},
-        "perception": False,
-    })
+    data["controller"].update(
+        {
+            "input_bounds": "motor_torque",
+            "qp_solver": "FULL_CONDENSING_QPOASES",
+            "slack_l1": 1000.0,
+            "weights": {"position": [10, 20, 30], "terminal_scale": 0.5},
+            "c_beta_weight": {"high": 100, "low": 1},
+            "perception": False,
+        }
+    )
     sc = Scenario.load(write(tmp_path, data))
     kw = sc.controller.nmpc_kwargs(0.005)
     assert kw["horizon_steps"] == 20 and kw["horizon_s"] == 1.0 and kw["control_period_s"] == 0.005
@@ -245,11 +251,16 @@ def test_defaults_initial_state_and_predictor(tmp_path):
 
 
 def test_plant_block_builds_disturbances(tmp_path):
-    data = variant(plant={
-        "mass_scale": 1.1, "inertia_scale": 1.2, "linear_drag": [0.1, 0.1, 0.2], "rotor_inertia_effects": True,
-        "gust": {"start_s": 1.0, "duration_s": 0.5, "force": [2, 0, 0]},
-        "estimate_noise": {"position": 0.01, "attitude": [0.01, 0.01, 0.02]},
-    })
+    data = variant(
+        plant={
+            "mass_scale": 1.1,
+            "inertia_scale": 1.2,
+            "linear_drag": [0.1, 0.1, 0.2],
+            "rotor_inertia_effects": True,
+            "gust": {"start_s": 1.0, "duration_s": 0.5, "force": [2, 0, 0]},
+            "estimate_noise": {"position": 0.01, "attitude": [0.01, 0.01, 0.02]},
+        }
+    )
     d = Scenario.load(write(tmp_path, data)).plant.disturbances
     assert d.mass_scale == 1.1 and d.inertia_scale == (1.2, 1.2, 1.2) and d.linear_drag == (0.1, 0.1, 0.2)
     assert d.rotor_inertia_effects and d.gust.force_n == (2.0, 0.0, 0.0)
@@ -267,7 +278,7 @@ def test_overrides_return_a_new_validated_scenario():
         sc.with_overrides(duration=-1.0)
     with pytest.raises(ScenarioError, match="seed"):
         sc.with_overrides(seed=-3)
-    with pytest.raises(PlatformError, match="nope.yaml"):
+    with pytest.raises(PlatformError, match=r"nope.yaml"):
         sc.with_overrides(platform="nope.yaml")
 
 
@@ -315,8 +326,13 @@ from pnmpc.sim.scenario_records import CameraConfig, ControllerConfig, InitialSt
         # RuntimeOptions's own range (options.slack_l1), reported at the file's key
         (ControllerConfig, "controller", "slack_l1", 0, "must be in (0, 1e+09] (weight), got 0"),
         (ControllerConfig, "controller", "horizon_steps", 1, "must be an integer in [2, 500] steps, got 1"),
-        (ControllerConfig, "controller", "qp_solver", "hpipm", "must be one of partial_condensing_hpipm, "
-         "full_condensing_hpipm, full_condensing_qpoases, got 'hpipm'"),
+        (
+            ControllerConfig,
+            "controller",
+            "qp_solver",
+            "hpipm",
+            "must be one of partial_condensing_hpipm, full_condensing_hpipm, full_condensing_qpoases, got 'hpipm'",
+        ),
         (ControllerConfig, "controller", "perception", "yes", "must be true or false, got 'yes'"),
     ],
 )
@@ -327,7 +343,7 @@ def test_api_and_file_refuse_a_value_with_the_same_reason(tmp_path, record, sect
     assert field.startswith(key), field
     prefix = f"{record.__name__}.{field}"
     assert str(api.value).startswith(prefix + ": ") and expected in str(api.value), str(api.value)
-    reason = str(api.value)[len(prefix) + 2:]
+    reason = str(api.value)[len(prefix) + 2 :]
     data = variant(**{f"{section}__{key}": value})
     message = load_error(tmp_path, data)
     assert message.endswith(f": key '{section}.{field}': {reason}"), (message, reason)

@@ -69,8 +69,10 @@ def main() -> None:
     for label, v in sorted(acc.items(), key=lambda kv: -kv[1]):
         print(f"  {label:18s} {1e6 * v / K:7.1f} us/step  {v / a.duration:.4f} s/sim-s  {100 * v / total:5.1f} %")
     rest = total - sum(acc.values())
-    print(f"  {'rest (loop, setup)':18s} {1e6 * rest / K:7.1f} us/step  {rest / a.duration:.4f} s/sim-s  "
-          f"{100 * rest / total:5.1f} %")
+    print(
+        f"  {'rest (loop, setup)':18s} {1e6 * rest / K:7.1f} us/step  {rest / a.duration:.4f} s/sim-s  "
+        f"{100 * rest / total:5.1f} %"
+    )
 
 
 if __name__ == "__main__":

@@ -84,9 +84,11 @@ def main() -> int:
         cpus.append((time.process_time() - c0) / a.duration)
         steps.append(float(np.sum(res.log["step_ms"])) / 1e3 / a.duration)  # wall time inside NMPC.step
     w, s = statistics.median(walls), statistics.median(steps)
-    print(f"{a.engine}+pinhole: wall {w:.4f} s/sim-s (runs {[round(w, 4) for w in walls]}), "
-          f"process {statistics.median(cpus):.4f} s/sim-s; NMPC.step {s:.4f} s/sim-s, "
-          f"the rest {w - s:.4f} s/sim-s ({100 * (w - s) / w:.0f} %)")
+    print(
+        f"{a.engine}+pinhole: wall {w:.4f} s/sim-s (runs {[round(w, 4) for w in walls]}), "
+        f"process {statistics.median(cpus):.4f} s/sim-s; NMPC.step {s:.4f} s/sim-s, "
+        f"the rest {w - s:.4f} s/sim-s ({100 * (w - s) / w:.0f} %)"
+    )
     return 0
 
 

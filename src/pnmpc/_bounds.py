@@ -27,9 +27,9 @@ from typing import Any, TypeVar, dataclass_transform
 
 __all__ = [
     "BOUNDS",
-    "Bound",
     "MAX_FEATURES",
     "MAX_RUN_STEPS",
+    "Bound",
     "bound",
     "check_argument",
     "check_fields",
@@ -262,7 +262,7 @@ def check_number(value: Any, b: Bound) -> tuple[float | None, str | None]:
 
 def _interval(b: Bound) -> str:
     text = b.text()
-    return text[len("an integer in "):] if b.integer else text
+    return text[len("an integer in ") :] if b.integer else text
 
 
 def check_argument(name: str, value: Any, key: str) -> None:
@@ -452,9 +452,7 @@ def _check_choice(spec: FieldSpec, value: Any, name: str) -> enum.Enum:
         raise FieldValueError(name, str(exc)) from None
 
 
-def vector3(
-    value: Any, b: Bound | str, name: str, *, scalar_ok: bool = False, length: int = 3
-) -> tuple[float, ...]:
+def vector3(value: Any, b: Bound | str, name: str, *, scalar_ok: bool = False, length: int = 3) -> tuple[float, ...]:
     """``length`` numbers (a list, tuple or 1-D array), each in ``b``, as a tuple of float.
 
     The one vector check of pnmpc's records and parsers.
@@ -538,8 +536,9 @@ def check_fields(record: Any, where: str | None = None, error: type[Exception] |
         object.__setattr__(record, name, value)
 
 
-def record_error(record: Any, field_name: str, reason: str, where: str | None = None,
-                 error: type[Exception] | None = None) -> Exception:
+def record_error(
+    record: Any, field_name: str, reason: str, where: str | None = None, error: type[Exception] | None = None
+) -> Exception:
     """The typed error of a record's field, as :func:`check_fields` raises it."""
     from .errors import ControllerArgumentError
 

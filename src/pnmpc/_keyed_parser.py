@@ -7,7 +7,8 @@ every physical number is checked against its range in :mod:`pnmpc._bounds`.
 
 from __future__ import annotations
 
-from typing import AbstractSet, Any, Mapping
+from collections.abc import Mapping, Set
+from typing import Any
 
 from ._bounds import (
     BOUNDS,
@@ -41,7 +42,7 @@ class KeyedParser:
     def fail(self, key: str, message: str) -> PnmpcError:
         return self.error(f"{self.source}: key '{key}': {message}")
 
-    def mapping(self, value: Any, key: str, allowed: AbstractSet[str], required: AbstractSet[str] = frozenset()) -> Mapping:
+    def mapping(self, value: Any, key: str, allowed: Set[str], required: Set[str] = frozenset()) -> Mapping:
         if not isinstance(value, Mapping):
             raise self.fail(key, f"must be a mapping, got {type(value).__name__}")
         unknown = sorted(key_text(k) for k in value if not (isinstance(k, str) and k in allowed))
@@ -60,7 +61,7 @@ class KeyedParser:
         value: Any,
         key: str,
         *,
-        extra: AbstractSet[str] = frozenset(),
+        extra: Set[str] = frozenset(),
         values: Mapping[str, Any] | None = None,
     ) -> Any:
         """Build the record ``cls`` from the section ``value`` at ``key``.
@@ -104,7 +105,7 @@ class KeyedParser:
         try:
             return check_value(field_specs(cls)[name], value, name)
         except FieldValueError as exc:
-            raise self.fail(key + exc.field[len(name):], exc.reason) from None
+            raise self.fail(key + exc.field[len(name) :], exc.reason) from None
 
     def quantity(self, value: Any, key: str, name: str | Bound | None = None) -> float:
         """A number inside its physical range (:data:`pnmpc._bounds.BOUNDS`).
@@ -137,4 +138,3 @@ class KeyedParser:
             return list(vector3(value, b, "", length=length))
         except FieldValueError as exc:
             raise self.fail(key + exc.field, exc.reason) from None
-

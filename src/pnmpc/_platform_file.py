@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Mapping, Sequence
 from dataclasses import fields
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Mapping, Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -62,7 +63,7 @@ class PlatformParser(KeyedParser):
         """``length`` numbers, each in the range ``name`` of :data:`pnmpc._bounds.BOUNDS`."""
         return np.array(self.quantities(value, key, name, length))
 
-    def parse(self, data: Any) -> "Platform":
+    def parse(self, data: Any) -> Platform:
         from .platform import Platform
 
         if data is None:
@@ -70,9 +71,7 @@ class PlatformParser(KeyedParser):
         top = self.mapping(data, "", _TOP_KEYS, _REQUIRED_TOP)
         name = top["name"]
         if not isinstance(name, str) or not _NAME_RE.match(name) or len(name) > 64:
-            raise self.fail(
-                "name", f"must be 1 to 64 letters, digits, '_' and '-' only, got {short_repr(name)}"
-            )
+            raise self.fail("name", f"must be 1 to 64 letters, digits, '_' and '-' only, got {short_repr(name)}")
         mass = self.quantity(top["mass"], "mass")
         inertia = self.inertia(top["inertia"])
         gravity = self.quantity(top.get("gravity", DEFAULT_GRAVITY), "gravity")
@@ -102,9 +101,7 @@ class PlatformParser(KeyedParser):
     def inertia(self, value: Any) -> np.ndarray:
         key = "inertia"
         is_list = isinstance(value, Sequence) and not isinstance(value, (str, bytes))
-        if is_list and len(value) == 3 and all(
-            isinstance(v, (int, float)) and not isinstance(v, bool) for v in value
-        ):
+        if is_list and len(value) == 3 and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
             J = np.diag(self.vector(value, key, "inertia"))
         elif is_list and len(value) == 3:
             J = np.array([self.vector(row, f"{key}[{i}]", "inertia") for i, row in enumerate(value)])

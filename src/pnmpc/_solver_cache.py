@@ -10,7 +10,8 @@ Layout::
 
 The key hashes everything that changes the generated code (the platform,
 P, N, T, the formulation options, pnmpc's formulation sources -- found by
-:func:`formulation_sources` -- and the acados/CasADi versions).  A build happens in a private temporary directory that is renamed
+:func:`formulation_sources` -- and the acados/CasADi versions).  A build happens in a private
+temporary directory that is renamed
 into place only when it is complete, under an exclusive lock, so two
 processes that build the same solver at once neither corrupt nor duplicate
 each other, and an interrupted build leaves nothing that looks complete.
@@ -41,10 +42,10 @@ import subprocess
 import tempfile
 import time
 import uuid
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Callable, Iterator, Sequence
 
 from . import _acados, _step_abi
 from .errors import SolverBuildError
@@ -210,6 +211,7 @@ def _c_literal(value) -> str:
 
     if isinstance(value, (bool, int, np.integer)):
         return str(int(value))
+
     def number(v) -> str:
         v = float(v)
         return f"{v:.17g}" if np.isfinite(v) else ("INFINITY" if v > 0 else "-INFINITY")
@@ -291,7 +293,7 @@ def load_solver(entry: CachedSolver):
             json_file = patched
         with _acados.quiet_stdout():
             return at.AcadosOcpSolver(None, json_file=str(json_file), build=False, generate=False)
-    except Exception as exc:  # noqa: BLE001 - re-raised as a typed error naming the entry
+    except Exception as exc:
         raise SolverBuildError(
             f"cannot load the cached solver {directory}: {exc!r}; delete {directory} to rebuild it"
         ) from exc
@@ -558,7 +560,13 @@ def _seal(tmp: Path, key: str, files: Sequence[str]) -> None:
             os.fsync(f.fileno())  # on disk before the manifest that vouches for it
         records[name] = {"sha256": digest, "size": size}
     _apply_umask(tmp)
-    manifest = {"version": _MANIFEST_VERSION, "key": key, "id": uuid.uuid4().hex, "built": time.time(), "files": records}
+    manifest = {
+        "version": _MANIFEST_VERSION,
+        "key": key,
+        "id": uuid.uuid4().hex,
+        "built": time.time(),
+        "files": records,
+    }
     part = tmp / f"{_COMPLETE_MARK}.part"
     with open(part, "w") as f:
         json.dump(manifest, f)
@@ -613,7 +621,7 @@ def _build_into(tmp: Path, final: Path, model_name: str, make_ocp: Callable[[], 
     try:
         with _acados.quiet_stdout() as log:
             at.AcadosOcpSolver.generate(ocp, json_file=str(json_file))
-    except Exception as exc:  # noqa: BLE001 - re-raised as a typed error with the log
+    except Exception as exc:
         raise SolverBuildError(f"acados code generation failed: {exc}\n{log.getvalue()[-2000:]}") from exc
     finally:
         os.chdir(cwd)

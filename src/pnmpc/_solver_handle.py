@@ -41,7 +41,10 @@ class StepBuffer:
     def __init__(self, nx: int, nu: int, n_params: int, N: int):
         layout = StepLayout(nx, nu, n_params, N)
         self.data = np.zeros(layout.length)
-        view = lambda name: self.data[layout.slice(name)]
+
+        def view(name):
+            return self.data[layout.slice(name)]
+
         self.header = view("header")
         self.x0 = view("x0")
         self.params = view("params").reshape(N + 1, n_params)

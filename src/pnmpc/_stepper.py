@@ -83,7 +83,9 @@ def load_stepper_module() -> ModuleType:
     except (ImportError, OSError):
         pass
     # It matches its manifest and still does not import: rebuild it once.
-    directory, _, _ = _solver_cache.atomic_build(root, key, build, (filename,), reject=_solver_cache.entry_id(directory))
+    directory, _, _ = _solver_cache.atomic_build(
+        root, key, build, (filename,), reject=_solver_cache.entry_id(directory)
+    )
     try:
         return _import(directory / filename)
     except (ImportError, OSError) as exc:

@@ -138,7 +138,7 @@ class _BoundedSafeLoader(yaml.SafeLoader):
         super().__init__(stream)
         self._depth = 0
 
-    def compose_node(self, parent, index):  # noqa: D102 - PyYAML API
+    def compose_node(self, parent, index):
         self._depth += 1
         try:
             if self._depth > MAX_YAML_DEPTH:
@@ -147,7 +147,7 @@ class _BoundedSafeLoader(yaml.SafeLoader):
         finally:
             self._depth -= 1
 
-    def compose_document(self):  # noqa: D102 - PyYAML API
+    def compose_document(self):
         # The anchors are forgotten at the end of the document: check the node graph first.
         self.get_event()  # DocumentStartEvent
         node = self.compose_node(None, None)
@@ -209,20 +209,20 @@ def _construct_mapping(loader: _BoundedSafeLoader, node: yaml.MappingNode, deep:
         try:
             duplicate = key in seen
         except TypeError:  # e.g. a !!set or !!binary used as a key
-            raise YAMLLimitError(f"a {type(key).__name__} cannot be a key (keys are names)",
-                                 key_node.start_mark) from None
+            raise YAMLLimitError(
+                f"a {type(key).__name__} cannot be a key (keys are names)", key_node.start_mark
+            ) from None
         if duplicate:
-            raise yaml.constructor.ConstructorError(
-                None, None, f"duplicate key {short_repr(key)}", key_node.start_mark
-            )
+            raise yaml.constructor.ConstructorError(None, None, f"duplicate key {short_repr(key)}", key_node.start_mark)
         seen.add(key)
     return loader.construct_mapping(node, deep)
 
 
 def _construct_int(loader: _BoundedSafeLoader, node: yaml.ScalarNode):
     if len(node.value) > MAX_INT_LITERAL:
-        raise YAMLLimitError(f"integer literal of {len(node.value)} characters (at most {MAX_INT_LITERAL})",
-                             node.start_mark)
+        raise YAMLLimitError(
+            f"integer literal of {len(node.value)} characters (at most {MAX_INT_LITERAL})", node.start_mark
+        )
     return loader.construct_yaml_int(node)
 
 

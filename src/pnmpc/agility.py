@@ -36,8 +36,8 @@ if TYPE_CHECKING:
     from .sim.scenario import Scenario
 
 __all__ = [
-    "Agility",
     "TILT_ANGLE_RAD",
+    "Agility",
     "centroid_demand",
     "check_scenario",
     "scenario_demand",
@@ -118,7 +118,7 @@ class Agility:
     max_horizontal_acc_level_mps2: float
 
     @classmethod
-    def from_platform(cls, platform: "Platform") -> "Agility":
+    def from_platform(cls, platform: Platform) -> Agility:
         """Compute the figures of ``platform``.
 
         The tilt-time estimate ``min over s in (0, 1] of 2 sqrt(theta / (s
@@ -179,14 +179,22 @@ class Agility:
         """The agility block of ``pnmpc platform show``, one figure a line."""
         roll, pitch, yaw = self.angular_acc_radps2
         rows = [
-            ("thrust rate at hover", f"{_span(self.gamma_dot_min_nps, '+.4g')} .. "
-             f"{_span(self.gamma_dot_max_nps, '+.4g')} N/s"),
-            ("motor time constant at hover", f"{_span(self.motor_time_constant_s, '.3g')} s; hover -> max thrust "
-             f"at full torque {_span(self.ramp_to_max_thrust_s, '.3g')} s"),
+            (
+                "thrust rate at hover",
+                f"{_span(self.gamma_dot_min_nps, '+.4g')} .. {_span(self.gamma_dot_max_nps, '+.4g')} N/s",
+            ),
+            (
+                "motor time constant at hover",
+                f"{_span(self.motor_time_constant_s, '.3g')} s; hover -> max thrust "
+                f"at full torque {_span(self.ramp_to_max_thrust_s, '.3g')} s",
+            ),
             ("angular acceleration", f"roll {roll:.4g}, pitch {pitch:.4g}, yaw {yaw:.4g} rad/s^2"),
             (f"time to tilt {math.degrees(TILT_ANGLE_RAD):.0f} deg (roll)", f"{self.tilt_time_s:.3g} s"),
-            ("max horizontal acceleration", f"{self.max_horizontal_acc_tilted_mps2:.4g} m/s^2 tilted, "
-             f"{self.max_horizontal_acc_level_mps2:.4g} m/s^2 level (constant altitude)"),
+            (
+                "max horizontal acceleration",
+                f"{self.max_horizontal_acc_tilted_mps2:.4g} m/s^2 tilted, "
+                f"{self.max_horizontal_acc_level_mps2:.4g} m/s^2 level (constant altitude)",
+            ),
         ]
         width = max(len(label) for label, _ in rows) + 1
         return ["agility at level hover (motor model and thrust box; estimates, no aerodynamics):"] + [
@@ -240,6 +248,7 @@ def spin_time(rotor_inertia: float, drag: float, torque: float, w0: float, w1: f
             return j / (2.0 * c * a) * math.log(abs((a + w) / (a - w)))
 
     elif torque == 0.0:  # dt = -J dw / (c w^2)
+
         def f(w: float) -> float:
             return j / (c * w)
 
@@ -252,7 +261,7 @@ def spin_time(rotor_inertia: float, drag: float, torque: float, w0: float, w1: f
     return abs(f(w1) - f(w0))
 
 
-def _ramp_time(platform: "Platform", start: np.ndarray, target: np.ndarray) -> float:
+def _ramp_time(platform: Platform, start: np.ndarray, target: np.ndarray) -> float:
     """Slowest rotor's time from forces ``start`` to ``target`` at full torque, s."""
     w0 = platform.speed_from_thrust(start)
     w1 = platform.speed_from_thrust(target)
@@ -268,7 +277,7 @@ def _ramp_time(platform: "Platform", start: np.ndarray, target: np.ndarray) -> f
 # --------------------------------------------------------------------------- attitude
 
 
-def _axis_acceleration(platform: "Platform", axis: int) -> tuple[float, np.ndarray]:
+def _axis_acceleration(platform: Platform, axis: int) -> tuple[float, np.ndarray]:
     """Largest ``|omega_dot[axis]|`` at hover (LP) and the forces that give it.
 
     Returns
@@ -292,7 +301,7 @@ def _axis_acceleration(platform: "Platform", axis: int) -> tuple[float, np.ndarr
     return best, forces
 
 
-def _tilt_time(platform: "Platform", alpha: float, optimum: np.ndarray, theta: float) -> float:
+def _tilt_time(platform: Platform, alpha: float, optimum: np.ndarray, theta: float) -> float:
     """Estimate of :attr:`Agility.tilt_time_s` (assumptions in ``from_platform``), s."""
     if not alpha > 0.0:
         return math.inf
@@ -314,9 +323,7 @@ def _tilt_time(platform: "Platform", alpha: float, optimum: np.ndarray, theta: f
 # --------------------------------------------------------------------------- translation
 
 
-def _max_norm_on_vertices(
-    a_eq: np.ndarray, b_eq: np.ndarray, out: np.ndarray, lo: np.ndarray, hi: np.ndarray
-) -> float:
+def _max_norm_on_vertices(a_eq: np.ndarray, b_eq: np.ndarray, out: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
     """Largest ``|out @ gamma|`` over ``{lo <= gamma <= hi, a_eq gamma = b_eq}``.
 
     A convex function peaks at a vertex of the polytope; a vertex has all but
@@ -335,7 +342,9 @@ def _max_norm_on_vertices(
         m = a[:, list(free)]
         if r and np.linalg.cond(m) > 1e10:
             continue
-        picks = np.array(list(itertools.product((0, 1), repeat=len(fixed))), dtype=int).reshape(2 ** len(fixed), len(fixed))
+        picks = np.array(list(itertools.product((0, 1), repeat=len(fixed))), dtype=int).reshape(
+            2 ** len(fixed), len(fixed)
+        )
         g_fixed = np.where(picks == 0, lo[fixed], hi[fixed])  # (K, n - r)
         gamma = np.empty((picks.shape[0], n))
         gamma[:, fixed] = g_fixed
@@ -348,7 +357,7 @@ def _max_norm_on_vertices(
     return best
 
 
-def _max_horizontal_acc(platform: "Platform", level: bool) -> float:
+def _max_horizontal_acc(platform: Platform, level: bool) -> float:
     """:attr:`Agility.max_horizontal_acc_tilted_mps2` or ``..._level_mps2``, m/s^2."""
     G = platform.allocation_matrix()
     lo, hi = platform.thrust_bounds
@@ -364,7 +373,7 @@ def _max_horizontal_acc(platform: "Platform", level: bool) -> float:
 # --------------------------------------------------------------------------- scenarios
 
 
-def scenario_demand(scenario: "Scenario", sample_s: float = DEMAND_SAMPLE_S) -> np.ndarray:
+def scenario_demand(scenario: Scenario, sample_s: float = DEMAND_SAMPLE_S) -> np.ndarray:
     """Peak horizontal acceleration of each feature's motion over the run.
 
     The motions give exact velocities; the acceleration is their central
@@ -386,7 +395,7 @@ def scenario_demand(scenario: "Scenario", sample_s: float = DEMAND_SAMPLE_S) -> 
     return np.array([_peak_horizontal_acc(np.asarray(m.state(t))[:, 3:6], t) for m in scenario.features])
 
 
-def _demand_times(scenario: "Scenario", sample_s: float) -> np.ndarray:
+def _demand_times(scenario: Scenario, sample_s: float) -> np.ndarray:
     n = max(3, int(math.ceil(scenario.duration_s / sample_s)) + 1)
     return np.linspace(0.0, scenario.duration_s, n)
 
@@ -396,14 +405,14 @@ def _peak_horizontal_acc(vel: np.ndarray, t: np.ndarray) -> float:
     return float(np.max(np.linalg.norm(acc[:, 0:2], axis=1)))
 
 
-def centroid_demand(scenario: "Scenario", sample_s: float = DEMAND_SAMPLE_S) -> float:
+def centroid_demand(scenario: Scenario, sample_s: float = DEMAND_SAMPLE_S) -> float:
     """Peak horizontal acceleration of the centroid of all the features, m/s^2 (as :func:`scenario_demand`)."""
     t = _demand_times(scenario, sample_s)
     vel = np.mean([np.asarray(m.state(t))[:, 3:6] for m in scenario.features], axis=0)
     return _peak_horizontal_acc(vel, t)
 
 
-def check_scenario(scenario: "Scenario", agility: Agility | None = None) -> str | None:
+def check_scenario(scenario: Scenario, agility: Agility | None = None) -> str | None:
     """A warning when the followed marker asks more than the platform can give.
 
     Only a ``follow_feature`` or ``follow_centroid`` reference is checked:

@@ -29,7 +29,7 @@ from .model import FEATURE_DIM, _numeric_functions
 from .ocp import guess_input_function, hover_state
 from .platform import Platform
 
-__all__ = ["BenchResult", "run_benchmark", "main"]
+__all__ = ["BenchResult", "main", "run_benchmark"]
 
 
 def _percentiles(ms: np.ndarray) -> dict:
@@ -83,9 +83,8 @@ class BenchResult:
                 f"  step / naive (medians) = {self.ratio_median:.2f};  QP iterations median {self.qp_iterations_median:.0f};"
                 f"  max |u - u_naive| = {self.max_command_difference:.2e} (N m or N/s: the decision variable)",
                 f"  rate: {1e3 / s['median_ms']:.0f} Hz at the median step",
-                "  targets (2-core VM): " + ", ".join(
-                    f"{name} {'met' if ok else 'MISSED'}" for name, ok in self.targets().items()
-                ),
+                "  targets (2-core VM): "
+                + ", ".join(f"{name} {'met' if ok else 'MISSED'}" for name, ok in self.targets().items()),
             ]
         )
 
@@ -134,11 +133,11 @@ def run_benchmark(
     platform = Platform.from_spec(platform_name)
     period = 1.0 / control_rate_hz
     P = n_features
-    ctrl = NMPC(platform, n_features=P, horizon_steps=horizon_steps, horizon_s=1.0, control_period_s=period,
-                **(options or {}))
+    ctrl = NMPC(
+        platform, n_features=P, horizon_steps=horizon_steps, horizon_s=1.0, control_period_s=period, **(options or {})
+    )
     # The nominal plant holds the decision variable (torque or thrust rate) over the period.
     f, _, cb_fun = _numeric_functions(platform, P, ctrl.input_variable)
-    layout = ctrl.layout
     x = hover_state(platform, P)
     x[2] = 1.5
     offset = np.array([0.0, 0.0, 1.5])
@@ -296,11 +295,14 @@ def main(argv=None) -> int:
     parser.add_argument("--horizon-steps", type=int, default=20, help="shooting intervals N over 1 s (default 20)")
     parser.add_argument("--features", type=int, default=1, help="features P (default 1)")
     parser.add_argument(
-        "--input-bounds", choices=[b.value for b in InputBounds], default=InputBounds.MOTOR_TORQUE.value,
+        "--input-bounds",
+        choices=[b.value for b in InputBounds],
+        default=InputBounds.MOTOR_TORQUE.value,
         help="bounds on the thrust rates (default motor_torque: eq. 9)",
     )
     parser.add_argument(
-        "--input-variable", choices=[v.value for v in InputVariable],
+        "--input-variable",
+        choices=[v.value for v in InputVariable],
         help="the decision variable (default: motor_torque with motor-torque bounds, thrust_rate with constant ones)",
     )
     args = parser.parse_args(argv)
@@ -310,8 +312,9 @@ def main(argv=None) -> int:
         "input_bounds": InputBounds(args.input_bounds),
         "input_variable": InputVariable(args.input_variable) if args.input_variable else None,
     }
-    result = run_benchmark(args.platform, steps=args.steps, options=options, horizon_steps=args.horizon_steps,
-                           n_features=args.features)
+    result = run_benchmark(
+        args.platform, steps=args.steps, options=options, horizon_steps=args.horizon_steps, n_features=args.features
+    )
     print(result.report())
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)

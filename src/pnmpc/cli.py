@@ -23,15 +23,15 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import os
 import json
 import math
+import os
 import signal
 import sys
 import threading
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 from .errors import LogFormatError, PnmpcError, short_repr
 
@@ -45,7 +45,7 @@ class _UsageError(Exception):
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str):  # noqa: D102 - argparse API
+    def error(self, message: str):
         where = self.prog.removeprefix("pnmpc").strip()
         raise _UsageError(f"{where}: {message}" if where else message)
 
@@ -57,24 +57,37 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
 
-    sim = sub.add_parser("simulate", help="run a scenario in closed loop",
-                         description="Run a built-in scenario or a scenario file; write log.csv, summary.json "
-                                     "and plots into --out.")
+    sim = sub.add_parser(
+        "simulate",
+        help="run a scenario in closed loop",
+        description="Run a built-in scenario or a scenario file; write log.csv, summary.json and plots into --out.",
+    )
     sim.add_argument("scenario", metavar="SCENARIO", help="built-in scenario name (see `pnmpc scenarios`) or YAML file")
     sim.add_argument("--platform", metavar="PRESET|FILE", help="fly this platform instead of the scenario's")
     sim.add_argument("--duration", type=float, metavar="S", help="run length in s")
     sim.add_argument("--seed", type=int, metavar="N", help="seed of the camera and plant noise")
-    sim.add_argument("--no-perception", action="store_true",
-                     help="drop the field-of-view constraint and its cost term (ablation)")
-    sim.add_argument("--out", type=Path, metavar="DIR",
-                     help="output folder (default runs/<scenario>, with -<platform> and -no-perception "
-                          "appended when those are overridden)")
-    sim.add_argument("--engine", choices=["builtin", "mujoco"],
-                     help="plant physics: the built-in CasADi model, or MuJoCo (the [mujoco] extra); "
-                          "default: the scenario's plant.engine")
-    sim.add_argument("--video", action="store_true",
-                     help="also write video.mp4: onboard image with the detection beside a chase camera "
-                          "(the [mujoco] extra; a built-in-engine run is shown in a MuJoCo scene)")
+    sim.add_argument(
+        "--no-perception", action="store_true", help="drop the field-of-view constraint and its cost term (ablation)"
+    )
+    sim.add_argument(
+        "--out",
+        type=Path,
+        metavar="DIR",
+        help="output folder (default runs/<scenario>, with -<platform> and -no-perception "
+        "appended when those are overridden)",
+    )
+    sim.add_argument(
+        "--engine",
+        choices=["builtin", "mujoco"],
+        help="plant physics: the built-in CasADi model, or MuJoCo (the [mujoco] extra); "
+        "default: the scenario's plant.engine",
+    )
+    sim.add_argument(
+        "--video",
+        action="store_true",
+        help="also write video.mp4: onboard image with the detection beside a chase camera "
+        "(the [mujoco] extra; a built-in-engine run is shown in a MuJoCo scene)",
+    )
     sim.add_argument("--quiet", action="store_true", help="no progress bar")
 
     sub.add_parser("scenarios", help="list the built-in scenarios")
@@ -89,12 +102,19 @@ def _build_parser() -> argparse.ArgumentParser:
     cmp_.add_argument("run_b", type=Path, metavar="RUN_B", help="run folder (with log.csv)")
     cmp_.add_argument("--out", type=Path, metavar="FILE", help="PNG to write (default RUN_B/compare.png)")
 
-    camp = sub.add_parser("campaign", help="run a campaign of many runs on Dask, or `campaign report DIR`",
-                          description="Run a campaign file (or a built-in campaign) on a local Dask cluster or "
-                                      "--scheduler; write DIR/campaign.parquet, campaign.csv and runs/<run_id>/.  "
-                                      "`pnmpc campaign report DIR` draws its metrics against each axis.")
-    camp.add_argument("target", nargs="+", metavar="FILE | report DIR",
-                      help="campaign file or built-in campaign name; or `report DIR`")
+    camp = sub.add_parser(
+        "campaign",
+        help="run a campaign of many runs on Dask, or `campaign report DIR`",
+        description="Run a campaign file (or a built-in campaign) on a local Dask cluster or "
+        "--scheduler; write DIR/campaign.parquet, campaign.csv and runs/<run_id>/.  "
+        "`pnmpc campaign report DIR` draws its metrics against each axis.",
+    )
+    camp.add_argument(
+        "target",
+        nargs="+",
+        metavar="FILE | report DIR",
+        help="campaign file or built-in campaign name; or `report DIR`",
+    )
     camp.add_argument("--out", type=Path, metavar="DIR", help="output folder (default runs/<campaign name>)")
     camp.add_argument("--workers", type=int, metavar="K", help="local worker processes (default: one per core)")
     camp.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler, e.g. tcp://host:8786")
@@ -132,13 +152,17 @@ def summary_text(summary: dict) -> str:
         )
         per_cb, per_out = s.get("min_c_beta_per_feature") or [], s.get("time_out_of_view_per_feature_s") or []
         if len(per_cb) > 1:
-            lines.append(f"features min c_beta {', '.join(_fmt(v) for v in per_cb)}; out of view "
-                         f"{', '.join(_fmt(v, '.2f') for v in per_out)} s (features 1..{len(per_cb)})")
+            lines.append(
+                f"features min c_beta {', '.join(_fmt(v) for v in per_cb)}; out of view "
+                f"{', '.join(_fmt(v, '.2f') for v in per_out)} s (features 1..{len(per_cb)})"
+            )
         lines.append(f"marker   peak speed {_fmt(s.get('marker_peak_speed_mps'), '.2f', ' m/s')}")
     if "frames_rendered" in s:
         err = (s.get("detection_position_error_m") or {}).get("median")
-        lines.append(f"camera   {s.get('frames_rendered')} frames rendered, detection rate "
-                     f"{_fmt(s.get('detection_rate'))}, position error median {_fmt(err, '.4f', ' m')}")
+        lines.append(
+            f"camera   {s.get('frames_rendered')} frames rendered, detection rate "
+            f"{_fmt(s.get('detection_rate'))}, position error median {_fmt(err, '.4f', ' m')}"
+        )
     if "tracking_rms_3d_m" in s:
         lines.append(
             f"tracking RMS x {_fmt(s.get('tracking_rms_x_m'), '.3f', ' m')}, y {_fmt(s.get('tracking_rms_y_m'), '.3f', ' m')}, "
@@ -165,9 +189,7 @@ def summary_text(summary: dict) -> str:
                 f"max {_fmt(st.get('max'), '.3f')} ms"
             )
     fb = s.get("fallbacks") or {}
-    lines.append(
-        "fallback " + (", ".join(f"{k}: {v}" for k, v in fb.items()) if fb else "none")
-    )
+    lines.append("fallback " + (", ".join(f"{k}: {v}" for k, v in fb.items()) if fb else "none"))
     return "\n".join(lines)
 
 
@@ -529,12 +551,20 @@ def _cmd_compare(args) -> int:
     log_a, sum_a = _load_run(args.run_a)
     log_b, sum_b = _load_run(args.run_b)
     out = args.out if args.out is not None else args.run_b / "compare.png"
-    compare_page(log_a, log_b, out, label_a=_label(args.run_a, sum_a), label_b=_label(args.run_b, sum_b),
-                 title=f"{args.run_a} vs {args.run_b}")
+    compare_page(
+        log_a,
+        log_b,
+        out,
+        label_a=_label(args.run_a, sum_a),
+        label_b=_label(args.run_b, sum_b),
+        title=f"{args.run_a} vs {args.run_b}",
+    )
     for folder, s in ((args.run_a, sum_a), (args.run_b, sum_b)):
         if s:
-            print(f"{_label(folder, s)}: position RMS {_fmt(s.get('tracking_rms_3d_m'), '.3f', ' m')}, "
-                  f"tilt RMS {_fmt(s.get('tilt_rms_deg'), '.2f', ' deg')}, min c_beta {_fmt(s.get('min_c_beta'))}")
+            print(
+                f"{_label(folder, s)}: position RMS {_fmt(s.get('tracking_rms_3d_m'), '.3f', ' m')}, "
+                f"tilt RMS {_fmt(s.get('tilt_rms_deg'), '.2f', ' deg')}, min c_beta {_fmt(s.get('min_c_beta'))}"
+            )
     print(f"plot  {out}")
     return EXIT_OK
 
@@ -557,15 +587,20 @@ def _cmd_campaign(args) -> int:
     spec = load_campaign(args.target[0])
     out = args.out if args.out is not None else Path("runs") / spec.name
     try:
-        outcome = run_campaign(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
-                               progress=not args.quiet)
+        outcome = run_campaign(
+            spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume, progress=not args.quiet
+        )
     except KeyboardInterrupt:
-        print(f"pnmpc: interrupted; the finished runs are in {out / 'campaign.csv'}; "
-              f"continue with --resume", file=sys.stderr)
+        print(
+            f"pnmpc: interrupted; the finished runs are in {out / 'campaign.csv'}; continue with --resume",
+            file=sys.stderr,
+        )
         return EXIT_INTERRUPTED
     c = outcome.counts()
-    print(f"campaign {spec.name}: {outcome.total} runs ({outcome.skipped} done before, {len(outcome.executed)} now, "
-          f"in {outcome.wall_s:.1f} s): {c['completed']} completed, {c['diverged']} diverged, {c['failed']} failed")
+    print(
+        f"campaign {spec.name}: {outcome.total} runs ({outcome.skipped} done before, {len(outcome.executed)} now, "
+        f"in {outcome.wall_s:.1f} s): {c['completed']} completed, {c['diverged']} diverged, {c['failed']} failed"
+    )
     print(f"wrote {out / 'campaign.parquet'} and {out / 'campaign.csv'}")
     return EXIT_OK
 

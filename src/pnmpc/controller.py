@@ -19,6 +19,7 @@ import inspect
 import math
 import time
 from time import perf_counter
+from typing import Any
 
 import numpy as np
 
@@ -34,11 +35,11 @@ from .options import (
     CBetaWeightLaw,
     CostModule,
     CostWeights,
+    FormulationOptions,
     FovConstraint,
     HPIPMMode,
     InputBounds,
     InputVariable,
-    FormulationOptions,
     Integrator,
     NLPSolver,
     NMPCOptions,
@@ -53,6 +54,7 @@ from .options import (
 from .platform import Platform
 
 __all__ = [
+    "NMPC",
     "CBetaWeightLaw",
     "CostModule",
     "CostWeights",
@@ -64,12 +66,11 @@ __all__ = [
     "InputVariable",
     "Integrator",
     "NLPSolver",
-    "NMPC",
     "NMPCOptions",
     "QPSolver",
     "QPWarmStart",
-    "RiccatiAlgorithm",
     "RTIDriver",
+    "RiccatiAlgorithm",
     "RuntimeOptions",
     "SolverStatus",
     "StepBinding",
@@ -79,15 +80,22 @@ __all__ = [
 
 # The C step's command bits as plain ints: an IntFlag's `|` costs about a microsecond on the step's path.
 _CMD_PREPARE, _CMD_FEEDBACK, _CMD_SOLVE, _CMD_LOAD, _CMD_SHIFT, _CMD_WEIGHTS, _CMD_LEAN_RTI = (
-    int(Command.PREPARE), int(Command.FEEDBACK), int(Command.SOLVE), int(Command.LOAD), int(Command.SHIFT),
-    int(Command.WEIGHTS), int(Command.LEAN_RTI),
+    int(Command.PREPARE),
+    int(Command.FEEDBACK),
+    int(Command.SOLVE),
+    int(Command.LOAD),
+    int(Command.SHIFT),
+    int(Command.WEIGHTS),
+    int(Command.LEAN_RTI),
 )
 # The shooting interval T / N the controller accepts, s.
 MIN_SHOOTING_INTERVAL_S, MAX_SHOOTING_INTERVAL_S = 1e-3, 1.0
 MAX_HORIZON_S = bound("controller.horizon_s").hi
 
 _RC_X0_NOT_FINITE, _RC_X0_OUT_OF_RANGE, _RC_PARAMS_NOT_FINITE = (
-    int(ReturnCode.X0_NOT_FINITE), int(ReturnCode.X0_OUT_OF_RANGE), int(ReturnCode.PARAMS_NOT_FINITE)
+    int(ReturnCode.X0_NOT_FINITE),
+    int(ReturnCode.X0_OUT_OF_RANGE),
+    int(ReturnCode.PARAMS_NOT_FINITE),
 )
 # Module-level names for the per-step path: a global is cheaper to reach than an Enum member.
 _SUCCESS, _MAX_ITERATIONS, _NO_FAILURE = SolverStatus.SUCCESS, SolverStatus.MAX_ITERATIONS, Failure.NONE
@@ -125,7 +133,7 @@ def _exclusive(method):
     )
     scope = {"_method": method, "_concurrent_call": _concurrent_call}
     exec(source, scope)  # noqa: S102 - a fixed template over the method's own parameter names
-    guarded = functools.wraps(method)(scope["guarded"])
+    guarded: Any = functools.wraps(method)(scope["guarded"])
     guarded.__defaults__ = method.__defaults__
     return guarded
 
@@ -197,7 +205,7 @@ class NMPC:
         n_features: int = 1,
         horizon_steps: int = 20,
         horizon_s: float = 1.0,
-        options: "NMPCOptions | FormulationOptions | RuntimeOptions | tuple | None" = None,
+        options: NMPCOptions | FormulationOptions | RuntimeOptions | tuple | None = None,
         **fields,
     ):
         if not isinstance(platform, Platform):
@@ -247,7 +255,7 @@ class NMPC:
         self._idle = collections.deque((True,))  # one token, taken by step/prepare/feedback/reset (_exclusive)
         self._needs_init = True
         self._prepared = False
-        self._pending = None
+        self._pending: tuple[np.ndarray, np.ndarray] | None = None
         self._prepare_time_ms = 0.0
 
     # ------------------------------------------------------------------ build
@@ -306,9 +314,7 @@ class NMPC:
     def _check_state_shape(self, x) -> np.ndarray:
         x = _as_float_array(x, "x")
         if x.shape != (self.layout.nx,):
-            raise ControllerArgumentError(
-                f"x must have shape (12 + n + P,) = ({self.layout.nx},), got {x.shape}"
-            )
+            raise ControllerArgumentError(f"x must have shape (12 + n + P,) = ({self.layout.nx},), got {x.shape}")
         return x
 
     def _fill_params(self, ref: np.ndarray, feats: np.ndarray) -> None:
@@ -345,9 +351,20 @@ class NMPC:
             out = self._custom(self._capsule, b.pointer, b.length)
             st = b.stats.tolist()
             if out == 0 and cmd & (_CMD_FEEDBACK | _CMD_SOLVE) and st[Stat.STATUS] in (ACADOS_SUCCESS, ACADOS_MAXITER):
-                out = (int(st[Stat.STATUS]), int(st[Stat.QP_ITER]), st[Stat.TIME_TOT], st[Stat.MAX_SLACK],
-                       st[Stat.TIME_FEEDBACK], st[Stat.TORQUE_EXCESS], b.u0.copy(), b.gamma_next.copy(),
-                       b.rotor_speed.copy(), b.motor_torque.copy(), b.xs.copy(), b.us.copy())
+                out = (
+                    int(st[Stat.STATUS]),
+                    int(st[Stat.QP_ITER]),
+                    st[Stat.TIME_TOT],
+                    st[Stat.MAX_SLACK],
+                    st[Stat.TIME_FEEDBACK],
+                    st[Stat.TORQUE_EXCESS],
+                    b.u0.copy(),
+                    b.gamma_next.copy(),
+                    b.rotor_speed.copy(),
+                    b.motor_torque.copy(),
+                    b.xs.copy(),
+                    b.us.copy(),
+                )
         return out
 
     def _raise_not_finite(self):
@@ -379,7 +396,10 @@ class NMPC:
             self._prepared = True
             self._prepare_time_ms = 0.0
             return
-        if self._invoke(self._buf.x0, ref, feats, _CMD_PREPARE | self._weights_flag | self._lean_flag) == _RC_PARAMS_NOT_FINITE:
+        if (
+            self._invoke(self._buf.x0, ref, feats, _CMD_PREPARE | self._weights_flag | self._lean_flag)
+            == _RC_PARAMS_NOT_FINITE
+        ):
             self._raise_not_finite()
         self._prepare_time_ms = 1e3 * self._buf.stats[Stat.TIME_TOT]
         self._pending = None
@@ -447,8 +467,13 @@ class NMPC:
             # Its plan is not sent, and the solver restarts from around the state: keeping the
             # iterate instead gave twice the fallbacks in the multi-feature closed loops (15
             # against 7 of 700 steps).
-            return self._fallback(xs[0].copy(), Failure.QP_ITERATION_LIMIT, t0, solve_ms=prepare_ms + 1e3 * time_tot,
-                                  qp_iterations=qp_iterations)
+            return self._fallback(
+                xs[0].copy(),
+                Failure.QP_ITERATION_LIMIT,
+                t0,
+                solve_ms=prepare_ms + 1e3 * time_tot,
+                qp_iterations=qp_iterations,
+            )
         self._needs_init = False
         policy = self._fallback_policy
         policy.consecutive_failures = 0

@@ -36,29 +36,29 @@ from .platform import Platform
 
 __all__ = [
     "FEATURE_DIM",
+    "REFERENCE_DIM",
     "InputVariable",
+    "OutputLayout",
+    "StateLayout",
+    "SymbolicModel",
+    "build_model",
     "c_beta_weight",
     "c_beta_weight_levels",
     "c_beta_weight_of_levels",
     "c_beta_weight_values",
     "constant_thrust_rate_bounds",
-    "motor_torque_values",
-    "thrust_rate_bounds",
-    "thrust_rate_values",
+    "discrete_step",
     "holding_torque",
     "motor_command_function",
-    "rotor_speed",
-    "thrust_rate_from_torque",
-    "torque_from_thrust_rate",
-    "REFERENCE_DIM",
-    "OutputLayout",
-    "StateLayout",
-    "SymbolicModel",
-    "build_model",
+    "motor_torque_values",
     "perception_cosines",
-    "discrete_step",
     "rk4_step",
+    "rotor_speed",
     "state_derivative",
+    "thrust_rate_bounds",
+    "thrust_rate_from_torque",
+    "thrust_rate_values",
+    "torque_from_thrust_rate",
 ]
 
 FEATURE_DIM = 6  # [M (3), M_dot (3)] per feature, m and m/s, world frame
@@ -352,8 +352,11 @@ def motor_command_function(
     # measured on the plan's own value, before any clamp: a check of the solver, not of the guard
     excess = ca.mmax(ca.fmax(ca.fmax(ca.DM(t_lo) - tau_raw, tau_raw - ca.DM(t_hi)), 0.0))
     return ca.Function(
-        name, [gamma, u0], [gamma_dot, gamma_next, w, tau, excess],
-        ["gamma", "u0"], ["gamma_dot", "gamma_next", "w", "tau", "excess"],
+        name,
+        [gamma, u0],
+        [gamma_dot, gamma_next, w, tau, excess],
+        ["gamma", "u0"],
+        ["gamma_dot", "gamma_next", "w", "tau", "excess"],
     )
 
 
@@ -468,9 +471,7 @@ def build_model(
     u = ca.SX.sym("u", layout.nu)
     features = ca.SX.sym("features", FEATURE_DIM * n_features)
     x_dot, acc, omega_dot, gamma_dot = _dynamics(platform, layout, x, u, features, input_variable)
-    y = ca.vertcat(
-        x[layout.p], x[layout.v], x[layout.eta], x[layout.omega], acc, omega_dot, x[layout.c_beta]
-    )
+    y = ca.vertcat(x[layout.p], x[layout.v], x[layout.eta], x[layout.omega], acc, omega_dot, x[layout.c_beta])
     R = rotation_wb(x[layout.eta])
     positions = [features[FEATURE_DIM * j : FEATURE_DIM * j + 3] for j in range(n_features)]
     cb = perception_cosines(platform, x[layout.p], R, positions)
@@ -552,7 +553,10 @@ def rk4_step(model: SymbolicModel, dt: float, steps: int = 1) -> ca.SX:
     h = dt / steps
     for k in range(steps):
         t0 = k * h
-        feat = lambda tau: _advance_features(model.features, model.n_features, t0 + tau)  # noqa: E731
+
+        def feat(tau, t0=t0):
+            return _advance_features(model.features, model.n_features, t0 + tau)
+
         k1 = f(x, model.u, feat(0.0))
         k2 = f(x + 0.5 * h * k1, model.u, feat(0.5 * h))
         k3 = f(x + 0.5 * h * k2, model.u, feat(0.5 * h))

@@ -36,8 +36,8 @@ from .model import (
     discrete_step,
     holding_torque,
     motor_command_function,
-    rotor_speed,
     rk4_substeps,
+    rotor_speed,
     torque_from_thrust_rate,
 )
 from .options import (
@@ -53,8 +53,17 @@ from .options import (
 )
 from .platform import Platform
 
-__all__ = ["ParameterLayout", "OcpDescription", "batched_step_sources", "formulate_ocp", "guess_input_function",
-           "hover_state", "input_box", "input_scale", "state_range_limits"]
+__all__ = [
+    "OcpDescription",
+    "ParameterLayout",
+    "batched_step_sources",
+    "formulate_ocp",
+    "guess_input_function",
+    "hover_state",
+    "input_box",
+    "input_scale",
+    "state_range_limits",
+]
 
 # c_beta is a cosine; its upper box is never active but acados wants one.
 C_BETA_UPPER = 2.0

@@ -15,8 +15,9 @@ from __future__ import annotations
 
 import enum
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass, field, fields, replace
-from typing import Any, ClassVar, Mapping
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -44,18 +45,18 @@ __all__ = [
     "CBetaWeightLaw",
     "CostModule",
     "CostWeights",
+    "FormulationOptions",
     "FovConstraint",
+    "HPIPMMode",
     "InputBounds",
     "InputVariable",
-    "HPIPMMode",
     "Integrator",
     "NLPSolver",
-    "FormulationOptions",
     "NMPCOptions",
     "QPSolver",
     "QPWarmStart",
-    "RiccatiAlgorithm",
     "RTIDriver",
+    "RiccatiAlgorithm",
     "RuntimeOptions",
     "StepBinding",
     "WarmStart",
@@ -221,7 +222,8 @@ class FormulationOptions:
         check_fields(self)
         if not self.tilt_limit_rad < self.max_abs_attitude_rad:
             raise record_error(
-                self, "tilt_limit_rad",
+                self,
+                "tilt_limit_rad",
                 f"must be < max_abs_attitude_rad ({self.max_abs_attitude_rad:g}) rad, got {self.tilt_limit_rad:g}",
             )
 
@@ -230,7 +232,9 @@ class FormulationOptions:
         """The OCP's ``u``: ``input_variable``, or the natural one for ``input_bounds`` when it is None."""
         if self.input_variable is not None:
             return self.input_variable
-        return InputVariable.MOTOR_TORQUE if self.input_bounds is InputBounds.MOTOR_TORQUE else InputVariable.THRUST_RATE
+        return (
+            InputVariable.MOTOR_TORQUE if self.input_bounds is InputBounds.MOTOR_TORQUE else InputVariable.THRUST_RATE
+        )
 
     def code_key(self) -> str:
         """A stable text of every field (with the decision variable resolved): the cache key's part."""
@@ -320,12 +324,12 @@ class NMPCOptions:
         """A stable text of what changes the generated solver: the formulation record's fields."""
         return self.formulation.code_key()
 
-    def replace(self, **changes: Any) -> "NMPCOptions":
+    def replace(self, **changes: Any) -> NMPCOptions:
         """A copy with fields of either record changed (by field name), validated."""
         return NMPCOptions.from_kwargs(changes, base=self)
 
     @classmethod
-    def build(cls, options: Any = None, kwargs: Mapping[str, Any] | None = None) -> "NMPCOptions":
+    def build(cls, options: Any = None, kwargs: Mapping[str, Any] | None = None) -> NMPCOptions:
         """The options of ``NMPC(platform, options=..., **kwargs)``.
 
         ``options`` is None, an :class:`NMPCOptions`, one record or a tuple of
@@ -349,7 +353,7 @@ class NMPCOptions:
         return cls.from_kwargs(kwargs or {}, base=base)
 
     @classmethod
-    def from_kwargs(cls, kwargs: Mapping[str, Any], base: "NMPCOptions | None" = None) -> "NMPCOptions":
+    def from_kwargs(cls, kwargs: Mapping[str, Any], base: NMPCOptions | None = None) -> NMPCOptions:
         """Build from keyword arguments (fields of either record); unknown names raise ControllerArgumentError.
 
         ``formulation=`` and ``runtime=`` pass whole records; other names
@@ -359,7 +363,10 @@ class NMPCOptions:
         base = base if base is not None else cls()
         formulation = kwargs.pop("formulation", base.formulation)
         runtime = kwargs.pop("runtime", base.runtime)
-        for value, kind, name in ((formulation, FormulationOptions, "formulation"), (runtime, RuntimeOptions, "runtime")):
+        for value, kind, name in (
+            (formulation, FormulationOptions, "formulation"),
+            (runtime, RuntimeOptions, "runtime"),
+        ):
             if not isinstance(value, kind):
                 raise ControllerArgumentError(
                     f"option {name!r} must be a pnmpc.options.{kind.__name__}, got {type(value).__name__}"
@@ -402,7 +409,9 @@ class NMPCOptions:
             )
         if self.input_variable is not None and not isinstance(self.input_variable, InputVariable):
             allowed = ", ".join(f"InputVariable.{m.name}" for m in InputVariable)
-            raise ControllerArgumentError(f"option 'input_variable' must be None or one of {allowed}, got {self.input_variable!r}")
+            raise ControllerArgumentError(
+                f"option 'input_variable' must be None or one of {allowed}, got {self.input_variable!r}"
+            )
         if self.input_bounds is InputBounds.CONSTANT and self.input_variable is InputVariable.MOTOR_TORQUE:
             raise ControllerArgumentError(
                 "option 'input_bounds': InputBounds.CONSTANT bounds gamma_dot and needs "

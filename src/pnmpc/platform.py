@@ -29,7 +29,7 @@ from . import allocation
 from ._platform_file import DEFAULT_GRAVITY, _exists, _path_text  # noqa: F401 - DEFAULT_GRAVITY re-exported
 from ._yaml_io import is_file, load_yaml, parse_yaml, read_text_file  # noqa: F401 - load_yaml re-exported
 from .errors import PlatformError, short_repr
-from .platform_parts import (  # noqa: F401 - re-exported: importable from pnmpc.platform as before
+from .platform_parts import (
     CameraIntrinsics,
     PlatformPreset,
     Propeller,
@@ -67,7 +67,7 @@ class Platform:
 
     # ------------------------------------------------------------ constructors
     @classmethod
-    def preset(cls, name: str | PlatformPreset) -> "Platform":
+    def preset(cls, name: str | PlatformPreset) -> Platform:
         """Load a shipped preset, e.g. ``"quad_x"`` or ``"hex_tilted"``."""
         try:
             if not isinstance(name, (PlatformPreset, str)):  # Enum's own error would repr the whole value
@@ -80,7 +80,7 @@ class Platform:
         return cls.from_yaml_text(ref.read_text(), source=f"preset:{preset.value}")
 
     @classmethod
-    def from_yaml(cls, path: str | Path) -> "Platform":
+    def from_yaml(cls, path: str | Path) -> Platform:
         """Load and validate a platform file (format in ``docs/formats.md``).
 
         The file must be a regular file of at most 1 MiB of UTF-8 text
@@ -92,7 +92,7 @@ class Platform:
         return cls.from_yaml_text(text, source=str(path))
 
     @classmethod
-    def from_yaml_text(cls, text: str | bytes, source: str = "<string>") -> "Platform":
+    def from_yaml_text(cls, text: str | bytes, source: str = "<string>") -> Platform:
         """Parse YAML text (safe loader, bounded: :func:`pnmpc._yaml_io.load_yaml`) and validate it.
 
         ``text`` may also be UTF-8 ``bytes``.  Every failure is a :class:`PlatformError`.
@@ -101,14 +101,14 @@ class Platform:
         return cls.from_dict(data, source=source)
 
     @classmethod
-    def from_dict(cls, data: Any, source: str = "<dict>") -> "Platform":
+    def from_dict(cls, data: Any, source: str = "<dict>") -> Platform:
         """Validate a mapping with the platform file's keys."""
         from ._platform_file import PlatformParser
 
         return PlatformParser(source).parse(data)
 
     @classmethod
-    def from_spec(cls, spec: "str | Path | Platform") -> "Platform":
+    def from_spec(cls, spec: str | Path | Platform) -> Platform:
         """A preset name, a platform file path, or an existing platform."""
         if isinstance(spec, Platform):
             return spec
@@ -119,9 +119,7 @@ class Platform:
             return cls.preset(text)
         if not is_file(text) and not _exists(text):
             allowed = ", ".join(p.value for p in PlatformPreset)
-            raise PlatformError(
-                f"{_path_text(text)}: no such platform file, and not a preset (presets: {allowed})"
-            )
+            raise PlatformError(f"{_path_text(text)}: no such platform file, and not a preset (presets: {allowed})")
         return cls.from_yaml(text)
 
     # ------------------------------------------------------------ basic sizes

@@ -92,19 +92,27 @@ class Propeller:
         """
         check_fields(self)
         if self.speed_min >= self.speed_max:
-            raise record_error(self, "speed_min",
-                               f"speed_min ({self.speed_min}) must be < speed_max ({self.speed_max}), rad/s")
+            raise record_error(
+                self, "speed_min", f"speed_min ({self.speed_min}) must be < speed_max ({self.speed_max}), rad/s"
+            )
         if self.torque_min >= self.torque_max:
-            raise record_error(self, "torque_min",
-                               f"torque_min ({self.torque_min}) must be < torque_max ({self.torque_max}), N m")
+            raise record_error(
+                self, "torque_min", f"torque_min ({self.torque_min}) must be < torque_max ({self.torque_max}), N m"
+            )
         if self.speed_upper <= self.speed_min:
-            raise record_error(self, "torque_max",
-                               f"torque_max {self.torque_max} N m cannot hold the rotor above speed_min "
-                               f"({self.speed_min} rad/s) against its drag")
+            raise record_error(
+                self,
+                "torque_max",
+                f"torque_max {self.torque_max} N m cannot hold the rotor above speed_min "
+                f"({self.speed_min} rad/s) against its drag",
+            )
         if not self.thrust_max > self.thrust_min:  # equal once rounded: no thrust range to allocate in
-            raise record_error(self, "speed_max",
-                               f"the thrust range c_f [speed_min^2, speed_max^2] = [{self.thrust_min:.6g}, "
-                               f"{self.thrust_max:.6g}] N is empty; widen the speed range")
+            raise record_error(
+                self,
+                "speed_max",
+                f"the thrust range c_f [speed_min^2, speed_max^2] = [{self.thrust_min:.6g}, "
+                f"{self.thrust_max:.6g}] N is empty; widen the speed range",
+            )
 
     @property
     def kappa(self) -> float:
@@ -179,9 +187,7 @@ class CameraIntrinsics:
             object.__setattr__(self, name, int(value))
 
     @classmethod
-    def from_fov(
-        cls, fov_half_angle_rad: float, width: int = 640, height: int = 480
-    ) -> CameraIntrinsics:
+    def from_fov(cls, fov_half_angle_rad: float, width: int = 640, height: int = 480) -> CameraIntrinsics:
         """Square-pixel intrinsics whose conic field of view fits the image.
 
         The cone of half angle ``alpha`` (the controller's field-of-view
@@ -244,5 +250,3 @@ class PlatformPreset(enum.Enum):
 
     QUAD_X = "quad_x"
     HEX_TILTED = "hex_tilted"
-
-

@@ -82,4 +82,4 @@ def set_dotted(data: dict, key: str, value: Any) -> None:
 def scenario_reason(exc: PnmpcError, sentinel: str) -> str:
     """A scenario parser's message without its ``<source>: `` prefix."""
     msg = str(exc)
-    return msg[len(sentinel) + 2:] if msg.startswith(sentinel + ": ") else msg
+    return msg[len(sentinel) + 2 :] if msg.startswith(sentinel + ": ") else msg

@@ -99,8 +99,12 @@ def _page(rows: list[dict], axis: str, path: Path, title: str) -> list[str]:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 3, figsize=(14, 4.2), constrained_layout=True)
-    lines = [f"### {axis}", "", "| mode | value | runs | success | min c_beta (mean) | tracking RMS x (mean, m) |",
-             "|---|---|---|---|---|---|"]
+    lines = [
+        f"### {axis}",
+        "",
+        "| mode | value | runs | success | min c_beta (mean) | tracking RMS x (mean, m) |",
+        "|---|---|---|---|---|---|",
+    ]
     for label, subset in _modes(rows):
         names, xs, groups = _groups(subset, axis)
         x = xs if xs is not None else list(range(len(names)))
@@ -117,8 +121,14 @@ def _page(rows: list[dict], axis: str, path: Path, title: str) -> list[str]:
         if xs is None:
             for ax in axes:
                 ax.set_xticks(x, names)
-    cos_alpha = next((r["min_c_beta"] - r["c_beta_margin"] for r in rows
-                      if _number(r.get("min_c_beta")) is not None and _number(r.get("c_beta_margin")) is not None), None)
+    cos_alpha = next(
+        (
+            r["min_c_beta"] - r["c_beta_margin"]
+            for r in rows
+            if _number(r.get("min_c_beta")) is not None and _number(r.get("c_beta_margin")) is not None
+        ),
+        None,
+    )
     if cos_alpha is not None:
         axes[1].axhline(cos_alpha, color="k", ls="--", lw=1, label="cos(alpha): edge of the view")
     axes[0].set_ylim(-0.05, 1.05)
@@ -136,9 +146,12 @@ def _page(rows: list[dict], axis: str, path: Path, title: str) -> list[str]:
 
 
 def _first_loss_lines(rows: list[dict]) -> list[str]:
-    out = ["## When the marker was first lost", "",
-           "| mode | runs | runs that lost it | diverged | lowest peak marker speed before a first loss (m/s) | median (m/s) |",
-           "|---|---|---|---|---|---|"]
+    out = [
+        "## When the marker was first lost",
+        "",
+        "| mode | runs | runs that lost it | diverged | lowest peak marker speed before a first loss (m/s) | median (m/s) |",
+        "|---|---|---|---|---|---|",
+    ]
     for label, subset in _modes(rows):
         speeds = [v for v in (_number(r.get("first_loss_marker_peak_speed_mps")) for r in subset) if v is not None]
         lost = sum(1 for r in subset if not success(r))
@@ -160,8 +173,10 @@ def write_report(out_dir: str | Path) -> list[Path]:
     out = Path(out_dir)
     rows = read_table(out)
     counts = {s.value: sum(r.get("status") == s.value for r in rows) for s in RunStatus}
-    headline = (f"{len(rows)} runs: {counts['completed']} completed, {counts['diverged']} diverged, "
-                f"{counts['failed']} failed; {sum(success(r) for r in rows)} kept every feature in view.")
+    headline = (
+        f"{len(rows)} runs: {counts['completed']} completed, {counts['diverged']} diverged, "
+        f"{counts['failed']} failed; {sum(success(r) for r in rows)} kept every feature in view."
+    )
     md = [f"# Campaign report: {out}", "", headline, ""]
     md += _first_loss_lines(rows)
     written = []

@@ -58,8 +58,7 @@ def require_dask():
         import pyarrow  # noqa: F401
     except ImportError as exc:
         raise CampaignError(
-            f"campaigns need dask[distributed] and pyarrow ({exc.name} is missing): "
-            "pip install 'pnmpc[campaign]'"
+            f"campaigns need dask[distributed] and pyarrow ({exc.name} is missing): pip install 'pnmpc[campaign]'"
         ) from None
     return distributed
 
@@ -109,10 +108,20 @@ def _prepare_out(spec: CampaignSpec, out_dir: Path, resume: bool) -> None:
     out_dir.mkdir(parents=True, exist_ok=True)
     from .. import __version__
 
-    mark.write_text(json.dumps({
-        "name": spec.name, "source": spec.source, "scenario": spec.scenario_source,
-        "axes": list(spec.axis_keys), "runs": len(spec.runs), "pnmpc": __version__,
-    }, indent=2) + "\n")
+    mark.write_text(
+        json.dumps(
+            {
+                "name": spec.name,
+                "source": spec.source,
+                "scenario": spec.scenario_source,
+                "axes": list(spec.axis_keys),
+                "runs": len(spec.runs),
+                "pnmpc": __version__,
+            },
+            indent=2,
+        )
+        + "\n"
+    )
 
 
 @contextlib.contextmanager
@@ -150,10 +159,14 @@ def _client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
     quiet.setLevel(logging.CRITICAL)
     with contextlib.ExitStack() as stack:
         stack.callback(quiet.setLevel, level)
-        stack.enter_context(dask.config.set({"distributed.scheduler.allowed-failures": 0,
-                                             "distributed.scheduler.worker-saturation": 1.0}))
-        cluster = stack.enter_context(distributed.LocalCluster(
-            n_workers=n, threads_per_worker=1, processes=True, silence_logs=logging.ERROR))
+        stack.enter_context(
+            dask.config.set(
+                {"distributed.scheduler.allowed-failures": 0, "distributed.scheduler.worker-saturation": 1.0}
+            )
+        )
+        cluster = stack.enter_context(
+            distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True, silence_logs=logging.ERROR)
+        )
         client = distributed.Client(cluster)
         from ._plugin import IgnoreInterrupt
 
@@ -178,7 +191,8 @@ def check_single_threaded(client, where: str) -> None:
         addr, n = multi[0]
         raise CampaignError(
             f"{where}: worker {addr} has {n} threads ({len(multi)} multi-threaded worker(s)); campaign runs need "
-            f"single-threaded workers: start them with `dask worker ADDRESS --nthreads 1 --nworkers auto`")
+            f"single-threaded workers: start them with `dask worker ADDRESS --nthreads 1 --nworkers auto`"
+        )
 
 
 def _scheduler_allowed_failures(client) -> int | None:
@@ -253,15 +267,20 @@ def run_campaign(
         if todo:
             given = contextlib.nullcontext(client) if client is not None else None
             with given or _client(scheduler, workers) as active:
-                check_single_threaded(active, f"--scheduler {scheduler}" if scheduler and client is None
-                                      else "the Dask cluster")
+                check_single_threaded(
+                    active, f"--scheduler {scheduler}" if scheduler and client is None else "the Dask cluster"
+                )
                 outcome.dashboard = active.dashboard_link
                 allowed = _scheduler_allowed_failures(active)
                 if allowed:
-                    say(f"the scheduler's allowed-failures is {allowed}: a run that kills its worker is tried "
-                        f"{max(LOST_WORKER_DEATHS, allowed + 1)} times (0 gives the local cluster's 2)")
-                say(f"campaign {spec.name}: {len(todo)} run(s) to do ({outcome.skipped} done already); "
-                    f"dashboard {outcome.dashboard}")
+                    say(
+                        f"the scheduler's allowed-failures is {allowed}: a run that kills its worker is tried "
+                        f"{max(LOST_WORKER_DEATHS, allowed + 1)} times (0 gives the local cluster's 2)"
+                    )
+                say(
+                    f"campaign {spec.name}: {len(todo)} run(s) to do ({outcome.skipped} done already); "
+                    f"dashboard {outcome.dashboard}"
+                )
                 if warm:
                     outcome.warm_s = _warm(active, todo, say)
                 _execute(active, spec, todo, out, outcome, progress, on_result)
@@ -278,8 +297,10 @@ def _warm(client, todo: list[RunSpec], say) -> float:
         if run.fault is None:
             with contextlib.suppress(Exception):  # a run that cannot even parse reports it itself
                 firsts.setdefault(problem_key(run), run)
-    futures = [client.submit(warm_solver, run, key=f"warm-{run.run_id}-{uuid.uuid4().hex[:8]}", pure=False)
-               for run in firsts.values()]
+    futures = [
+        client.submit(warm_solver, run, key=f"warm-{run.run_id}-{uuid.uuid4().hex[:8]}", pure=False)
+        for run in firsts.values()
+    ]
     for f in futures:
         with contextlib.suppress(Exception):
             f.result()
@@ -288,8 +309,9 @@ def _warm(client, todo: list[RunSpec], say) -> float:
     return wall
 
 
-def _execute(client, spec: CampaignSpec, todo: list[RunSpec], out: Path, outcome: CampaignOutcome,
-             progress: bool, on_result) -> None:
+def _execute(
+    client, spec: CampaignSpec, todo: list[RunSpec], out: Path, outcome: CampaignOutcome, progress: bool, on_result
+) -> None:
     from distributed import as_completed
     from distributed.client import FutureCancelledError
     from distributed.scheduler import KilledWorker
@@ -310,8 +332,7 @@ def _execute(client, spec: CampaignSpec, todo: list[RunSpec], out: Path, outcome
 
     for run in todo:
         submit(run, 0)
-    bar = tqdm(total=len(todo), file=sys.stderr, unit="run", desc=spec.name, disable=not progress,
-               dynamic_ncols=True)
+    bar = tqdm(total=len(todo), file=sys.stderr, unit="run", desc=spec.name, disable=not progress, dynamic_ncols=True)
     pending = as_completed(list(futures.values()))
     try:
         for future in pending:
@@ -351,8 +372,10 @@ def _execute(client, spec: CampaignSpec, todo: list[RunSpec], out: Path, outcome
 
 def _killed_text(exc: Exception, deaths: int) -> str:
     last = getattr(getattr(exc, "last_worker", None), "address", "?")
-    return (f"KilledWorker: its worker process died {deaths} time(s) while running it "
-            f"(a crash such as a segfault, or out of memory); last worker {last}")
+    return (
+        f"KilledWorker: its worker process died {deaths} time(s) while running it "
+        f"(a crash such as a segfault, or out of memory); last worker {last}"
+    )
 
 
 def _lost_record(run: RunSpec, attempts: int, error: str, *, final: bool) -> dict[str, Any]:
@@ -361,5 +384,12 @@ def _lost_record(run: RunSpec, attempts: int, error: str, *, final: bool) -> dic
     ``final``: it killed its worker on every try, so ``--resume`` does not run
     it again; otherwise the worker or the cluster was lost under it, and it is.
     """
-    return {"run_id": run.run_id, "seed": run.seed, "status": RunStatus.FAILED.value, "error": error,
-            "lost_worker": final, "rerun_on_resume": not final, "attempts": attempts}
+    return {
+        "run_id": run.run_id,
+        "seed": run.seed,
+        "status": RunStatus.FAILED.value,
+        "error": error,
+        "lost_worker": final,
+        "rerun_on_resume": not final,
+        "attempts": attempts,
+    }

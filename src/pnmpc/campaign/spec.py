@@ -213,8 +213,10 @@ def load_campaign(name_or_path: str | Path) -> CampaignSpec:
         return parse_campaign(content, source=f"builtin:{text}", base_dir=None)
     path = Path(text)
     if not is_file(path):
-        raise CampaignError(f"{short_repr(text, 200)}: no such campaign file, and not a built-in campaign "
-                            f"(built-ins: {', '.join(sorted(builtins))})")
+        raise CampaignError(
+            f"{short_repr(text, 200)}: no such campaign file, and not a built-in campaign "
+            f"(built-ins: {', '.join(sorted(builtins))})"
+        )
     content = read_text_file(path, CampaignError, "campaign file")
     return parse_campaign(content, source=str(path), base_dir=path.resolve().parent)
 
@@ -291,8 +293,14 @@ class _CampaignParser:
         if dupes:
             raise self.fail("grid", f"two runs resolve to the same scenario (run {dupes[0]}): an axis repeats a value")
         return CampaignSpec(
-            name=name, description=description.strip(), source=self.source, scenario_source=scenario_source,
-            axis_keys=axis_keys, runs=tuple(runs), logs=logs, plots=plots,
+            name=name,
+            description=description.strip(),
+            source=self.source,
+            scenario_source=scenario_source,
+            axis_keys=axis_keys,
+            runs=tuple(runs),
+            logs=logs,
+            plots=plots,
         )
 
     def base_scenario(self, value: Any) -> tuple[dict, str, Path | None]:
@@ -311,8 +319,11 @@ class _CampaignParser:
                 text = read_text_file(path, CampaignError, "scenario file")
                 source, base_dir = str(path), path.resolve().parent
             else:
-                raise self.fail("scenario", f"no such scenario file {short_repr(value)}, and not a built-in "
-                                            f"scenario (built-ins: {', '.join(sorted(builtins))})")
+                raise self.fail(
+                    "scenario",
+                    f"no such scenario file {short_repr(value)}, and not a built-in "
+                    f"scenario (built-ins: {', '.join(sorted(builtins))})",
+                )
             data = parse_yaml(text, source, CampaignError)
             if not isinstance(data, dict):
                 raise self.fail("scenario", f"{source} is not a mapping")
@@ -335,8 +346,9 @@ class _CampaignParser:
         for key, value in axes.items():
             try:
                 if key.startswith(PERTURBATION_PREFIX):
-                    set_dotted(data, f"plant.{PERTURBATIONS[key[len(PERTURBATION_PREFIX):]].plant_key}",
-                               _relative(value))
+                    set_dotted(
+                        data, f"plant.{PERTURBATIONS[key[len(PERTURBATION_PREFIX) :]].plant_key}", _relative(value)
+                    )
                 else:
                     set_dotted(data, key, value)
             except KeyError as exc:
@@ -359,23 +371,31 @@ class _CampaignParser:
         try:
             _parse_scenario(data, sentinel, base_dir)
         except PnmpcError as exc:
-            raise self.fail("grid", f"the run {label or '(base)'}, seed {seed}: {_scenario_reason(exc, sentinel)}") from None
+            raise self.fail(
+                "grid", f"the run {label or '(base)'}, seed {seed}: {_scenario_reason(exc, sentinel)}"
+            ) from None
         fault = _fault_for(faults, axes, seed)
         return RunSpec(
             run_id=run_id_of(data, base_dir, fault.value if fault else None),
-            axes=dict(axes), seed=seed, scenario_data=data, source=source,
-            base_dir=str(base_dir) if base_dir else None, fault=fault,
+            axes=dict(axes),
+            seed=seed,
+            scenario_data=data,
+            source=source,
+            base_dir=str(base_dir) if base_dir else None,
+            fault=fault,
         )
 
     # ------------------------------------------------------------ sections
     def axis_key(self, key: Any, where: str) -> str:
         if not isinstance(key, str) or not key or any(not p for p in key.split(".")):
-            raise self.fail(f"{where}.{short_repr(key, 40)}", "an axis must be a dotted scenario key such as "
-                                                              "features.0.speed_end_mps")
+            raise self.fail(
+                f"{where}.{short_repr(key, 40)}",
+                "an axis must be a dotted scenario key such as features.0.speed_end_mps",
+            )
         if key in ("seed", "name"):
             raise self.fail(f"{where}.{key}", "seeds go in 'seeds'; the name is not an axis")
         if key == "duration_s" or key.startswith(PERTURBATION_PREFIX):
-            name = key[len(PERTURBATION_PREFIX):] if key.startswith(PERTURBATION_PREFIX) else None
+            name = key[len(PERTURBATION_PREFIX) :] if key.startswith(PERTURBATION_PREFIX) else None
             if name is not None and name not in PERTURBATIONS:
                 raise self.fail(f"{where}.{key}", f"unknown perturbation; allowed: {', '.join(PERTURBATIONS)}")
         return key
@@ -389,7 +409,9 @@ class _CampaignParser:
         for key, values in value.items():
             k = self.axis_key(key, "grid")
             if not isinstance(values, list) or not values or len(values) > MAX_AXIS_VALUES:
-                raise self.fail(f"grid.{k}", f"must be a list of 1 to {MAX_AXIS_VALUES} values, got {short_repr(values)}")
+                raise self.fail(
+                    f"grid.{k}", f"must be a list of 1 to {MAX_AXIS_VALUES} values, got {short_repr(values)}"
+                )
             out[k] = values
         return out
 
@@ -416,17 +438,24 @@ class _CampaignParser:
             k = self.axis_key(key, "random.ranges")
             if k in grid_keys:
                 raise self.fail(f"random.ranges.{k}", "is a grid axis too; give each key one place")
-            ok = (isinstance(lohi, list) and len(lohi) == 2
-                  and all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in lohi)
-                  and lohi[0] <= lohi[1])
+            ok = (
+                isinstance(lohi, list)
+                and len(lohi) == 2
+                and all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in lohi)
+                and lohi[0] <= lohi[1]
+            )
             if not ok:
-                raise self.fail(f"random.ranges.{k}", f"must be [low, high] with finite low <= high, got {short_repr(lohi)}")
+                raise self.fail(
+                    f"random.ranges.{k}", f"must be [low, high] with finite low <= high, got {short_repr(lohi)}"
+                )
             keys.append(k)
             bounds.append((float(lohi[0]), float(lohi[1])))
         rng = np.random.default_rng(seed)
         draws = rng.uniform(0.0, 1.0, size=(n, len(keys)))
         # Rounded to 6 significant digits: the table and the run's scenario show the same number.
-        samples = [{k: float(f"{lo + (hi - lo) * d:.6g}") for k, (lo, hi), d in zip(keys, bounds, row)} for row in draws]
+        samples = [
+            {k: float(f"{lo + (hi - lo) * d:.6g}") for k, (lo, hi), d in zip(keys, bounds, row)} for row in draws
+        ]
         return tuple(keys), samples
 
     def seeds(self, value: Any) -> list[int]:
@@ -450,15 +479,19 @@ class _CampaignParser:
         out: list[tuple[int, dict, Fault]] = []
         for i, entry in enumerate(value):
             if not isinstance(entry, Mapping) or not {"seed", "fault"} <= set(entry) <= {"seed", "fault", "where"}:
-                raise self.fail(f"test_faults[{i}]", "must be {seed: N, fault: raise|exit|segfault, where: {axis: value}}")
+                raise self.fail(
+                    f"test_faults[{i}]", "must be {seed: N, fault: raise|exit|segfault, where: {axis: value}}"
+                )
             where = entry.get("where", {})
             if not isinstance(where, Mapping):
                 raise self.fail(f"test_faults[{i}].where", "must be a mapping of axis keys to values")
             try:
                 out.append((int(entry["seed"]), dict(where), Fault(entry["fault"])))
             except (ValueError, TypeError):
-                raise self.fail(f"test_faults[{i}].fault",
-                                f"must be one of {', '.join(f.value for f in Fault)}, got {short_repr(entry['fault'])}") from None
+                raise self.fail(
+                    f"test_faults[{i}].fault",
+                    f"must be one of {', '.join(f.value for f in Fault)}, got {short_repr(entry['fault'])}",
+                ) from None
         return out
 
 

@@ -46,7 +46,12 @@ METRIC_COLUMNS: Mapping[str, tuple[str, ...]] = {
 #: Columns from ``run.json``: when the view was first lost (:func:`pnmpc.campaign.worker.first_loss`),
 #: and the run's bookkeeping.
 RECORD_COLUMNS = (
-    "first_loss_t_s", "first_loss_marker_peak_speed_mps", "simulate_wall_s", "rerun_wall_s", "task_wall_s", "attempts",
+    "first_loss_t_s",
+    "first_loss_marker_peak_speed_mps",
+    "simulate_wall_s",
+    "rerun_wall_s",
+    "task_wall_s",
+    "attempts",
     "worker",
 )
 

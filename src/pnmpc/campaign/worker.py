@@ -112,8 +112,9 @@ def execute_run(run: RunSpec, out_dir: str | None, logs: bool = False, plots: bo
                 # deterministic) into a scratch folder, for its metrics up to the divergence.
                 tr = time.perf_counter()
                 with tempfile.TemporaryDirectory(prefix="pnmpc-diverged-") as scratch:
-                    summary, log = _diverged_record(simulate, SimulationDivergedError, scenario, Path(scratch),
-                                                    run.seed)
+                    summary, log = _diverged_record(
+                        simulate, SimulationDivergedError, scenario, Path(scratch), run.seed
+                    )
                 record["rerun_wall_s"] = time.perf_counter() - tr
             else:
                 summary, log = _read_run(folder) if folder is not None else (None, None)
@@ -176,10 +177,15 @@ def first_loss(log: dict, cos_alpha: float | None) -> dict[str, float | None]:
     if not out.size:
         return none
     k = int(out[0])
-    speeds = [np.linalg.norm(np.column_stack([log[f"featv{j + 1}_{a}"][: k + 1] for a in "xyz"]), axis=1).max()
-              for j in range(P) if f"featv{j + 1}_x" in log]
-    return {"first_loss_t_s": float(log["t"][k]),
-            "first_loss_marker_peak_speed_mps": float(max(speeds)) if speeds else None}
+    speeds = [
+        np.linalg.norm(np.column_stack([log[f"featv{j + 1}_{a}"][: k + 1] for a in "xyz"]), axis=1).max()
+        for j in range(P)
+        if f"featv{j + 1}_x" in log
+    ]
+    return {
+        "first_loss_t_s": float(log["t"][k]),
+        "first_loss_marker_peak_speed_mps": float(max(speeds)) if speeds else None,
+    }
 
 
 #: Held while a run's C stdout is redirected: fd 1 belongs to the process, so two runs in one
@@ -226,8 +232,9 @@ def problem_key(run: RunSpec) -> str:
     from .identity import canonical_json
 
     data = run.scenario_data
-    return canonical_json([data.get("platform"), len(data.get("features") or ()), data.get("controller"),
-                           data.get("control_rate_hz")])
+    return canonical_json(
+        [data.get("platform"), len(data.get("features") or ()), data.get("controller"), data.get("control_rate_hz")]
+    )
 
 
 def warm_solver(run: RunSpec) -> dict[str, Any]:
@@ -240,8 +247,9 @@ def warm_solver(run: RunSpec) -> dict[str, Any]:
     t0 = time.perf_counter()
     try:
         rate = float(run.scenario_data["control_rate_hz"])
-        one_step = RunSpec(run.run_id, run.axes, run.seed, {**run.scenario_data, "duration_s": 1.0 / rate},
-                           run.source, run.base_dir)
+        one_step = RunSpec(
+            run.run_id, run.axes, run.seed, {**run.scenario_data, "duration_s": 1.0 / rate}, run.source, run.base_dir
+        )
         with _c_stdout_to(os.devnull):
             simulate(one_step.scenario(), None, seed=run.seed, progress=False, plots=False)
         error = ""

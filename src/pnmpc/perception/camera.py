@@ -27,9 +27,9 @@ from pnmpc.platform import CameraIntrinsics
 
 __all__ = [
     "CameraConfigError",
-    "CameraTimeError",
     "CameraIntrinsics",
     "CameraMeasurement",
+    "CameraTimeError",
     "VirtualCamera",
 ]
 
@@ -58,10 +58,7 @@ def _rotation(name: str, value: ArrayLike) -> NDArray[np.float64]:
     arr = np.asarray(value, dtype=float)
     if arr.shape != (3, 3) or not np.all(np.isfinite(arr)):
         raise CameraConfigError(f"{name} must be a finite 3x3 matrix, got shape {arr.shape}")
-    if (
-        np.max(np.abs(arr.T @ arr - np.eye(3))) > _ROTATION_TOL
-        or np.linalg.det(arr) <= 0.0
-    ):
+    if np.max(np.abs(arr.T @ arr - np.eye(3))) > _ROTATION_TOL or np.linalg.det(arr) <= 0.0:
         raise CameraConfigError(f"{name} must be a rotation matrix (orthonormal, det = +1)")
     return arr
 
@@ -152,21 +149,15 @@ class VirtualCamera:
         self._latency_s = latency_s
         pixel_noise_px = float(pixel_noise_px)
         if not math.isfinite(pixel_noise_px) or pixel_noise_px < 0.0:
-            raise CameraConfigError(
-                f"pixel_noise_px must be a finite number >= 0 px, got {pixel_noise_px!r}"
-            )
+            raise CameraConfigError(f"pixel_noise_px must be a finite number >= 0 px, got {pixel_noise_px!r}")
         self._pixel_noise_px = pixel_noise_px
         dropout_probability = float(dropout_probability)
         if not (0.0 <= dropout_probability < 1.0):
-            raise CameraConfigError(
-                f"dropout_probability must be in [0, 1), got {dropout_probability!r}"
-            )
+            raise CameraConfigError(f"dropout_probability must be in [0, 1), got {dropout_probability!r}")
         self._dropout_probability = dropout_probability
         self._tag_size_m = _positive_finite("tag_size_m", tag_size_m)
         if rng is not None and not isinstance(rng, np.random.Generator):
-            raise CameraConfigError(
-                f"rng must be a numpy.random.Generator, got {type(rng).__name__}"
-            )
+            raise CameraConfigError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
         self._rng = rng if rng is not None else np.random.default_rng()
         self.reset()
 
@@ -218,9 +209,7 @@ class VirtualCamera:
         return self._tag_size_m
 
     # ------------------------------------------------------------------ geometry
-    def to_camera_frame(
-        self, p_WB: ArrayLike, R_WB: ArrayLike, M_W: ArrayLike
-    ) -> NDArray[np.float64]:
+    def to_camera_frame(self, p_WB: ArrayLike, R_WB: ArrayLike, M_W: ArrayLike) -> NDArray[np.float64]:
         """Express world points in the camera frame.
 
         Parameters
@@ -253,9 +242,7 @@ class VirtualCamera:
         visible = bool(0.0 <= u < k.width and 0.0 <= v < k.height)
         return np.array([u, v]), visible
 
-    def project(
-        self, p_WB: ArrayLike, R_WB: ArrayLike, M_W: ArrayLike
-    ) -> tuple[NDArray[np.float64], float, bool]:
+    def project(self, p_WB: ArrayLike, R_WB: ArrayLike, M_W: ArrayLike) -> tuple[NDArray[np.float64], float, bool]:
         """Noise-free pinhole projection of one world point.
 
         Parameters
@@ -292,9 +279,7 @@ class VirtualCamera:
         """
         return float(Z) ** 2 * self._pixel_noise_px / (self._intrinsics.fx * self._tag_size_m)
 
-    def measurement_covariance_S(
-        self, Z: float, uv: ArrayLike | None = None
-    ) -> NDArray[np.float64]:
+    def measurement_covariance_S(self, Z: float, uv: ArrayLike | None = None) -> NDArray[np.float64]:
         """Covariance of a measured point in the camera frame, m^2.
 
         The measured point is ``[x_n' Z', y_n' Z', Z']`` with
@@ -337,9 +322,7 @@ class VirtualCamera:
         cov[1, 1] += s2 * sz2 / k.fy**2
         return cov
 
-    def measurement_to_world(
-        self, meas: CameraMeasurement
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def measurement_to_world(self, meas: CameraMeasurement) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Express a measurement in W with the vehicle pose stored at capture time.
 
         The vehicle pose is treated as exact; only the camera noise enters the
@@ -406,9 +389,7 @@ class VirtualCamera:
             feature_index=index,
         )
 
-    def poll(
-        self, t: float, p_WB: ArrayLike, R_WB: ArrayLike, M_W: ArrayLike
-    ) -> list[CameraMeasurement]:
+    def poll(self, t: float, p_WB: ArrayLike, R_WB: ArrayLike, M_W: ArrayLike) -> list[CameraMeasurement]:
         """Advance the camera to time ``t`` and collect delivered measurements.
 
         If a capture instant ``k / rate_hz`` is due (``t >= k / rate_hz``), one
@@ -440,18 +421,14 @@ class VirtualCamera:
         """
         t = float(t)
         if self._last_poll_time is not None and t < self._last_poll_time - _TIME_EPS:
-            raise CameraTimeError(
-                f"poll time must not decrease: got t={t!r} after t={self._last_poll_time!r}"
-            )
+            raise CameraTimeError(f"poll time must not decrease: got t={t!r} after t={self._last_poll_time!r}")
         self._last_poll_time = t
         if t >= self._next_capture_index / self._rate_hz - _TIME_EPS:
             p_WB = np.asarray(p_WB, dtype=float)
             R_WB = np.asarray(R_WB, dtype=float)
             M_W = np.asarray(M_W, dtype=float)
             if p_WB.shape != (3,) or R_WB.shape != (3, 3):
-                raise ValueError(
-                    f"p_WB must have shape (3,) and R_WB (3, 3), got {p_WB.shape} and {R_WB.shape}"
-                )
+                raise ValueError(f"p_WB must have shape (3,) and R_WB (3, 3), got {p_WB.shape} and {R_WB.shape}")
             if M_W.ndim not in (1, 2) or M_W.shape[-1] != 3:
                 raise ValueError(f"M_W must have shape (3,) or (P, 3), got {M_W.shape}")
             M_S_all = np.atleast_2d(self.to_camera_frame(p_WB, R_WB, M_W))

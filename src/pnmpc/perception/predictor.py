@@ -32,10 +32,10 @@ from numpy.typing import ArrayLike, NDArray
 from pnmpc.errors import PredictorConfigError, PredictorNotInitializedError
 
 __all__ = [
+    "FeaturePredictor",
     "MotionModel",
     "PredictorConfigError",
     "PredictorNotInitializedError",
-    "FeaturePredictor",
 ]
 
 # Measurements whose capture times differ by less than this are treated as
@@ -161,19 +161,11 @@ class FeaturePredictor:
         self._order = _order(model)
         self._n = 3 * self._order
         self._q = self._positive("process_noise", process_noise)
-        if (
-            isinstance(history_length, bool)
-            or not isinstance(history_length, (int, np.integer))
-            or history_length < 1
-        ):
-            raise PredictorConfigError(
-                f"history_length must be an integer >= 1, got {history_length!r}"
-            )
+        if isinstance(history_length, bool) or not isinstance(history_length, (int, np.integer)) or history_length < 1:
+            raise PredictorConfigError(f"history_length must be an integer >= 1, got {history_length!r}")
         self._history_length = int(history_length)
         self._vel_std = self._positive("initial_velocity_std_mps", initial_velocity_std_mps)
-        self._acc_std = self._positive(
-            "initial_acceleration_std_mps2", initial_acceleration_std_mps2
-        )
+        self._acc_std = self._positive("initial_acceleration_std_mps2", initial_acceleration_std_mps2)
         min_std = float(min_measurement_std_m)
         if not math.isfinite(min_std) or min_std < 0.0:
             raise PredictorConfigError(f"min_measurement_std_m must be >= 0 m, got {min_std!r}")
@@ -234,9 +226,7 @@ class FeaturePredictor:
     # ------------------------------------------------------------------ internals
     def _require_initialized(self) -> float:
         if self._t is None:
-            raise PredictorNotInitializedError(
-                "FeaturePredictor has no state yet: call initialize() or update() first"
-            )
+            raise PredictorNotInitializedError("FeaturePredictor has no state yet: call initialize() or update() first")
         return self._t
 
     def _transition(self, dt: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -389,9 +379,7 @@ class FeaturePredictor:
             return True
         return self._fuse_out_of_order(t_m, z, R)
 
-    def _fuse_out_of_order(
-        self, t_m: float, z: NDArray[np.float64], R: NDArray[np.float64]
-    ) -> bool:
+    def _fuse_out_of_order(self, t_m: float, z: NDArray[np.float64], R: NDArray[np.float64]) -> bool:
         entries = list(self._history)
         # First stored measurement strictly newer than the late one; the
         # posterior just before it is where the late one belongs.

@@ -10,9 +10,10 @@ file and the dotted key.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any, Mapping, Sequence, cast
+from typing import Any, cast
 
 from .._bounds import BOUNDS, FieldValueError, section_keys, vector3
 from .._keyed_parser import KeyedParser
@@ -96,9 +97,7 @@ class ScenarioParser(KeyedParser):
             raise self.fail("name", f"must be 1 to 64 letters, digits, '_' and '-' only, got {short_repr(name)}")
         description = top.get("description", "")
         if not isinstance(description, str) or len(description) > 500:
-            raise self.fail(
-                "description", f"must be a string of at most 500 characters, got {short_repr(description)}"
-            )
+            raise self.fail("description", f"must be a string of at most 500 characters, got {short_repr(description)}")
         if top["platform"] is None:
             raise self.fail("platform", "missing value (a preset such as quad_x, or a platform file)")
         platform = _resolve_platform(top["platform"], "platform", self.base_dir, self.source)
@@ -176,9 +175,12 @@ class ScenarioParser(KeyedParser):
         if "weights" in raw:
             # The record checks its own fields (ranges in pnmpc._bounds); its error names the field.
             nested["weights"] = self.record(
-                CostWeights, raw["weights"], "controller.weights",
+                CostWeights,
+                raw["weights"],
+                "controller.weights",
                 values={"terminal_scale": raw["weights"].get("terminal_scale", SCENARIO_TERMINAL_SCALE)}
-                if isinstance(raw["weights"], Mapping) else None,
+                if isinstance(raw["weights"], Mapping)
+                else None,
             )
         if "c_beta_weight" in raw:
             nested["c_beta_weight"] = self.record(CBetaWeightLaw, raw["c_beta_weight"], "controller.c_beta_weight")
@@ -190,14 +192,18 @@ class ScenarioParser(KeyedParser):
             raise self.fail("initial.attitude_deg", "give 'attitude' (rad) or 'attitude_deg', not both")
         values = {}
         if "attitude_deg" in raw:
-            values["attitude"] = tuple(math.radians(a) for a in self.vector(raw["attitude_deg"], "initial.attitude_deg"))
+            values["attitude"] = tuple(
+                math.radians(a) for a in self.vector(raw["attitude_deg"], "initial.attitude_deg")
+            )
         return self.record(InitialState, raw, "initial", extra={"attitude_deg"}, values=values)
 
     def plant(self, value: Any) -> PlantConfig:
         raw = self.mapping(value, "plant", section_keys(PlantConfig) | _DISTURBANCE_KEYS)
         gust = None
         if raw.get("gust") is not None:
-            g = self.mapping(raw["gust"], "plant.gust", {"start_s", "duration_s", "force"}, {"start_s", "duration_s", "force"})
+            g = self.mapping(
+                raw["gust"], "plant.gust", {"start_s", "duration_s", "force"}, {"start_s", "duration_s", "force"}
+            )
             gust = Gust(
                 start_s=self.quantity(g["start_s"], "plant.gust.start_s"),
                 duration_s=self.quantity(g["duration_s"], "plant.gust.duration_s"),

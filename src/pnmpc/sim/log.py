@@ -44,10 +44,11 @@ from __future__ import annotations
 import csv
 import json
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -174,7 +175,7 @@ class LogWriter:
             self._file.flush()
             self._file.close()
 
-    def __enter__(self) -> "LogWriter":
+    def __enter__(self) -> LogWriter:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -265,8 +266,9 @@ def read_log(path: str | Path) -> dict[str, np.ndarray]:
     lines = text.splitlines()
     for number, line in enumerate(lines, start=1):
         if len(line) > MAX_LOG_LINE_BYTES:
-            raise LogFormatError(f"{path}: line {number} is too long ({len(line)} characters; "
-                                 f"at most {MAX_LOG_LINE_BYTES})")
+            raise LogFormatError(
+                f"{path}: line {number} is too long ({len(line)} characters; at most {MAX_LOG_LINE_BYTES})"
+            )
     try:
         reader = csv.reader(lines)
         try:
@@ -443,13 +445,21 @@ def summarize(
         f_use = (f - g_lo) / (g_hi - g_lo)
         tau_use = (tau - t_lo) / (t_hi - t_lo)
         u_use = (u - u_lo) / (u_hi - u_lo)
-        out["thrust_N"] = {"min": float(f.min()), "max": float(f.max()), "bound_min": float(g_lo.min()),
-                           "bound_max": float(g_hi.max())}
+        out["thrust_N"] = {
+            "min": float(f.min()),
+            "max": float(f.max()),
+            "bound_min": float(g_lo.min()),
+            "bound_max": float(g_hi.max()),
+        }
         out["thrust_peak_use"] = float(f_use.max())
         out["thrust_low_use"] = float(f_use.min())
         out["thrust_within_limits"] = bool(np.all(f >= g_lo - tol) and np.all(f <= g_hi + tol))
-        out["torque_Nm"] = {"min": float(tau.min()), "max": float(tau.max()), "bound_min": float(t_lo.min()),
-                            "bound_max": float(t_hi.max())}
+        out["torque_Nm"] = {
+            "min": float(tau.min()),
+            "max": float(tau.max()),
+            "bound_min": float(t_lo.min()),
+            "bound_max": float(t_hi.max()),
+        }
         out["torque_peak_use"] = float(tau_use.max())
         out["torque_low_use"] = float(tau_use.min())
         out["torque_within_limits"] = bool(np.all(tau >= t_lo - tol) and np.all(tau <= t_hi + tol))

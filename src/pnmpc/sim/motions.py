@@ -30,14 +30,14 @@ from pnmpc._bounds import (
 from pnmpc.errors import MotionConfigError, ScenarioError, short_repr
 
 __all__ = [
-    "MotionType",
-    "MotionConfigError",
-    "Motion",
-    "StaticMotion",
+    "DEFAULT_RAMP_TIME_S",
     "BackAndForthMotion",
     "CircleMotion",
     "FigureEightMotion",
-    "DEFAULT_RAMP_TIME_S",
+    "Motion",
+    "MotionConfigError",
+    "MotionType",
+    "StaticMotion",
     "motion_from_spec",
 ]
 
@@ -274,9 +274,7 @@ class FigureEightMotion(Motion):
         pos = np.asarray(self.center) + np.stack(
             [self.size * np.sin(w * ts), 0.5 * self.size * np.sin(2.0 * w * ts), zeros], axis=1
         )
-        vel = np.stack(
-            [self.size * w * np.cos(w * ts), self.size * w * np.cos(2.0 * w * ts), zeros], axis=1
-        )
+        vel = np.stack([self.size * w * np.cos(w * ts), self.size * w * np.cos(2.0 * w * ts), zeros], axis=1)
         return _pack(pos, vel, scalar)
 
 
@@ -309,9 +307,7 @@ def _build(kind: MotionType, spec: Mapping[str, Any]) -> Motion:
         )
     if kind is MotionType.CIRCLE:
         phase_deg = _phase_deg(spec.get("phase_deg", 0.0))
-        return CircleMotion(
-            spec["center"], spec["radius"], spec["speed_mps"], math.radians(phase_deg)
-        )
+        return CircleMotion(spec["center"], spec["radius"], spec["speed_mps"], math.radians(phase_deg))
     return FigureEightMotion(spec["center"], spec["size"], spec["period_s"])
 
 
@@ -358,9 +354,7 @@ def motion_from_spec(spec: Mapping[str, Any], where: str, key: str | None = None
         where = f"{where}: {key}"
     allowed_types = ", ".join(m.value for m in MotionType)
     if not isinstance(spec, Mapping):
-        raise ScenarioError(
-            f"{where}: a feature motion must be a mapping with a 'motion' key, got {short_repr(spec)}"
-        )
+        raise ScenarioError(f"{where}: a feature motion must be a mapping with a 'motion' key, got {short_repr(spec)}")
     if "motion" not in spec:
         raise ScenarioError(f"{where}: missing key 'motion' (allowed: {allowed_types})")
     raw = spec["motion"]
@@ -383,8 +377,7 @@ def motion_from_spec(spec: Mapping[str, Any], where: str, key: str | None = None
     missing = [k for k in required if k not in spec]
     if missing:
         raise ScenarioError(
-            f"{where}: missing key {short_repr(missing[0])} for motion '{kind.value}' "
-            f"(required: {', '.join(required)})"
+            f"{where}: missing key {short_repr(missing[0])} for motion '{kind.value}' (required: {', '.join(required)})"
         )
     try:
         return _build(kind, spec)

@@ -352,8 +352,9 @@ class MujocoPlant:
         acc0 = d.qacc[0:3].copy()
         W = np.empty((self.n_substeps + 1, n))
         W[0] = self._w
-        W[1:] = np.minimum(np.maximum(motor_speeds(self._w, tau, self._c_tau, self._J_r, self._sub_ends), self._w_lo),
-                           self._w_hi)
+        W[1:] = np.minimum(
+            np.maximum(motor_speeds(self._w, tau, self._c_tau, self._J_r, self._sub_ends), self._w_lo), self._w_hi
+        )
         W2 = W**2
         thrust = self._c_f * 0.5 * (W2[:-1] + W2[1:])  # the mean of c_f w^2 over each step (trapezoid)
         for k in range(self.n_substeps):

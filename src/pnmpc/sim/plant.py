@@ -44,8 +44,8 @@ is deterministic for a given seed.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import casadi as ca
 import numpy as np
@@ -54,18 +54,25 @@ from ..errors import ScenarioError, short_repr
 from ..model import StateLayout, build_model, c_beta_from_pose, rotation_wb
 from ..platform import Platform
 from ._buffered import BufferedFunction
-from .disturbances import EstimateNoise, Gust, PlantDisturbances, _true_platform, checked_periods  # re-exported: defined here first
+from .disturbances import (  # re-exported: defined here first
+    EstimateNoise,
+    Gust,
+    PlantDisturbances,
+    _true_platform,
+    checked_periods,
+)
 
 __all__ = [
+    "DEFAULT_SUBSTEP_S",
     "EstimateNoise",
     "Gust",
     "Plant",
     "PlantDisturbances",
     "PlantStep",
-    "DEFAULT_SUBSTEP_S",
 ]
 
 DEFAULT_SUBSTEP_S = 1e-3  # s: the rigid body is integrated at >= 1 kHz
+
 
 @dataclass(frozen=True)
 class PlantStep:
@@ -160,9 +167,7 @@ def _build_period_function(
         state = state + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
         state = ca.fmin(ca.fmax(state, lo), hi)
     acc0 = rhs_fun(s, tau, f_ext[:, 0])[3:6]
-    period = ca.Function(
-        "plant_period", [s, tau, f_ext], [state, acc0], ["s0", "tau", "f_ext"], ["s1", "acc0"]
-    )
+    period = ca.Function("plant_period", [s, tau, f_ext], [state, acc0], ["s0", "tau", "f_ext"], ["s1", "acc0"])
     return period, rhs_fun
 
 
@@ -372,7 +377,9 @@ class Plant:
         """
         torque = np.asarray(torque, dtype=float)
         if torque.shape != (self.platform.n_rotors,) or not np.isfinite(torque).all():
-            raise ScenarioError(f"torque must be {self.platform.n_rotors} finite values (N m), got {short_repr(torque)}")
+            raise ScenarioError(
+                f"torque must be {self.platform.n_rotors} finite values (N m), got {short_repr(torque)}"
+            )
         tau = self.saturate(torque)
         saturated = (torque < self._tau_lo) | (torque > self._tau_hi)
         s0, tau_in, f_ext = self._period.inputs

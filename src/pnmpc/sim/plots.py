@@ -21,8 +21,8 @@ arrays (:func:`pnmpc.sim.read_log` or ``SimulationResult.log``).
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Mapping
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -56,7 +56,7 @@ def _cols(log: Mapping[str, np.ndarray], names) -> np.ndarray:
 
 
 def _count(log: Mapping[str, np.ndarray], prefix: str) -> int:
-    return sum(1 for c in log if c.startswith(prefix) and c[len(prefix):].isdigit())
+    return sum(1 for c in log if c.startswith(prefix) and c[len(prefix) :].isdigit())
 
 
 def _position(ax, log, ref: bool = True) -> None:

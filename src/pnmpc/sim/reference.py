@@ -92,9 +92,7 @@ class FollowFeatureReference:
     def __call__(self, t_nodes: np.ndarray, features: np.ndarray) -> np.ndarray:
         feats = np.asarray(features, dtype=float)
         if feats.ndim != 3 or feats.shape[2] != FEATURE_DIM or feats.shape[1] <= self.feature:
-            raise ScenarioError(
-                f"features must have shape (N+1, P, 6) with P > {self.feature}, got {feats.shape}"
-            )
+            raise ScenarioError(f"features must have shape (N+1, P, 6) with P > {self.feature}, got {feats.shape}")
         ref = _empty(feats.shape[0], self.yaw)
         ref[:, 0:3] = feats[:, self.feature, 0:3] + np.asarray(self.offset)
         ref[:, 3:6] = feats[:, self.feature, 3:6]

@@ -57,10 +57,11 @@ Keys (optional ones with their defaults)::
 from __future__ import annotations
 
 import re
+from collections.abc import Mapping
 from dataclasses import replace
 from importlib import resources
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 import yaml
@@ -93,15 +94,15 @@ from .scenario_records import (  # the section records, importable from here as 
 )
 
 __all__ = [
+    "SCENARIO_SLACK_L1",
+    "SCENARIO_SLACK_L2",
+    "SCENARIO_TERMINAL_SCALE",
     "CameraConfig",
     "ControllerConfig",
     "InitialState",
     "PlantConfig",
     "PredictorConfig",
     "ReferenceConfig",
-    "SCENARIO_SLACK_L1",
-    "SCENARIO_SLACK_L2",
-    "SCENARIO_TERMINAL_SCALE",
     "Scenario",
     "builtin_scenarios",
 ]
@@ -159,7 +160,7 @@ class Scenario:
 
     # ------------------------------------------------------------ loading
     @classmethod
-    def load(cls, name_or_path: str | Path) -> "Scenario":
+    def load(cls, name_or_path: str | Path) -> Scenario:
         """Load a built-in scenario by name, or a scenario file.
 
         Raises
@@ -185,7 +186,7 @@ class Scenario:
         return cls.from_yaml_text(content, source=str(path), base_dir=path.resolve().parent)
 
     @classmethod
-    def from_yaml_text(cls, text: str | bytes, source: str = "<string>", base_dir: Path | None = None) -> "Scenario":
+    def from_yaml_text(cls, text: str | bytes, source: str = "<string>", base_dir: Path | None = None) -> Scenario:
         """Parse YAML text (safe loader, bounded: :func:`pnmpc._yaml_io.load_yaml`) and validate it.
 
         ``text`` may also be UTF-8 ``bytes``.  ``base_dir`` is where relative
@@ -196,7 +197,7 @@ class Scenario:
         return cls.from_dict(data, source=source, base_dir=base_dir)
 
     @classmethod
-    def from_dict(cls, data: Any, source: str = "<dict>", base_dir: Path | None = None) -> "Scenario":
+    def from_dict(cls, data: Any, source: str = "<dict>", base_dir: Path | None = None) -> Scenario:
         """Validate a mapping with the scenario file's keys."""
         from ._scenario_parser import ScenarioParser
 
@@ -250,7 +251,7 @@ class Scenario:
         duration: float | None = None,
         seed: int | None = None,
         perception: bool | None = None,
-    ) -> "Scenario":
+    ) -> Scenario:
         """A copy with some settings replaced (the command line's options).
 
         Parameters

@@ -48,15 +48,15 @@ from .reference import (
 )
 
 __all__ = [
+    "SCENARIO_SLACK_L1",
+    "SCENARIO_SLACK_L2",
+    "SCENARIO_TERMINAL_SCALE",
     "CameraConfig",
     "ControllerConfig",
     "InitialState",
     "PlantConfig",
     "PredictorConfig",
     "ReferenceConfig",
-    "SCENARIO_SLACK_L1",
-    "SCENARIO_SLACK_L2",
-    "SCENARIO_TERMINAL_SCALE",
 ]
 
 
@@ -180,8 +180,9 @@ class ControllerConfig:
         for name, kind in (("weights", CostWeights), ("c_beta_weight", CBetaWeightLaw)):
             value = getattr(self, name)
             if value is not None and not isinstance(value, kind):
-                raise record_error(self, name, f"must be a {kind.__name__} or None, got {type(value).__name__}",
-                                   error=ScenarioError)
+                raise record_error(
+                    self, name, f"must be a {kind.__name__} or None, got {type(value).__name__}", error=ScenarioError
+                )
 
     def _check_option(self, options: dict[str, Any], name: str) -> None:
         try:

@@ -32,9 +32,10 @@ import enum
 import math
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -182,7 +183,7 @@ def _safe_summary(arrays, **kwargs) -> dict[str, Any]:
             "seed": kwargs.get("seed"),
             "perception": kwargs.get("perception"),
             "status": kwargs.get("status"),
-            "steps": int(len(arrays.get("t", []))),
+            "steps": len(arrays.get("t", [])),
             "summary_error": f"{type(exc).__name__}: {exc}",
             **extra,
         }
@@ -268,8 +269,9 @@ class _StepLog:
         self.i_acc, self.i_age = sl(["ax", "ay", "az"]), sl(columns.group("meas_age", P))
         self.i_speed, self.i_cmd = sl(columns.group("speed", n)), sl(columns.group("tau_cmd", n))
         self.i_source = sl(columns.source)
-        self.i_scalars = [ix[c] for c in ("tau_excess", "solve_ms", "feedback_ms", "step_ms", "qp_iter", "slack",
-                                          "n_meas")]
+        self.i_scalars = [
+            ix[c] for c in ("tau_excess", "solve_ms", "feedback_ms", "step_ms", "qp_iter", "slack", "n_meas")
+        ]
 
     def write(self, t, body, gamma, res, step, cb, feats, pred, ref, n_meas, ages, source_values) -> None:
         row = self.log.new_row()
@@ -289,8 +291,15 @@ class _StepLog:
         row[self.i_acc] = step.acceleration_start
         row[self.i_speed] = np.sqrt(gamma / self.c_f)
         row[self.i_cmd] = res.motor_torque
-        row[self.i_scalars] = (res.torque_excess, res.solve_time_ms, res.feedback_time_ms, res.step_time_ms,
-                               res.qp_iterations, res.max_slack, n_meas)
+        row[self.i_scalars] = (
+            res.torque_excess,
+            res.solve_time_ms,
+            res.feedback_time_ms,
+            res.step_time_ms,
+            res.qp_iterations,
+            res.max_slack,
+            n_meas,
+        )
         row[self.i_age] = ages
         row[self.i_source] = source_values
         self.log.append(row, res.status.value, res.failure.value)
@@ -409,8 +418,15 @@ def simulate(
         if progress:
             from tqdm import tqdm
 
-            bar = tqdm(total=K, file=sys.stderr, unit="step", desc=scenario.name, leave=False,
-                       mininterval=0.25, dynamic_ncols=True)
+            bar = tqdm(
+                total=K,
+                file=sys.stderr,
+                unit="step",
+                desc=scenario.name,
+                leave=False,
+                mininterval=0.25,
+                dynamic_ncols=True,
+            )
         for k in range(K):
             t = k * scenario.control_period_s
             if k % _FEATURE_BLOCK_STEPS == 0:
@@ -440,8 +456,20 @@ def simulate(
             if recorder is not None:
                 recorder.observe(t, body, feats, cb_log)
             step = plant.step(res.motor_torque)  # finite and inside the motor's range (NMPC guarantees it)
-            step_log.write(t, body, x_true[12 : 12 + n], res, step, cb_log, feats, pred, ref, len(delivered),
-                           [t - p.time for p in predictors], source.log_values())
+            step_log.write(
+                t,
+                body,
+                x_true[12 : 12 + n],
+                res,
+                step,
+                cb_log,
+                feats,
+                pred,
+                ref,
+                len(delivered),
+                [t - p.time for p in predictors],
+                source.log_values(),
+            )
             if bar is not None:
                 bar.update(1)
             if callback is not None:
