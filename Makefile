@@ -18,16 +18,16 @@ $(STAMP): pyproject.toml requirements.lock
 	$(BIN)/python -m pip install --quiet --no-deps -e '.[all,test,dev]'
 	touch $(STAMP)
 
-# Everything but the untuned-platform family's closed-loop runs.
+# The quick subset: no family runs, no module marked slow (tests/conftest.py).
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -q -n 2 --dist loadgroup -m "not family"
+	$(BIN)/python -m pytest -q -n 2 --dist loadgroup -m "not family and not slow"
 
 demo: $(STAMP)
 	$(BIN)/pnmpc simulate increasing-speed --out runs/demo
 
 # Two workers (the machine's cores); a platform's family runs stay on one worker (xdist_group).
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -n 2 --dist loadgroup
+	$(BIN)/python -m pytest -q -n 2 --dist loadgroup --durations=10
 
 bench: $(STAMP)
 	$(BIN)/pnmpc bench --json runs/bench.json

@@ -16,6 +16,32 @@ TEST_SOLVER_CACHE = Path(
 )
 os.environ["PNMPC_CACHE_DIR"] = str(TEST_SOLVER_CACHE)
 
+# Modules whose tests build several solvers or fly closed loops (Dask clusters, MuJoCo, rendering):
+# marked `slow`, so that `make test-fast` (-m "not family and not slow") is the quick subset.
+SLOW_MODULES = frozenset(
+    {
+        "test_cache_robustness",
+        "test_campaign",
+        "test_cli",
+        "test_closed_loop",
+        "test_controller",
+        "test_golden_steps",
+        "test_mujoco_plant",
+        "test_multi_feature",
+        "test_rendered_camera",
+        "test_sim_parts",
+        "test_loop_speed",
+        "test_options",
+    }
+)
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.module is not None and item.module.__name__ in SLOW_MODULES:
+            item.add_marker(pytest.mark.slow)
+
+
 import platform_family as _family
 
 

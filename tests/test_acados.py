@@ -71,6 +71,7 @@ def test_the_check_passes_on_the_pinned_acados_and_reads_the_mapped_code(fresh_c
 
 @pinned_only
 def test_one_flipped_byte_of_either_function_fails_the_match():
+    _acados.preload_libraries()  # this test may be the first of its process to need them
     entry, _ = _acados._mapped_rti_entry()
     assert _acados.match_lean_rti_build(entry) == PINNED
     target = entry + 0x159 + 5 + int.from_bytes(_acados._read_mapped(entry + 0x15A, 4), "little", signed=True)
