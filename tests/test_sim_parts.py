@@ -72,3 +72,28 @@ def test_a_custom_source_is_polled_every_step_and_its_silence_is_a_dropout():
     assert np.all(run.log["n_meas"] == 0)
     np.testing.assert_allclose(run.log["meas_age1"], run.log["t"])  # never measured since t = 0
     assert run.summary["camera_measurements"] == 0
+
+
+def test_logged_rotor_speeds_are_the_plants_under_a_thrust_coefficient_mismatch():
+    """The log's speed columns are the plant's rotor speeds, also when its c_f is 20 % off the model's."""
+    from pnmpc.sim.plant import PlantDisturbances
+
+    sc = _short()
+    sc = dataclasses.replace(
+        sc, plant=dataclasses.replace(sc.plant, disturbances=PlantDisturbances(thrust_coefficient_scale=1.2))
+    )
+    plant = make_plant(sc, np.random.default_rng(0))
+    seen = []
+    true_state = plant.true_state
+
+    def spy():  # the loop reads the true state once a step, at the time of the row it logs
+        seen.append(plant.rotor_speeds.copy())
+        return true_state()
+
+    plant.true_state = spy
+    run = simulate(sc, progress=False, plots=False, plant=plant)
+    n = sc.platform.n_rotors
+    logged = np.column_stack([run.log[f"speed{i + 1}"] for i in range(n)])
+    np.testing.assert_allclose(logged, np.array(seen), rtol=1e-12)
+    model_cf = np.column_stack([run.log[f"f{i + 1}"] for i in range(n)]) / sc.platform.thrust_coefficients
+    assert np.all(np.abs(logged - np.sqrt(model_cf)) > 1.0)  # rad/s: the model's c_f would be visibly wrong

@@ -33,7 +33,7 @@ import numpy as np
 
 from ..errors import ScenarioError
 from ..perception import CameraIntrinsics, VirtualCamera
-from ..platform import rotation_zyx
+from ..platform import Platform, rotation_zyx
 from .plant import Plant, PlantStep
 
 if TYPE_CHECKING:
@@ -92,6 +92,7 @@ class PlantProtocol(Protocol):
     """The vehicle the closed loop flies (motor torques in, state out)."""
 
     substep_s: float  # physics step, s
+    true_platform: Platform  # the platform with the plant's mismatch applied (the platform itself when nominal)
 
     @property
     def t(self) -> float:

@@ -252,11 +252,12 @@ def _columns_at(ix: dict[str, int], names) -> slice | list[int]:
 class _StepLog:
     """Fills one ``log.csv`` row per control step (column positions looked up once)."""
 
-    def __init__(self, log: RunLog, columns: LogColumns, platform, P: int):
-        n = platform.n_rotors
+    def __init__(self, log: RunLog, columns: LogColumns, true_platform, P: int):
+        n = true_platform.n_rotors
         ix = columns.index
         sl = lambda names: _columns_at(ix, names)  # noqa: E731
-        self.log, self.P, self.c_f = log, P, platform.thrust_coefficients
+        # the plant's own c_f: under a thrust-coefficient mismatch the speeds are sqrt(f / true c_f)
+        self.log, self.P, self.c_f = log, P, true_platform.thrust_coefficients
         self.i_t = ix["t"]
         self.i_body = sl(["px", "py", "pz", "vx", "vy", "vz", "roll", "pitch", "yaw", "wx", "wy", "wz"])
         self.i_f, self.i_u = sl(columns.group("f", n)), sl(columns.group("u", n))
@@ -396,7 +397,7 @@ def simulate(
     columns = LogColumns(n, P, source=tuple(source.log_columns))
     K = scenario.n_steps
     log = RunLog(columns, K, folder / "log.csv" if folder is not None else None)
-    step_log = _StepLog(log, columns, platform, P)
+    step_log = _StepLog(log, columns, plant.true_platform, P)
     node_offsets = ctrl.dt * np.arange(ctrl.N + 1)
     step_times = np.arange(K) * scenario.control_period_s  # the same floats as k * period
     # c_beta(x, u, features) for the log, called on preallocated arrays; u stays zero.
