@@ -290,7 +290,9 @@ class TagDetector:
 
         cv2 = self._cv2 = _cv2()
         p = cv2.aruco.DetectorParameters()
-        p.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+        # CORNER_REFINE_SUBPIX is applied here (_subpix, as OpenCV does it, to the chosen quad only):
+        # cv2.aruco's own quads are then whole-pixel contour corners, the same in a crop (find(box=...)).
+        p.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_NONE
         # Half-window = min(5 px, 0.3 cell) (OpenCV >= 4.9): the window never reaches the code cells.
         p.cornerRefinementWinSize = 5
         p.relativeCornerRefinmentWinSize = 0.3
@@ -299,6 +301,12 @@ class TagDetector:
         p.minMarkerPerimeterRate = min(0.03, 0.5 * 4.0 * self._min_size / max(k.width, k.height))
         p.detectInvertedMarker = False
         self._aruco = cv2.aruco.ArucoDetector(_dictionary(cv2), p)
+        # A second detector for crops (find(box=...)), whose perimeter gates follow the crop's size.
+        self._params, self._min_rate, self._max_rate = p, p.minMarkerPerimeterRate, p.maxMarkerPerimeterRate
+        self._crop_aruco = cv2.aruco.ArucoDetector(_dictionary(cv2), p)
+        #: Least distance (px) of a quad from a crop's side for the crop to be conclusive (:meth:`find`):
+        #: half the largest adaptive-threshold window, the sub-pixel corner window, and 2 px.
+        self.box_guard_px = p.adaptiveThreshWinSizeMax // 2 + 1 + p.cornerRefinementWinSize + 2
 
     @property
     def intrinsics(self) -> CameraIntrinsics:
@@ -310,7 +318,14 @@ class TagDetector:
         """Edge of the black square, m."""
         return self._tag_size_m
 
-    def _gray(self, image_rgb: Any) -> NDArray[np.uint8]:
+    def gray(self, image_rgb: Any) -> NDArray[np.uint8]:
+        """``image_rgb`` (height, width, 3) uint8 as grey levels (height, width), what the detection works on.
+
+        Raises
+        ------
+        TagDetectionError
+            If the image does not have the camera's shape, or is not uint8.
+        """
         image = np.asarray(image_rgb)
         k = self._intrinsics
         if image.shape != (k.height, k.width, 3) or image.dtype != np.uint8:
@@ -320,13 +335,18 @@ class TagDetector:
             )
         return self._cv2.cvtColor(image, self._cv2.COLOR_RGB2GRAY)
 
-    def detect(self, image_rgb: NDArray[np.uint8]) -> TagDetection | None:
+    def detect(self, image_rgb: NDArray[np.uint8], box: Any = None) -> TagDetection | None:
         """The tag in ``image_rgb``, or None (a dropout: not found, or refused by a threshold).
 
         Parameters
         ----------
         image_rgb : ndarray, shape (height, width, 3), uint8
             The onboard image, RGB, row 0 at the top.
+        box : (u0, v0, u1, v1) of int, optional
+            Where the tag is expected (columns ``u0:u1``, rows ``v0:v1``, px):
+            ``cv2.aruco`` first looks there only (:meth:`find`), and in the
+            whole image when that is not conclusive.  The result is the
+            whole image's.
 
         Returns
         -------
@@ -337,18 +357,71 @@ class TagDetector:
         TagDetectionError
             If the image does not have the camera's shape, or is not uint8.
         """
-        gray = self._gray(image_rgb)
-        corners, ids, _ = self._aruco.detectMarkers(gray)
-        if ids is None or len(ids) == 0:
+        return self.detect_gray(self.gray(image_rgb), box)
+
+    def find(self, gray: NDArray[np.uint8], box: Any = None) -> list[tuple[int, NDArray[np.float64]]] | None:
+        """Every tag36h11 quad ``cv2.aruco`` finds, as ``(tag_id, corners (4, 2) px)`` in image pixels.
+
+        With ``box`` (u0, v0, u1, v1), only the crop ``gray[v0:v1, u0:u1]``
+        is searched, with the perimeter gates of the whole image, and the
+        corners are shifted back by whole pixels.  Its result is the whole
+        image's for a quad that lies at least :attr:`box_guard_px` inside every
+        side of the box that is not the image's own edge (the adaptive
+        threshold's window and the sub-pixel corner window see the same
+        pixels); the crop is *not conclusive* (None) when no quad of the
+        wanted tag lies that far inside it.
+        """
+        if box is None:
+            return self._quads(gray, self._aruco, (0, 0))
+        h, w = gray.shape
+        u0, v0, u1, v1 = (int(x) for x in box)
+        u0, v0, u1, v1 = max(u0, 0), max(v0, 0), min(u1, w), min(v1, h)
+        if u1 - u0 < 2 * self.box_guard_px or v1 - v0 < 2 * self.box_guard_px:
             return None
-        candidates = [
-            (int(i), np.asarray(c, dtype=float).reshape(4, 2))
-            for i, c in zip(ids.ravel(), corners)
-            if self._tag_id is None or int(i) == self._tag_id
-        ]
+        side = max(u1 - u0, v1 - v0)
+        p = self._params
+        full = max(w, h)
+        # OpenCV truncates rate * max(cols, rows) to whole pixels: give the crop the whole image's gates.
+        p.minMarkerPerimeterRate = (int(self._min_rate * full) + 0.5) / side
+        p.maxMarkerPerimeterRate = (int(self._max_rate * full) + 0.5) / side
+        self._crop_aruco.setDetectorParameters(p)
+        quads = self._quads(gray[v0:v1, u0:u1], self._crop_aruco, (u0, v0))
+        g = self.box_guard_px
+        lo = np.array([u0 + g if u0 > 0 else -np.inf, v0 + g if v0 > 0 else -np.inf])
+        hi = np.array([u1 - 1 - g if u1 < w else np.inf, v1 - 1 - g if v1 < h else np.inf])
+        wanted = [(i, q) for i, q in quads if self._tag_id is None or i == self._tag_id]
+        if not wanted or not all(np.all(q >= lo) and np.all(q <= hi) for _, q in wanted):
+            return None
+        return quads
+
+    @staticmethod
+    def _quads(gray: NDArray[np.uint8], aruco: Any, offset: tuple[int, int]) -> list[tuple[int, NDArray[np.float64]]]:
+        corners, ids, _ = aruco.detectMarkers(gray)
+        if ids is None or len(ids) == 0:
+            return []
+        shift = np.array(offset, dtype=float)
+        return [(int(i), np.asarray(c, dtype=float).reshape(4, 2) + shift) for i, c in zip(ids.ravel(), corners)]
+
+    def detect_gray(
+        self,
+        gray: NDArray[np.uint8],
+        box: Any = None,
+        quads: list[tuple[int, NDArray[np.float64]]] | None = None,
+    ) -> TagDetection | None:
+        """:meth:`detect` on a grey image (:meth:`gray`).
+
+        ``quads`` (the whole image's :meth:`find`) skips the search: one
+        ``cv2.aruco`` pass serves the detectors of several tags.
+        """
+        if quads is None:
+            quads = self.find(gray, box) if box is not None else None
+            if quads is None:
+                quads = self.find(gray)
+        candidates = [(i, q) for i, q in quads if self._tag_id is None or i == self._tag_id]
         if not candidates:
             return None
         tag_id, quad = max(candidates, key=lambda item: _area(item[1]))
+        quad = self._subpix(gray, quad)
         if not self._inside(quad) or math.sqrt(_area(quad)) < self._min_size:
             return None
         # The profiles are centred on the current corners: a start 2 px off (OpenCV's corners in an
@@ -362,6 +435,24 @@ class TagDetector:
             if moved < _EDGE_CONVERGED_PX:
                 break
         return self._pose(tag_id, quad)
+
+    def _subpix(self, gray: NDArray[np.uint8], quad: NDArray[np.float64]) -> NDArray[np.float64]:
+        """OpenCV's ``CORNER_REFINE_SUBPIX`` of one quad (``ArucoDetector`` 4.9-5.1, bit for bit).
+
+        Half-window ``min(cornerRefinementWinSize, round(relativeCornerRefinmentWinSize * cell))``,
+        the cell being the mean side over 8 (float32, as OpenCV computes it).
+        """
+        p, cv2 = self._params, self._cv2
+        q = quad.astype(np.float32)
+        sides = np.float32(0.0)
+        for i in range(4):
+            d = q[i] - q[(i + 1) % 4]
+            sides += np.sqrt(np.float32(d[0] * d[0] + d[1] * d[1]))
+        cell = sides / np.float32(4 * BLACK_CELLS)
+        win = min(max(1, int(np.rint(np.float32(p.relativeCornerRefinmentWinSize) * cell))), p.cornerRefinementWinSize)
+        criteria = (cv2.TERM_CRITERIA_MAX_ITER | cv2.TERM_CRITERIA_EPS, p.cornerRefinementMaxIterations,
+                    p.cornerRefinementMinAccuracy)
+        return np.asarray(cv2.cornerSubPix(gray, q, (win, win), (-1, -1), criteria), dtype=float).reshape(4, 2)
 
     def _inside(self, quad: NDArray[np.float64]) -> bool:
         k, m = self._intrinsics, self._border
