@@ -46,10 +46,13 @@ if TYPE_CHECKING:
     from ..sim.parts import FeatureMeasurement
     from ..sim.scenario import Scenario
 
-__all__ = ["MIN_PIXEL_NOISE_PX", "RenderedSource", "detection_columns", "detection_figures"]
+__all__ = ["BOX_MARGIN_PX", "MIN_PIXEL_NOISE_PX", "RenderedSource", "detection_columns", "detection_figures"]
 
 #: Floor of the pixel noise of a rendered detection's covariance, px (subpixel corners are not exact).
 MIN_PIXEL_NOISE_PX = 0.3
+
+#: Least margin (px) of the predicted box around the tag's expected corners, beyond the detector's guard.
+BOX_MARGIN_PX = 8.0
 
 _TIME_EPS = 1e-9  # as VirtualCamera: poll times k * Tc land a few ulps before k / rate
 _PER_TAG = ("", *(f"_{a}{c}" for c in range(1, 5) for a in "uv"), "_reproj_px", "_pos_err_m", "_rot_err_deg")
@@ -149,6 +152,7 @@ class RenderedSource:
         self._pending: deque[FeatureMeasurement] = deque()
         self.last_image: np.ndarray | None = None
         self.last_detections: list[TagDetection | None] = [None] * n_tags
+        self._previous: list[TagDetection | None] = [None] * n_tags  # the frame before's, for the motion
         self.last_capture_time: float | None = None
         self.frames = 0
         self.detections = 0
@@ -193,8 +197,16 @@ class RenderedSource:
         R_WS = R_WB @ self._R_BS
         origin = body[0:3] + R_WB @ self._r_S
         values = [1.0]
+        gray = self._detectors[0].gray(image) if self._detectors else None
+        whole = None  # one cv2.aruco pass over the whole image serves every tag that needs it
         for j, detector in enumerate(self._detectors):
-            det = detector.detect(image)
+            box = self._predicted_box(j, detector.box_guard_px)
+            quads = detector.find(gray, box) if box is not None else None
+            if quads is None:
+                whole = detector.find(gray) if whole is None else whole
+                quads = whole
+            det = detector.detect_gray(gray, quads=quads)
+            self._previous[j] = self.last_detections[j]
             self.last_detections[j] = det
             if det is None:
                 values += [0.0] + [math.nan] * (len(_PER_TAG) - 1)
@@ -211,6 +223,26 @@ class RenderedSource:
             pos_err = float(np.linalg.norm(M_W - features[j, 0:3]))
             values += [1.0, *det.corners_px.ravel(), det.reprojection_error_px, pos_err, rot_err]
         self._values[:] = values
+
+    def _predicted_box(self, j: int, guard_px: int) -> tuple[int, int, int, int] | None:
+        """Where tag ``j`` should be in this frame (u0, v0, u1, v1), px, from its last two detections.
+
+        The last frame's corners, moved on by their motion since the frame before
+        (when both showed the tag), widened by ``guard_px``, a quarter of the
+        tag's width (at least :data:`BOX_MARGIN_PX`) and that motion.  None
+        (search the whole image) when the last frame did not show the tag.
+        A box that misses is only slower: the detector then searches the whole
+        image (:meth:`TagDetector.find`).
+        """
+        last, before = self.last_detections[j], self._previous[j]
+        if last is None:
+            return None
+        q = last.corners_px
+        shift = np.zeros(2) if before is None else q.mean(axis=0) - before.corners_px.mean(axis=0)
+        q = q + shift
+        margin = guard_px + max(BOX_MARGIN_PX, 0.25 * float(np.max(np.ptp(q, axis=0)))) + float(np.max(np.abs(shift)))
+        lo, hi = np.floor(q.min(axis=0) - margin), np.ceil(q.max(axis=0) + margin) + 1
+        return int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1])
 
     def log_values(self) -> np.ndarray:
         """This step's :attr:`log_columns` (NaN when no frame was rendered)."""
