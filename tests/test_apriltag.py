@@ -424,6 +424,104 @@ def test_detector_threshold_and_image_bounds():
     assert detector.detect(np.full((480, 640, 3), 128, np.uint8)) is None
 
 
+# --------------------------------------------------------------------------- search box, shared pass
+
+
+def _same(a, b) -> bool:
+    """Two detections are the same bit for bit (or both None)."""
+    if a is None or b is None:
+        return a is None and b is None
+    return (a.tag_id == b.tag_id and np.array_equal(a.corners_px, b.corners_px)
+            and np.array_equal(a.position_S, b.position_S) and np.array_equal(a.rotation_S, b.rotation_S)
+            and a.reprojection_error_px == b.reprojection_error_px)
+
+
+@needs_rendering
+def test_subpixel_refinement_is_opencvs_bit_for_bit():
+    """TagDetector refines only the chosen quad, itself: the corners are those of cv2.aruco's CORNER_REFINE_SUBPIX."""
+    detector = TagDetector(K, TAG_SIZE, tag_id=0)
+    p = cv2.aruco.DetectorParameters()
+    for name in ("cornerRefinementWinSize", "relativeCornerRefinmentWinSize", "minDistanceToBorder",
+                 "minMarkerPerimeterRate", "detectInvertedMarker"):
+        setattr(p, name, getattr(detector._params, name))
+    p.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+    opencv = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_APRILTAG_36h11), p)
+    for p_WB, R_WB, yaw in (((0.05, 0.03, HOVER), np.eye(3), 0.0), ((0.4, -0.3, 1.1), _rot("x", 15.0), 35.0),
+                            ((-0.6, 0.2, 2.2), _rot("y", -8.0), 70.0)):
+        gray = detector.gray(render(*vehicle_camera(p_WB, R_WB), tag_yaw_deg=yaw))
+        corners, ids, _ = opencv.detectMarkers(gray)
+        (tag_id, quad), = detector.find(gray)
+        assert ids.ravel().tolist() == [tag_id] == [0]
+        assert np.array_equal(detector._subpix(gray, quad), np.asarray(corners[0], dtype=float).reshape(4, 2))
+
+
+@needs_rendering
+def test_a_search_box_gives_the_whole_images_detection_bit_for_bit():
+    """Boxes around the tag, off it, cutting it, clipped by the image edge: the same detection, or a fall-back.
+
+    A box is conclusive only when the quad lies ``box_guard_px`` inside it; otherwise find() says None
+    and detect() searches the whole image, so the result is always the whole image's.
+    """
+    detector = TagDetector(K, TAG_SIZE, tag_id=0)
+    p_WS, R_WS = vehicle_camera((0.0, 0.0, HOVER), _rot("x", 5.0))
+    edge_x = (K.width - 0.5 - K.cx) / K.fx * (p_WS[2] - TAG_TOP)
+    conclusive = 0
+    for tag_pos in ((0.1, 0.05, 0.0), (edge_x - 0.1 - 15 * 1.45 / K.fx, 0.0, 0.0), (-0.7, 0.6, 0.0)):
+        image = render(p_WS, R_WS, tag_pos=tag_pos, tag_yaw_deg=20.0)
+        gray = detector.gray(image)
+        whole = detector.detect(image)
+        assert whole is not None
+        lo, hi = whole.corners_px.min(axis=0), whole.corners_px.max(axis=0)
+        for margin in (detector.box_guard_px + 1, 40, 200):
+            for shift in ((0, 0), (9, -7), (-25, 0), (300, 300)):
+                box = (*np.floor(lo - margin + shift).astype(int), *np.ceil(hi + margin + shift).astype(int))
+                found = detector.find(gray, box)
+                inside = bool(np.all(lo >= np.array(box[:2]) + detector.box_guard_px)
+                              and np.all(hi <= np.minimum(box[2:], (K.width, K.height)) - 1 - detector.box_guard_px))
+                # Conclusive exactly when the tag lies guard_px inside the box's sides that are not the image's.
+                if found is not None:
+                    conclusive += 1
+                    assert [i for i, _ in found] == [0]
+                elif inside and box[2] < K.width and box[0] > 0:
+                    raise AssertionError(f"box {box} holds the tag well inside but was not conclusive")
+                assert _same(detector.detect(image, box), whole)
+    assert conclusive >= 12  # most boxes that hold the tag did the work without the whole-image pass
+    # A box without the tag is not conclusive; detection falls back to the whole image.
+    assert detector.find(gray, (0, 0, 60, 60)) is None
+
+
+@needs_rendering
+def test_one_whole_image_pass_serves_every_tag():
+    """Three tags: detect_gray(quads=find(gray)) is each tag's own detection, bit for bit; an absent id is None."""
+    mujoco = rb.import_mujoco()
+    p_WS, R_WS = vehicle_camera((0.0, 0.0, HOVER), np.eye(3))
+    spec = mujoco.MjSpec.from_string(
+        f"""<mujoco><visual><global offwidth="{K.width}" offheight="{K.height}"/>
+        <headlight ambient=".15 .15 .15" diffuse=".15 .15 .15" specular="0 0 0"/></visual>
+        <worldbody><light pos="0 0 5" dir="0 0 -1" directional="true" diffuse=".4 .4 .4" specular="0 0 0"/>
+        <camera name="onboard" pos="{_vec(p_WS)}" quat="{_quat(np.asarray(R_WS) @ rb.R_SC)}"
+          {" ".join(f'{a}="{v}"' for a, v in rb.camera_intrinsic_attributes(K).items())}/></worldbody></mujoco>""")
+    half = rb.tag_geom_half_size(TAG_SIZE)
+    for j, (x, y) in enumerate(((-0.5, 0.2), (0.3, -0.1), (0.6, 0.5))):
+        rb.add_tag_material(spec, f"tag{j}", tag_id=j)
+        spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[half, half, TAG_TOP / 2],
+                                pos=[x, y, TAG_TOP / 2], material=f"tag{j}")
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    with mujoco.Renderer(model, K.height, K.width) as renderer:
+        renderer.update_scene(data, camera="onboard")
+        image = renderer.render().copy()
+    detectors = [TagDetector(K, TAG_SIZE, tag_id=j) for j in range(4)]
+    gray = detectors[0].gray(image)
+    quads = detectors[0].find(gray)
+    assert sorted(i for i, _ in quads) == [0, 1, 2]
+    for j, detector in enumerate(detectors):
+        shared = detector.detect_gray(gray, quads=quads)
+        assert (shared is None) == (j == 3)
+        assert _same(shared, detector.detect(image))
+
+
 # --------------------------------------------------------------------------- timing (reported, loosely bounded)
 
 

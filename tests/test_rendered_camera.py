@@ -176,3 +176,42 @@ def test_cli_video_of_a_builtin_engine_run(capsys, tmp_path):
     assert summary["plant_engine"] == "builtin" and summary["video_frames"] == 12
     frames = list(imageio.get_reader(str(tmp_path / "video.mp4")).iter_data())
     assert len(frames) == 12 and frames[0].shape == (480, 1120, 3)
+
+
+def test_search_boxes_change_nothing_in_the_closed_loop(monkeypatch):
+    """three-markers, 1 s on MuJoCo with the rendered camera at half size: the run that looks for the tags
+    in predicted boxes logs bit for bit what the run searching the whole image for each tag logs (timing
+    columns aside), and most frames need no whole-image pass."""
+    from pnmpc.perception import apriltag
+    from pnmpc.perception.rendered import RenderedSource
+    from pnmpc.sim import Scenario, simulate
+    from pnmpc.sim.parts import CameraModel, PlantEngine, rendered_intrinsics
+
+    base = Scenario.load("three-markers").with_overrides(duration=1.0)
+    sc = dataclasses.replace(
+        base,
+        plant=dataclasses.replace(base.plant, engine=PlantEngine.MUJOCO),
+        camera=dataclasses.replace(base.camera, model=CameraModel.RENDERED, render_scale=0.5),
+    )
+    k = rendered_intrinsics(sc)
+    passes = {"whole": 0, "box": 0}
+    quads = apriltag.TagDetector._quads
+
+    def counted(gray, aruco, offset):
+        passes["whole" if gray.shape == (k.height, k.width) else "box"] += 1
+        return quads(gray, aruco, offset)
+
+    monkeypatch.setattr(apriltag.TagDetector, "_quads", staticmethod(counted))
+    boxed = simulate(sc, progress=False, plots=False)
+    with_boxes = dict(passes)
+    passes.update(whole=0, box=0)
+    monkeypatch.setattr(RenderedSource, "_predicted_box", lambda self, j, guard: None)
+    whole = simulate(sc, progress=False, plots=False)
+    frames = boxed.summary["frames_rendered"]
+    assert frames == 60 and boxed.summary["detection_rate"] > 0.9
+    assert passes == {"whole": frames, "box": 0}  # one pass a frame for all three tags
+    assert with_boxes["whole"] <= 0.1 * frames and with_boxes["box"] >= 2.7 * frames
+    timing = {"solve_ms", "feedback_ms", "step_ms"}
+    for column, values in boxed.log.items():
+        if column not in timing:
+            assert np.array_equal(values, whole.log[column], equal_nan=values.dtype.kind == "f"), column
