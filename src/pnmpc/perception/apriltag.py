@@ -8,6 +8,11 @@ of margin on each side, so the textured square is ``tag_size_m / 0.8`` wide.
 
 Pixels follow OpenCV: the centre of pixel (row i, column j) is ``(u, v) = (j, i)``.
 
+Speed: :meth:`TagDetector.find` can search a box of the image only (the
+corners it gives are then those of the whole image, bit for bit, or it says
+the box is not conclusive), and one whole-image :meth:`TagDetector.find`
+serves several detectors (:meth:`TagDetector.detect_gray` with ``quads``).
+
 In MuJoCo (checked in ``tests/test_apriltag.py``): a 2-D texture
 (:func:`pnmpc.perception.render_backend.add_tag_material` puts
 ``tag_texture()`` into an ``MjSpec`` from a buffer; :func:`write_tag_texture`
@@ -91,14 +96,9 @@ _OBLIQUITY = Bound(0.0, 90.0, "deg", lo_open=True, hi_open=True)
 _BORDER = Bound(0.0, 1e3, "px")
 _REPROJECTION = Bound(0.0, 1e3, "px", lo_open=True)
 
-# Edge fit of refine_corners: profiles per edge, their half-length in cells, samples per px,
-# least grey-level step (of 255) across the edge, and largest accepted move of a corner.
-_EDGE_SAMPLES = 16
-_EDGE_REACH_CELLS = 0.7
-_EDGE_OVERSAMPLE = 8
-_EDGE_MIN_CONTRAST = 10.0
-_EDGE_MAX_SHIFT_PX = 3.0
-_EDGE_PASSES = 3  # fits from the previous fit's corners, until a corner moves less than:
+# Edge fit (pnmpc.perception.tag_edges.refine_corners): passes, each from the previous fit's corners,
+# until no corner moves more than:
+_EDGE_PASSES = 3
 _EDGE_CONVERGED_PX = 0.02
 
 _EXTRA_HINT = "install the optional extra: pip install 'pnmpc[mujoco]'"
@@ -488,95 +488,10 @@ class TagDetector:
         )
 
 
-def refine_corners(gray: NDArray[np.uint8], quad: NDArray[np.float64]) -> NDArray[np.float64] | None:
-    """Corners of the black square as the intersections of its four fitted edges, px.
-
-    ``cornerSubPix`` (and OpenCV's other corner refinements) leave the corners
-    of a rendered tag 0.2-0.6 px inside the square (measured on MuJoCo frames,
-    ``tests/test_apriltag.py``), which at 1.5 m is a 1.5-2 cm depth error.
-    Here each edge is located where it is defined: on
-    :data:`_EDGE_SAMPLES` profiles across it (over 15-85 % of its length, away
-    from the corners), each ``±0.7`` cell long so that it stays within the
-    black border inside and the white margin outside, the edge is placed so
-    that the light length beyond it equals the integral of the profile's
-    normalised grey level (dark end 0, light end 1; trapezoids on a 1/8 px grid
-    of bilinear samples), which pixel-area averaging preserves.  A total-least-squares
-    line through those points, and adjacent lines intersected, give corners
-    unbiased by blur and anti-aliasing (about 0.1 px on a rendered frame).
-
-    Parameters
-    ----------
-    gray : ndarray, shape (H, W), uint8
-    quad : ndarray, shape (4, 2)
-        Initial corners in OpenCV's order (within a pixel or so).
-
-    Returns
-    -------
-    ndarray, shape (4, 2), or None
-        None when an edge has too few clean profiles (low contrast, occlusion);
-        the caller then keeps the initial corners.
-    """
-    cv2 = _cv2()
-    # Only the tag's surroundings are sampled (the profiles reach at most 0.7 of a side beyond it).
-    pad = 0.7 * float(np.max(np.ptp(quad, axis=0))) / BLACK_CELLS + 4.0
-    lo = np.maximum(np.floor(quad.min(axis=0) - pad), 0).astype(int)
-    hi = np.minimum(np.ceil(quad.max(axis=0) + pad) + 1, [gray.shape[1], gray.shape[0]]).astype(int)
-    image = gray[lo[1] : hi[1], lo[0] : hi[0]].astype(np.float32)
-    quad = quad - lo
-    centre = quad.mean(axis=0)
-    lines = []
-    fractions = np.linspace(0.15, 0.85, _EDGE_SAMPLES)
-    for i in range(4):
-        a, b = quad[i], quad[(i + 1) % 4]
-        side = b - a
-        length = float(np.linalg.norm(side))
-        if length < 1.0:
-            return None
-        tangent = side / length
-        outward = np.array([tangent[1], -tangent[0]])
-        if outward @ (a - centre) < 0.0:
-            outward = -outward
-        # A cell measured across this edge: along the two adjacent sides (foreshortened in an oblique view).
-        across = min(float(np.linalg.norm(quad[i - 1] - a)), float(np.linalg.norm(quad[(i + 2) % 4] - b)))
-        reach = max(1.5, _EDGE_REACH_CELLS * across / BLACK_CELLS)
-        offsets = np.linspace(-reach, reach, math.ceil(2.0 * reach * _EDGE_OVERSAMPLE) + 1)
-        points = a + fractions[:, None, None] * side + offsets[None, :, None] * outward
-        profiles = cv2.remap(
-            image, points[..., 0].astype(np.float32), points[..., 1].astype(np.float32),
-            cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE,
-        )
-        quarter = max(1, len(offsets) // 4)
-        dark = profiles[:, :quarter].mean(axis=1, keepdims=True)
-        light = profiles[:, -quarter:].mean(axis=1, keepdims=True)
-        half = 0.5 * (dark + light)
-        # A clean profile has enough contrast and one crossing of the half level (not noise, not occluded).
-        crossings = np.count_nonzero((profiles[:, :-1] < half) & (profiles[:, 1:] >= half), axis=1)
-        clean = ((light - dark)[:, 0] >= _EDGE_MIN_CONTRAST) & (crossings == 1)
-        if np.count_nonzero(clean) < _EDGE_SAMPLES // 2:
-            return None
-        # The edge sits where the light length beyond it equals the light fraction of the profile:
-        # pixels average the light over their area, so this holds whatever the sub-pixel phase
-        # (a half-level crossing of interpolated pixels is off by up to 0.09 px).
-        level = np.clip((profiles[clean] - dark[clean]) / (light[clean] - dark[clean]), 0.0, 1.0)
-        light_length = np.sum(0.5 * (level[:, 1:] + level[:, :-1]), axis=1) * (offsets[1] - offsets[0])
-        pts = a + fractions[clean, None] * side + (offsets[-1] - light_length)[:, None] * outward
-        mean = pts.mean(axis=0)
-        direction = np.linalg.svd(pts - mean)[2][0]
-        normal = np.array([-direction[1], direction[0]])
-        lines.append((normal, float(normal @ mean)))
-    corners = np.empty((4, 2))
-    for i in range(4):
-        (n1, c1), (n2, c2) = lines[i - 1], lines[i]
-        system = np.array([n1, n2])
-        if abs(np.linalg.det(system)) < 1e-6:
-            return None
-        corners[i] = np.linalg.solve(system, np.array([c1, c2]))
-    if np.max(np.abs(corners - quad)) > _EDGE_MAX_SHIFT_PX:
-        return None
-    return corners + lo
-
-
 def _area(quad: NDArray[np.float64]) -> float:
     """Area of a quadrilateral (shoelace), px^2."""
     x, y = quad[:, 0], quad[:, 1]
     return 0.5 * abs(float(x @ np.roll(y, -1) - y @ np.roll(x, -1)))
+
+
+from .tag_edges import refine_corners  # noqa: E402 - tag_edges uses this module's constants

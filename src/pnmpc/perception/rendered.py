@@ -9,6 +9,13 @@ intrinsics (scaled by ``camera.render_scale``), and looks for tag36h11 code
 ``solvePnP`` with ``SOLVEPNP_IPPE_SQUARE``).  Frames are rendered only then:
 between captures nothing is drawn.
 
+* Each tag is first looked for in a box around where its last two
+  detections put it (:meth:`RenderedSource._predicted_box`); when that box
+  is not conclusive, or the tag was not seen in the last frame, one
+  ``cv2.aruco`` pass over the whole image serves every such tag.  Either way
+  the detection is the one the whole image gives, bit for bit
+  (:meth:`TagDetector.find`); the box only saves time (``docs/mujoco.md``).
+
 * A detection becomes a measurement of the tag's centre, expressed in W with
   the vehicle's true pose at the capture time, delivered ``latency_s`` later
   and fused by the predictor at its capture time.  Its covariance is the
