@@ -8,6 +8,11 @@ of margin on each side, so the textured square is ``tag_size_m / 0.8`` wide.
 
 Pixels follow OpenCV: the centre of pixel (row i, column j) is ``(u, v) = (j, i)``.
 
+Speed: :meth:`TagDetector.find` can search a box of the image only (the
+corners it gives are then those of the whole image, bit for bit, or it says
+the box is not conclusive), and one whole-image :meth:`TagDetector.find`
+serves several detectors (:meth:`TagDetector.detect_gray` with ``quads``).
+
 In MuJoCo (checked in ``tests/test_apriltag.py``): a 2-D texture
 (:func:`pnmpc.perception.render_backend.add_tag_material` puts
 ``tag_texture()`` into an ``MjSpec`` from a buffer; :func:`write_tag_texture`
@@ -91,14 +96,9 @@ _OBLIQUITY = Bound(0.0, 90.0, "deg", lo_open=True, hi_open=True)
 _BORDER = Bound(0.0, 1e3, "px")
 _REPROJECTION = Bound(0.0, 1e3, "px", lo_open=True)
 
-# Edge fit of refine_corners: profiles per edge, their half-length in cells, samples per px,
-# least grey-level step (of 255) across the edge, and largest accepted move of a corner.
-_EDGE_SAMPLES = 16
-_EDGE_REACH_CELLS = 0.7
-_EDGE_OVERSAMPLE = 8
-_EDGE_MIN_CONTRAST = 10.0
-_EDGE_MAX_SHIFT_PX = 3.0
-_EDGE_PASSES = 3  # fits from the previous fit's corners, until a corner moves less than:
+# Edge fit (pnmpc.perception.tag_edges.refine_corners): passes, each from the previous fit's corners,
+# until no corner moves more than:
+_EDGE_PASSES = 3
 _EDGE_CONVERGED_PX = 0.02
 
 _EXTRA_HINT = "install the optional extra: pip install 'pnmpc[mujoco]'"
@@ -290,7 +290,9 @@ class TagDetector:
 
         cv2 = self._cv2 = _cv2()
         p = cv2.aruco.DetectorParameters()
-        p.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+        # CORNER_REFINE_SUBPIX is applied here (_subpix, as OpenCV does it, to the chosen quad only):
+        # cv2.aruco's own quads are then whole-pixel contour corners, the same in a crop (find(box=...)).
+        p.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_NONE
         # Half-window = min(5 px, 0.3 cell) (OpenCV >= 4.9): the window never reaches the code cells.
         p.cornerRefinementWinSize = 5
         p.relativeCornerRefinmentWinSize = 0.3
@@ -299,6 +301,12 @@ class TagDetector:
         p.minMarkerPerimeterRate = min(0.03, 0.5 * 4.0 * self._min_size / max(k.width, k.height))
         p.detectInvertedMarker = False
         self._aruco = cv2.aruco.ArucoDetector(_dictionary(cv2), p)
+        # A second detector for crops (find(box=...)), whose perimeter gates follow the crop's size.
+        self._params, self._min_rate, self._max_rate = p, p.minMarkerPerimeterRate, p.maxMarkerPerimeterRate
+        self._crop_aruco = cv2.aruco.ArucoDetector(_dictionary(cv2), p)
+        #: Least distance (px) of a quad from a crop's side for the crop to be conclusive (:meth:`find`):
+        #: half the largest adaptive-threshold window, the sub-pixel corner window, and 2 px.
+        self.box_guard_px = p.adaptiveThreshWinSizeMax // 2 + 1 + p.cornerRefinementWinSize + 2
 
     @property
     def intrinsics(self) -> CameraIntrinsics:
@@ -310,7 +318,14 @@ class TagDetector:
         """Edge of the black square, m."""
         return self._tag_size_m
 
-    def _gray(self, image_rgb: Any) -> NDArray[np.uint8]:
+    def gray(self, image_rgb: Any) -> NDArray[np.uint8]:
+        """``image_rgb`` (height, width, 3) uint8 as grey levels (height, width), what the detection works on.
+
+        Raises
+        ------
+        TagDetectionError
+            If the image does not have the camera's shape, or is not uint8.
+        """
         image = np.asarray(image_rgb)
         k = self._intrinsics
         if image.shape != (k.height, k.width, 3) or image.dtype != np.uint8:
@@ -320,13 +335,18 @@ class TagDetector:
             )
         return self._cv2.cvtColor(image, self._cv2.COLOR_RGB2GRAY)
 
-    def detect(self, image_rgb: NDArray[np.uint8]) -> TagDetection | None:
+    def detect(self, image_rgb: NDArray[np.uint8], box: Any = None) -> TagDetection | None:
         """The tag in ``image_rgb``, or None (a dropout: not found, or refused by a threshold).
 
         Parameters
         ----------
         image_rgb : ndarray, shape (height, width, 3), uint8
             The onboard image, RGB, row 0 at the top.
+        box : (u0, v0, u1, v1) of int, optional
+            Where the tag is expected (columns ``u0:u1``, rows ``v0:v1``, px):
+            ``cv2.aruco`` first looks there only (:meth:`find`), and in the
+            whole image when that is not conclusive.  The result is the
+            whole image's.
 
         Returns
         -------
@@ -337,18 +357,71 @@ class TagDetector:
         TagDetectionError
             If the image does not have the camera's shape, or is not uint8.
         """
-        gray = self._gray(image_rgb)
-        corners, ids, _ = self._aruco.detectMarkers(gray)
-        if ids is None or len(ids) == 0:
+        return self.detect_gray(self.gray(image_rgb), box)
+
+    def find(self, gray: NDArray[np.uint8], box: Any = None) -> list[tuple[int, NDArray[np.float64]]] | None:
+        """Every tag36h11 quad ``cv2.aruco`` finds, as ``(tag_id, corners (4, 2) px)`` in image pixels.
+
+        With ``box`` (u0, v0, u1, v1), only the crop ``gray[v0:v1, u0:u1]``
+        is searched, with the perimeter gates of the whole image, and the
+        corners are shifted back by whole pixels.  Its result is the whole
+        image's for a quad that lies at least :attr:`box_guard_px` inside every
+        side of the box that is not the image's own edge (the adaptive
+        threshold's window and the sub-pixel corner window see the same
+        pixels); the crop is *not conclusive* (None) when no quad of the
+        wanted tag lies that far inside it.
+        """
+        if box is None:
+            return self._quads(gray, self._aruco, (0, 0))
+        h, w = gray.shape
+        u0, v0, u1, v1 = (int(x) for x in box)
+        u0, v0, u1, v1 = max(u0, 0), max(v0, 0), min(u1, w), min(v1, h)
+        if u1 - u0 < 2 * self.box_guard_px or v1 - v0 < 2 * self.box_guard_px:
             return None
-        candidates = [
-            (int(i), np.asarray(c, dtype=float).reshape(4, 2))
-            for i, c in zip(ids.ravel(), corners)
-            if self._tag_id is None or int(i) == self._tag_id
-        ]
+        side = max(u1 - u0, v1 - v0)
+        p = self._params
+        full = max(w, h)
+        # OpenCV truncates rate * max(cols, rows) to whole pixels: give the crop the whole image's gates.
+        p.minMarkerPerimeterRate = (int(self._min_rate * full) + 0.5) / side
+        p.maxMarkerPerimeterRate = (int(self._max_rate * full) + 0.5) / side
+        self._crop_aruco.setDetectorParameters(p)
+        quads = self._quads(gray[v0:v1, u0:u1], self._crop_aruco, (u0, v0))
+        g = self.box_guard_px
+        lo = np.array([u0 + g if u0 > 0 else -np.inf, v0 + g if v0 > 0 else -np.inf])
+        hi = np.array([u1 - 1 - g if u1 < w else np.inf, v1 - 1 - g if v1 < h else np.inf])
+        wanted = [(i, q) for i, q in quads if self._tag_id is None or i == self._tag_id]
+        if not wanted or not all(np.all(q >= lo) and np.all(q <= hi) for _, q in wanted):
+            return None
+        return quads
+
+    @staticmethod
+    def _quads(gray: NDArray[np.uint8], aruco: Any, offset: tuple[int, int]) -> list[tuple[int, NDArray[np.float64]]]:
+        corners, ids, _ = aruco.detectMarkers(gray)
+        if ids is None or len(ids) == 0:
+            return []
+        shift = np.array(offset, dtype=float)
+        return [(int(i), np.asarray(c, dtype=float).reshape(4, 2) + shift) for i, c in zip(ids.ravel(), corners)]
+
+    def detect_gray(
+        self,
+        gray: NDArray[np.uint8],
+        box: Any = None,
+        quads: list[tuple[int, NDArray[np.float64]]] | None = None,
+    ) -> TagDetection | None:
+        """:meth:`detect` on a grey image (:meth:`gray`).
+
+        ``quads`` (the whole image's :meth:`find`) skips the search: one
+        ``cv2.aruco`` pass serves the detectors of several tags.
+        """
+        if quads is None:
+            quads = self.find(gray, box) if box is not None else None
+            if quads is None:
+                quads = self.find(gray)
+        candidates = [(i, q) for i, q in quads if self._tag_id is None or i == self._tag_id]
         if not candidates:
             return None
         tag_id, quad = max(candidates, key=lambda item: _area(item[1]))
+        quad = self._subpix(gray, quad)
         if not self._inside(quad) or math.sqrt(_area(quad)) < self._min_size:
             return None
         # The profiles are centred on the current corners: a start 2 px off (OpenCV's corners in an
@@ -362,6 +435,24 @@ class TagDetector:
             if moved < _EDGE_CONVERGED_PX:
                 break
         return self._pose(tag_id, quad)
+
+    def _subpix(self, gray: NDArray[np.uint8], quad: NDArray[np.float64]) -> NDArray[np.float64]:
+        """OpenCV's ``CORNER_REFINE_SUBPIX`` of one quad (``ArucoDetector`` 4.9-5.1, bit for bit).
+
+        Half-window ``min(cornerRefinementWinSize, round(relativeCornerRefinmentWinSize * cell))``,
+        the cell being the mean side over 8 (float32, as OpenCV computes it).
+        """
+        p, cv2 = self._params, self._cv2
+        q = quad.astype(np.float32)
+        sides = np.float32(0.0)
+        for i in range(4):
+            d = q[i] - q[(i + 1) % 4]
+            sides += np.sqrt(np.float32(d[0] * d[0] + d[1] * d[1]))
+        cell = sides / np.float32(4 * BLACK_CELLS)
+        win = min(max(1, int(np.rint(np.float32(p.relativeCornerRefinmentWinSize) * cell))), p.cornerRefinementWinSize)
+        criteria = (cv2.TERM_CRITERIA_MAX_ITER | cv2.TERM_CRITERIA_EPS, p.cornerRefinementMaxIterations,
+                    p.cornerRefinementMinAccuracy)
+        return np.asarray(cv2.cornerSubPix(gray, q, (win, win), (-1, -1), criteria), dtype=float).reshape(4, 2)
 
     def _inside(self, quad: NDArray[np.float64]) -> bool:
         k, m = self._intrinsics, self._border
@@ -397,95 +488,10 @@ class TagDetector:
         )
 
 
-def refine_corners(gray: NDArray[np.uint8], quad: NDArray[np.float64]) -> NDArray[np.float64] | None:
-    """Corners of the black square as the intersections of its four fitted edges, px.
-
-    ``cornerSubPix`` (and OpenCV's other corner refinements) leave the corners
-    of a rendered tag 0.2-0.6 px inside the square (measured on MuJoCo frames,
-    ``tests/test_apriltag.py``), which at 1.5 m is a 1.5-2 cm depth error.
-    Here each edge is located where it is defined: on
-    :data:`_EDGE_SAMPLES` profiles across it (over 15-85 % of its length, away
-    from the corners), each ``±0.7`` cell long so that it stays within the
-    black border inside and the white margin outside, the edge is placed so
-    that the light length beyond it equals the integral of the profile's
-    normalised grey level (dark end 0, light end 1; trapezoids on a 1/8 px grid
-    of bilinear samples), which pixel-area averaging preserves.  A total-least-squares
-    line through those points, and adjacent lines intersected, give corners
-    unbiased by blur and anti-aliasing (about 0.1 px on a rendered frame).
-
-    Parameters
-    ----------
-    gray : ndarray, shape (H, W), uint8
-    quad : ndarray, shape (4, 2)
-        Initial corners in OpenCV's order (within a pixel or so).
-
-    Returns
-    -------
-    ndarray, shape (4, 2), or None
-        None when an edge has too few clean profiles (low contrast, occlusion);
-        the caller then keeps the initial corners.
-    """
-    cv2 = _cv2()
-    # Only the tag's surroundings are sampled (the profiles reach at most 0.7 of a side beyond it).
-    pad = 0.7 * float(np.max(np.ptp(quad, axis=0))) / BLACK_CELLS + 4.0
-    lo = np.maximum(np.floor(quad.min(axis=0) - pad), 0).astype(int)
-    hi = np.minimum(np.ceil(quad.max(axis=0) + pad) + 1, [gray.shape[1], gray.shape[0]]).astype(int)
-    image = gray[lo[1] : hi[1], lo[0] : hi[0]].astype(np.float32)
-    quad = quad - lo
-    centre = quad.mean(axis=0)
-    lines = []
-    fractions = np.linspace(0.15, 0.85, _EDGE_SAMPLES)
-    for i in range(4):
-        a, b = quad[i], quad[(i + 1) % 4]
-        side = b - a
-        length = float(np.linalg.norm(side))
-        if length < 1.0:
-            return None
-        tangent = side / length
-        outward = np.array([tangent[1], -tangent[0]])
-        if outward @ (a - centre) < 0.0:
-            outward = -outward
-        # A cell measured across this edge: along the two adjacent sides (foreshortened in an oblique view).
-        across = min(float(np.linalg.norm(quad[i - 1] - a)), float(np.linalg.norm(quad[(i + 2) % 4] - b)))
-        reach = max(1.5, _EDGE_REACH_CELLS * across / BLACK_CELLS)
-        offsets = np.linspace(-reach, reach, math.ceil(2.0 * reach * _EDGE_OVERSAMPLE) + 1)
-        points = a + fractions[:, None, None] * side + offsets[None, :, None] * outward
-        profiles = cv2.remap(
-            image, points[..., 0].astype(np.float32), points[..., 1].astype(np.float32),
-            cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE,
-        )
-        quarter = max(1, len(offsets) // 4)
-        dark = profiles[:, :quarter].mean(axis=1, keepdims=True)
-        light = profiles[:, -quarter:].mean(axis=1, keepdims=True)
-        half = 0.5 * (dark + light)
-        # A clean profile has enough contrast and one crossing of the half level (not noise, not occluded).
-        crossings = np.count_nonzero((profiles[:, :-1] < half) & (profiles[:, 1:] >= half), axis=1)
-        clean = ((light - dark)[:, 0] >= _EDGE_MIN_CONTRAST) & (crossings == 1)
-        if np.count_nonzero(clean) < _EDGE_SAMPLES // 2:
-            return None
-        # The edge sits where the light length beyond it equals the light fraction of the profile:
-        # pixels average the light over their area, so this holds whatever the sub-pixel phase
-        # (a half-level crossing of interpolated pixels is off by up to 0.09 px).
-        level = np.clip((profiles[clean] - dark[clean]) / (light[clean] - dark[clean]), 0.0, 1.0)
-        light_length = np.sum(0.5 * (level[:, 1:] + level[:, :-1]), axis=1) * (offsets[1] - offsets[0])
-        pts = a + fractions[clean, None] * side + (offsets[-1] - light_length)[:, None] * outward
-        mean = pts.mean(axis=0)
-        direction = np.linalg.svd(pts - mean)[2][0]
-        normal = np.array([-direction[1], direction[0]])
-        lines.append((normal, float(normal @ mean)))
-    corners = np.empty((4, 2))
-    for i in range(4):
-        (n1, c1), (n2, c2) = lines[i - 1], lines[i]
-        system = np.array([n1, n2])
-        if abs(np.linalg.det(system)) < 1e-6:
-            return None
-        corners[i] = np.linalg.solve(system, np.array([c1, c2]))
-    if np.max(np.abs(corners - quad)) > _EDGE_MAX_SHIFT_PX:
-        return None
-    return corners + lo
-
-
 def _area(quad: NDArray[np.float64]) -> float:
     """Area of a quadrilateral (shoelace), px^2."""
     x, y = quad[:, 0], quad[:, 1]
     return 0.5 * abs(float(x @ np.roll(y, -1) - y @ np.roll(x, -1)))
+
+
+from .tag_edges import refine_corners  # noqa: E402 - tag_edges uses this module's constants
