@@ -142,7 +142,12 @@ def test_frame_mapping_and_fovy():
 def _child(code: str, **env: str) -> subprocess.CompletedProcess:
     environment = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
     return subprocess.run(
-        [sys.executable, "-c", code], env={**environment, **env}, capture_output=True, text=True, timeout=300, check=False
+        [sys.executable, "-c", code],
+        env={**environment, **env},
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
     )
 
 
@@ -324,8 +329,12 @@ def synthetic_view(R_ST, t_S, background=128):
     H = to_fine @ cv2.getPerspectiveTransform(src.astype(np.float32), uv.astype(np.float32)).astype(float)
     # Outside the texture (its white margin) lies a grey background.
     fine = cv2.warpPerspective(
-        texture, H, (K.width * s, K.height * s), flags=cv2.INTER_LINEAR,
-        borderMode=cv2.BORDER_CONSTANT, borderValue=background,
+        texture,
+        H,
+        (K.width * s, K.height * s),
+        flags=cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_CONSTANT,
+        borderValue=background,
     )
     gray = cv2.resize(fine, (K.width, K.height), interpolation=cv2.INTER_AREA)
     return np.repeat(gray[:, :, None], 3, axis=2), uv
@@ -400,13 +409,16 @@ def test_tag_size_bounds(value):
         TagDetector(K, value)
 
 
-@pytest.mark.parametrize(("kwargs", "name"), [
-    ({"pixels_per_cell": 0}, "pixels_per_cell"),
-    ({"pixels_per_cell": 1000}, "pixels_per_cell"),
-    ({"pixels_per_cell": 2.5}, "pixels_per_cell"),
-    ({"tag_id": 587}, "tag_id"),
-    ({"tag_id": -1}, "tag_id"),
-])
+@pytest.mark.parametrize(
+    ("kwargs", "name"),
+    [
+        ({"pixels_per_cell": 0}, "pixels_per_cell"),
+        ({"pixels_per_cell": 1000}, "pixels_per_cell"),
+        ({"pixels_per_cell": 2.5}, "pixels_per_cell"),
+        ({"tag_id": 587}, "tag_id"),
+        ({"tag_id": -1}, "tag_id"),
+    ],
+)
 def test_texture_bounds(kwargs, name):
     with pytest.raises(TagDetectionError, match=name):
         tag_texture(**kwargs)
@@ -431,9 +443,13 @@ def _same(a, b) -> bool:
     """Two detections are the same bit for bit (or both None)."""
     if a is None or b is None:
         return a is None and b is None
-    return (a.tag_id == b.tag_id and np.array_equal(a.corners_px, b.corners_px)
-            and np.array_equal(a.position_S, b.position_S) and np.array_equal(a.rotation_S, b.rotation_S)
-            and a.reprojection_error_px == b.reprojection_error_px)
+    return (
+        a.tag_id == b.tag_id
+        and np.array_equal(a.corners_px, b.corners_px)
+        and np.array_equal(a.position_S, b.position_S)
+        and np.array_equal(a.rotation_S, b.rotation_S)
+        and a.reprojection_error_px == b.reprojection_error_px
+    )
 
 
 @needs_rendering
@@ -441,16 +457,24 @@ def test_subpixel_refinement_is_opencvs_bit_for_bit():
     """TagDetector refines only the chosen quad, itself: the corners are those of cv2.aruco's CORNER_REFINE_SUBPIX."""
     detector = TagDetector(K, TAG_SIZE, tag_id=0)
     p = cv2.aruco.DetectorParameters()
-    for name in ("cornerRefinementWinSize", "relativeCornerRefinmentWinSize", "minDistanceToBorder",
-                 "minMarkerPerimeterRate", "detectInvertedMarker"):
+    for name in (
+        "cornerRefinementWinSize",
+        "relativeCornerRefinmentWinSize",
+        "minDistanceToBorder",
+        "minMarkerPerimeterRate",
+        "detectInvertedMarker",
+    ):
         setattr(p, name, getattr(detector._params, name))
     p.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
     opencv = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_APRILTAG_36h11), p)
-    for p_WB, R_WB, yaw in (((0.05, 0.03, HOVER), np.eye(3), 0.0), ((0.4, -0.3, 1.1), _rot("x", 15.0), 35.0),
-                            ((-0.6, 0.2, 2.2), _rot("y", -8.0), 70.0)):
+    for p_WB, R_WB, yaw in (
+        ((0.05, 0.03, HOVER), np.eye(3), 0.0),
+        ((0.4, -0.3, 1.1), _rot("x", 15.0), 35.0),
+        ((-0.6, 0.2, 2.2), _rot("y", -8.0), 70.0),
+    ):
         gray = detector.gray(render(*vehicle_camera(p_WB, R_WB), tag_yaw_deg=yaw))
         corners, ids, _ = opencv.detectMarkers(gray)
-        (tag_id, quad), = detector.find(gray)
+        ((tag_id, quad),) = detector.find(gray)
         assert ids.ravel().tolist() == [tag_id] == [0]
         assert np.array_equal(detector._subpix(gray, quad), np.asarray(corners[0], dtype=float).reshape(4, 2))
 
@@ -476,8 +500,10 @@ def test_a_search_box_gives_the_whole_images_detection_bit_for_bit():
             for shift in ((0, 0), (9, -7), (-25, 0), (300, 300)):
                 box = (*np.floor(lo - margin + shift).astype(int), *np.ceil(hi + margin + shift).astype(int))
                 found = detector.find(gray, box)
-                inside = bool(np.all(lo >= np.array(box[:2]) + detector.box_guard_px)
-                              and np.all(hi <= np.minimum(box[2:], (K.width, K.height)) - 1 - detector.box_guard_px))
+                inside = bool(
+                    np.all(lo >= np.array(box[:2]) + detector.box_guard_px)
+                    and np.all(hi <= np.minimum(box[2:], (K.width, K.height)) - 1 - detector.box_guard_px)
+                )
                 # Conclusive exactly when the tag lies guard_px inside the box's sides that are not the image's.
                 if found is not None:
                     conclusive += 1
@@ -500,12 +526,14 @@ def test_one_whole_image_pass_serves_every_tag():
         <headlight ambient=".15 .15 .15" diffuse=".15 .15 .15" specular="0 0 0"/></visual>
         <worldbody><light pos="0 0 5" dir="0 0 -1" directional="true" diffuse=".4 .4 .4" specular="0 0 0"/>
         <camera name="onboard" pos="{_vec(p_WS)}" quat="{_quat(np.asarray(R_WS) @ rb.R_SC)}"
-          {" ".join(f'{a}="{v}"' for a, v in rb.camera_intrinsic_attributes(K).items())}/></worldbody></mujoco>""")
+          {" ".join(f'{a}="{v}"' for a, v in rb.camera_intrinsic_attributes(K).items())}/></worldbody></mujoco>"""
+    )
     half = rb.tag_geom_half_size(TAG_SIZE)
     for j, (x, y) in enumerate(((-0.5, 0.2), (0.3, -0.1), (0.6, 0.5))):
         rb.add_tag_material(spec, f"tag{j}", tag_id=j)
-        spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[half, half, TAG_TOP / 2],
-                                pos=[x, y, TAG_TOP / 2], material=f"tag{j}")
+        spec.worldbody.add_geom(
+            type=mujoco.mjtGeom.mjGEOM_BOX, size=[half, half, TAG_TOP / 2], pos=[x, y, TAG_TOP / 2], material=f"tag{j}"
+        )
     model = spec.compile()
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
@@ -556,9 +584,11 @@ def test_detection_and_rendering_speed(capsys):
         data = mujoco.MjData(model)
         mujoco.mj_forward(model, data)
         with mujoco.Renderer(model, k.height, k.width) as renderer:
+
             def frame(renderer=renderer, data=data):
                 renderer.update_scene(data, camera="c")
                 renderer.render()
+
             frame()
             fps[k.width] = 1.0 / _median_time(frame, 60)
     load = os.getloadavg()

@@ -11,10 +11,10 @@ import pytest
 if importlib.util.find_spec("mujoco") is None or importlib.util.find_spec("cv2") is None:
     pytest.skip("the [mujoco] extra is not installed", allow_module_level=True)
 
-from pnmpc import Platform  # noqa: E402
-from pnmpc.perception import VirtualCamera  # noqa: E402
-from pnmpc.perception.render_backend import rendering_skip_reason  # noqa: E402
-from pnmpc.platform import rotation_zyx  # noqa: E402
+from pnmpc import Platform
+from pnmpc.perception import VirtualCamera
+from pnmpc.perception.render_backend import rendering_skip_reason
+from pnmpc.platform import rotation_zyx
 
 _SKIP = rendering_skip_reason()
 pytestmark = pytest.mark.skipif(_SKIP is not None, reason=_SKIP or "")
@@ -37,7 +37,7 @@ def rig():
 
 def _frame(rig, position, attitude=(0.0, 0.0, 0.0), tag=(0.0, 0.0, 0.0)):
     """Place vehicle and tag, capture one frame; return (measurements, the source, body, tag state)."""
-    quad, plant, source = rig
+    _quad, plant, source = rig
     plant.reset(position, attitude=attitude)
     source._next_capture = 0  # due now
     feats = np.array([[*tag, 0.0, 0.0, 0.0]])
@@ -50,7 +50,7 @@ def _frame(rig, position, attitude=(0.0, 0.0, 0.0), tag=(0.0, 0.0, 0.0)):
     [((0.0, 0.0, 1.5), (0.0, 0.0, 0.0)), ((0.2, -0.15, 1.5), (0.05, -0.08, 0.6)), ((0.0, 0.1, 2.0), (0.0, 0.0, -1.0))],
 )
 def test_hover_over_the_tag_measures_its_position_within_2_cm(rig, position, attitude):
-    meas, source, body, feats = _frame(rig, position, attitude)
+    meas, source, _body, feats = _frame(rig, position, attitude)
     assert len(meas) == 1
     m = meas[0]
     assert m.capture_time == 0.0 and m.feature_index == 0
@@ -67,7 +67,7 @@ def test_hover_over_the_tag_measures_its_position_within_2_cm(rig, position, att
 def test_the_projection_of_the_tag_corners_matches_the_rendered_image_within_1_px(rig):
     """Pinhole projection of the true corners (face 1 mm above the point) vs the corners found in the image."""
     quad, plant, _ = rig
-    meas, source, body, feats = _frame(rig, (0.25, 0.1, 1.6), (0.1, 0.05, 0.4))
+    _meas, source, body, _feats = _frame(rig, (0.25, 0.1, 1.6), (0.1, 0.05, 0.4))
     det = source.last_detections[0]
     assert det is not None
     camera = VirtualCamera(plant.onboard, quad.sensor.rotation, quad.sensor.position)
@@ -83,7 +83,7 @@ def test_the_projection_of_the_tag_corners_matches_the_rendered_image_within_1_p
 @pytest.mark.parametrize("tag", [(2.0, 0.0, 0.0), (0.0, -1.216, 0.0), (0.0, -1.3, 0.0)])
 def test_a_tag_outside_the_image_gives_no_detection(rig, tag):
     """Far outside, centred on the image's lower edge, and just past it: no measurement, logged as 0."""
-    meas, source, body, feats = _frame(rig, (0.0, 0.0, 1.5), tag=tag)
+    meas, source, _body, _feats = _frame(rig, (0.0, 0.0, 1.5), tag=tag)
     assert meas == []
     values = dict(zip(source.log_columns, source.log_values()))
     assert values["frame"] == 1 and values["det1"] == 0 and np.isnan(values["det1_u1"])
@@ -91,7 +91,7 @@ def test_a_tag_outside_the_image_gives_no_detection(rig, tag):
 
 def test_frames_are_rendered_only_at_the_camera_rate(rig):
     """60 Hz camera polled at 200 Hz for 0.5 s: 30 frames, each taken at the first poll at or after k / 60 s."""
-    quad, plant, source = rig
+    _quad, plant, source = rig
     plant.reset((0.0, 0.0, 1.5))
     source._next_capture, source._pending = 0, type(source._pending)()
     before = source.frames
@@ -111,7 +111,8 @@ def test_closed_loop_mujoco_rendered_keeps_the_tag_detected_in_the_fig6_scenario
 
     Required: the tag is detected in at least 85 % of all frames and in at least 97 % of the frames
     after the first 0.5 s (measured: 92 % and 99 %; the misses are the frames of 0.27-0.5 s, with the
-    tag at the image border, c_beta 0.771-0.794 against cos(alpha) 0.766; position error median 1 mm), and never leaves the FoV cone.
+    tag at the image border, c_beta 0.771-0.794 against cos(alpha) 0.766; position error median 1 mm), and never
+    leaves the FoV cone.
     """
     from pnmpc.sim import Scenario, simulate
     from pnmpc.sim.parts import CameraModel, PlantEngine

@@ -450,8 +450,11 @@ class TagDetector:
             sides += np.sqrt(np.float32(d[0] * d[0] + d[1] * d[1]))
         cell = sides / np.float32(4 * BLACK_CELLS)
         win = min(max(1, int(np.rint(np.float32(p.relativeCornerRefinmentWinSize) * cell))), p.cornerRefinementWinSize)
-        criteria = (cv2.TERM_CRITERIA_MAX_ITER | cv2.TERM_CRITERIA_EPS, p.cornerRefinementMaxIterations,
-                    p.cornerRefinementMinAccuracy)
+        criteria = (
+            cv2.TERM_CRITERIA_MAX_ITER | cv2.TERM_CRITERIA_EPS,
+            p.cornerRefinementMaxIterations,
+            p.cornerRefinementMinAccuracy,
+        )
         return np.asarray(cv2.cornerSubPix(gray, q, (win, win), (-1, -1), criteria), dtype=float).reshape(4, 2)
 
     def _inside(self, quad: NDArray[np.float64]) -> bool:
@@ -466,9 +469,7 @@ class TagDetector:
 
     def _pose(self, tag_id: int, quad: NDArray[np.float64]) -> TagDetection | None:
         cv2 = self._cv2
-        ok, rvec, tvec = cv2.solvePnP(
-            self._object, quad, self._K, self._dist, flags=cv2.SOLVEPNP_IPPE_SQUARE
-        )
+        ok, rvec, tvec = cv2.solvePnP(self._object, quad, self._K, self._dist, flags=cv2.SOLVEPNP_IPPE_SQUARE)
         if not ok:
             return None
         rotation, _ = cv2.Rodrigues(rvec)

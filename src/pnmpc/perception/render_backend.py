@@ -6,7 +6,7 @@ when it is *first imported*, so :func:`select_gl_backend` must run before any
 
 Camera frames
 -------------
-pnmpc's sensor frame S (``CONVENTIONS.md``) is OpenCV's camera frame: x to the
+pnmpc's sensor frame S (``docs/formats.md``) is OpenCV's camera frame: x to the
 image right, y down the image, z along the optical axis.  A MuJoCo camera C
 looks along its **-z** with **y up** the image and x to the right.  So the two
 differ by a half turn about x::
@@ -160,7 +160,9 @@ def _select() -> str:
         problems.append(f"{candidate}: {problem}")
         break
     raise RenderingUnavailableError(
-        "no offscreen OpenGL here (" + "; ".join(problems) + "): install libEGL (e.g. libegl1) or libOSMesa (libosmesa6)"
+        "no offscreen OpenGL here ("
+        + "; ".join(problems)
+        + "): install libEGL (e.g. libegl1) or libOSMesa (libosmesa6)"
     )
 
 
@@ -175,8 +177,12 @@ def _probe_in_child(backend: str) -> str | None:
     env = {**os.environ, "MUJOCO_GL": backend, "PYOPENGL_PLATFORM": backend}
     try:
         result = subprocess.run(
-            [sys.executable, "-c", code, backend], env=env, capture_output=True, text=True,
-            timeout=_PROBE_TIMEOUT_S, check=False,
+            [sys.executable, "-c", code, backend],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=_PROBE_TIMEOUT_S,
+            check=False,
         )
     except (OSError, subprocess.TimeoutExpired) as exc:
         return f"probe failed: {type(exc).__name__}"
@@ -372,8 +378,11 @@ def add_tag_material(spec: Any, name: str = "tag", tag_id: int = 0, pixels_per_c
     mujoco = import_mujoco()
     image = tag_texture(tag_id, pixels_per_cell)
     texture = spec.add_texture(
-        name=f"{name}_texture", type=mujoco.mjtTexture.mjTEXTURE_2D,
-        width=image.shape[1], height=image.shape[0], nchannel=3,
+        name=f"{name}_texture",
+        type=mujoco.mjtTexture.mjTEXTURE_2D,
+        width=image.shape[1],
+        height=image.shape[0],
+        nchannel=3,
     )
     texture.data = image.tobytes()
     material = spec.add_material(name=name, specular=0.0, shininess=0.0, reflectance=0.0)

@@ -68,7 +68,7 @@ _PER_TAG = ("", *(f"_{a}{c}" for c in range(1, 5) for a in "uv"), "_reproj_px", 
 def detection_figures(log: Mapping[str, np.ndarray], P: int, stats: Callable[[np.ndarray], dict]) -> dict[str, Any]:
     """The rendered camera's record: frames rendered, and how many of them showed each tag.
 
-    ``detection_rate`` is detected frames / rendered frames (``CONVENTIONS.md``),
+    ``detection_rate`` is detected frames / rendered frames (``docs/formats.md``),
     over all tags: detected (frame, tag) pairs / (frames * P).  ``stats`` summarises an array
     (:func:`pnmpc.sim.log.summarize`'s median, p99, max, mean).
     """
@@ -76,10 +76,16 @@ def detection_figures(log: Mapping[str, np.ndarray], P: int, stats: Callable[[np
     n_frames = int(frames.sum())
     det = [np.asarray(log[f"det{j + 1}"], dtype=float)[frames] == 1.0 for j in range(P)]
     per = [float(d.sum() / n_frames) if n_frames else None for d in det]
-    errs = np.concatenate([np.asarray(log[f"det{j + 1}_pos_err_m"], dtype=float)[frames][d] for j, d in
-                           enumerate(det)]) if P else np.zeros(0)
-    reproj = np.concatenate([np.asarray(log[f"det{j + 1}_reproj_px"], dtype=float)[frames][d] for j, d in
-                             enumerate(det)]) if P else np.zeros(0)
+    errs = (
+        np.concatenate([np.asarray(log[f"det{j + 1}_pos_err_m"], dtype=float)[frames][d] for j, d in enumerate(det)])
+        if P
+        else np.zeros(0)
+    )
+    reproj = (
+        np.concatenate([np.asarray(log[f"det{j + 1}_reproj_px"], dtype=float)[frames][d] for j, d in enumerate(det)])
+        if P
+        else np.zeros(0)
+    )
     return {
         "frames_rendered": n_frames,
         "detection_rate": float(sum(int(d.sum()) for d in det) / (n_frames * P)) if n_frames and P else None,
@@ -145,8 +151,13 @@ class RenderedSource:
         n_tags = plant.n_tags
         # The pinhole model gives the geometry checks and the covariance; it draws no noise.
         self._pinhole = VirtualCamera(
-            intrinsics, R_BS, r_S, rate_hz=rate_hz, latency_s=latency_s,
-            pixel_noise_px=max(float(pixel_noise_px), MIN_PIXEL_NOISE_PX), tag_size_m=tag_size_m,
+            intrinsics,
+            R_BS,
+            r_S,
+            rate_hz=rate_hz,
+            latency_s=latency_s,
+            pixel_noise_px=max(float(pixel_noise_px), MIN_PIXEL_NOISE_PX),
+            tag_size_m=tag_size_m,
         )
         self.intrinsics = intrinsics
         self._R_BS, self._r_S = self._pinhole.R_BS, self._pinhole.r_S
@@ -171,8 +182,14 @@ class RenderedSource:
 
         s, c = scenario.platform.sensor, scenario.camera
         return cls(
-            plant, rendered_intrinsics(scenario), s.rotation, s.position, tag_size_m=c.tag_size_m,
-            rate_hz=c.rate_hz, latency_s=c.latency_s, pixel_noise_px=c.pixel_noise,
+            plant,
+            rendered_intrinsics(scenario),
+            s.rotation,
+            s.position,
+            tag_size_m=c.tag_size_m,
+            rate_hz=c.rate_hz,
+            latency_s=c.latency_s,
+            pixel_noise_px=c.pixel_noise,
         )
 
     def render(self, camera: str = "onboard") -> np.ndarray:

@@ -79,8 +79,11 @@ def refine_corners(gray: NDArray[np.uint8], quad: NDArray[np.float64]) -> NDArra
         offsets = np.linspace(-reach, reach, math.ceil(2.0 * reach * _EDGE_OVERSAMPLE) + 1)
         points = a + fractions[:, None, None] * side + offsets[None, :, None] * outward
         profiles = cv2.remap(
-            image, points[..., 0].astype(np.float32), points[..., 1].astype(np.float32),
-            cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE,
+            image,
+            points[..., 0].astype(np.float32),
+            points[..., 1].astype(np.float32),
+            cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_REPLICATE,
         )
         quarter = max(1, len(offsets) // 4)
         dark = profiles[:, :quarter].mean(axis=1, keepdims=True)

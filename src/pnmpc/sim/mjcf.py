@@ -9,7 +9,7 @@
   (possibly tilted) axis ``a_i``, and one actuator ``thrust{i}`` on it with
   ``gear = [0, 0, 1, 0, 0, -s_i kappa_i]``: a control value ``f_i`` (N) is the
   thrust along ``a_i`` together with its reaction moment
-  ``-s_i kappa_i f_i a_i`` (``CONVENTIONS.md``), applied at ``r_i``;
+  ``-s_i kappa_i f_i a_i`` (``docs/formats.md``), applied at ``r_i``;
 * visual geometry: hub, arms, rotor discs (coloured by spin), the camera;
   four landing feet that collide with the ground (a scenario may start landed);
 * camera ``onboard`` at the sensor pose with the platform's intrinsics
@@ -23,7 +23,7 @@
   (so that it does not coincide with the ground); the plant moves it along the
   scenario's motion.
 
-Camera frames.  The sensor frame S (``CONVENTIONS.md``: x right, y down, z
+Camera frames.  The sensor frame S (``docs/formats.md``: x right, y down, z
 along the optical axis; OpenCV's) and the MuJoCo camera frame C (x right, y
 up, looking along -z) differ by a half turn about x:
 ``R_SC = diag(1, -1, -1)``, so the ``onboard`` camera's orientation in B is

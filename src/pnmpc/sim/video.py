@@ -79,7 +79,9 @@ class VideoRecorder:
         mujoco = scene.mujoco
         self._mujoco = mujoco
         self._chase = mujoco.Renderer(scene.model, _HEIGHT, _HEIGHT)
-        self._onboard = None if self._source is not None else mujoco.Renderer(scene.model, self._k.height, self._k.width)
+        self._onboard = (
+            None if self._source is not None else mujoco.Renderer(scene.model, self._k.height, self._k.width)
+        )
         alpha = scenario.platform.sensor.fov_half_angle
         self._fov_radius = self._k.fx * math.tan(alpha)
         self._cos_alpha = math.cos(alpha)
@@ -132,7 +134,7 @@ class VideoRecorder:
             cb = "  ".join(f"{c:.3f}" for c in c_beta)
             lines.append(f"c_beta {cb}  (view >= {self._cos_alpha:.3f})")
         if self._source is not None:
-            seen = ["tag %d %s" % (j, "seen" if d is not None else "LOST") for j, d in enumerate(detections)]
+            seen = [f"tag {j} {'seen' if d is not None else 'LOST'}" for j, d in enumerate(detections)]
             lines.append("  ".join(seen))
         band = frame[0 : 12 + 22 * len(lines)]
         band[:] = (0.45 * band).astype(np.uint8)  # a dark band keeps the text readable on any background
