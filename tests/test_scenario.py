@@ -354,3 +354,24 @@ def test_the_keys_of_a_section_are_the_fields_of_its_record(tmp_path, record, se
     """A key is declared once, as a field of the record: the unknown-key message lists exactly the fields."""
     message = load_error(tmp_path, variant(**{f"{section}__no_such_key": 1}))
     assert message.endswith(f"allowed keys: {', '.join(sorted(f.name for f in _fields(record)))}"), message
+
+
+def test_a_rendered_camera_refuses_simulated_dropouts():
+    """camera.dropout would be silently ignored by the rendered camera: the file is refused instead."""
+    from pnmpc.errors import ScenarioError
+    from pnmpc.sim import Scenario
+
+    data = {
+        "name": "x",
+        "platform": "quad_x",
+        "duration_s": 1.0,
+        "control_rate_hz": 200,
+        "camera": {"model": "rendered", "dropout": 0.1},
+        "plant": {"engine": "mujoco"},
+        "features": [{"motion": "static", "position": [0, 0, 0]}],
+        "reference": {"type": "hover", "position": [0, 0, 1.5]},
+    }
+    with pytest.raises(ScenarioError, match=r"camera\.dropout.*must be 0 with camera\.model: rendered"):
+        Scenario.from_dict(data)
+    data["camera"]["dropout"] = 0.0
+    assert Scenario.from_dict(data).camera.dropout == 0.0

@@ -136,6 +136,11 @@ class ScenarioParser(KeyedParser):
         )
         if scenario.camera.model is CameraModel.RENDERED and scenario.plant.engine is not PlantEngine.MUJOCO:
             raise self.fail("camera.model", "rendered needs plant.engine: mujoco (the images come from its scene)")
+        if scenario.camera.model is CameraModel.RENDERED and scenario.camera.dropout > 0.0:
+            # Not silently ignored: the rendered camera's dropouts are the detector's own failures.
+            raise self.fail(
+                "camera.dropout", "must be 0 with camera.model: rendered (its dropouts are failed detections)"
+            )
         check_features_visible(scenario, self.source)
         return scenario
 
