@@ -921,3 +921,32 @@ def test_the_longest_horizon_solves_from_hover(quad):
         assert_allclose(
             r.motor_torque, quad.drag_coefficients * quad.speed_from_thrust(quad.hover_thrusts()) ** 2, rtol=1e-3
         )
+
+
+def test_run_time_slack_weights_reach_the_solver(quad):
+    """The FoV slack weights are run-time options (set with cost_set): one solver, different plans.
+
+    A feature outside the cone: with the default stiff slack the plan brings it back to the cone's
+    edge within a few nodes; with a slack 1e4 times cheaper the QP pays the slack instead, and its
+    plan keeps the feature outside for longer.
+    """
+    stiff = pnmpc.NMPC(quad, n_features=1, control_period_s=CONTROL_PERIOD)
+    cheap = pnmpc.NMPC(quad, n_features=1, control_period_s=CONTROL_PERIOD, slack_l1=0.02, slack_l2=1e-3)
+    assert cheap.cache_entry.directory == stiff.cache_entry.directory  # no new solver for new slack weights
+    x = hover_state(quad, 1)
+    x[0:3] = [0.0, 0.0, 1.5]
+    radius = 1.55 * math.tan(quad.sensor.fov_half_angle)
+    feats = static_feature([1.3 * radius, 0.0, 0.0])(np.zeros(stiff.N + 1))
+    x[-1:] = c_beta_from_pose(quad, x, feats[0])
+    ref = stiff.hover_reference((0.0, 0.0, 1.5))
+    for _ in range(5):
+        rs, rc = stiff.step(x, ref, feats), cheap.step(x, ref, feats)
+    assert rs.ok and rc.ok
+    cb = stiff.layout.c_beta
+    plan_s, plan_c = rs.predicted_x[:8, cb][:, 0], rc.predicted_x[:8, cb][:, 0]
+    cos_alpha = quad.sensor.cos_fov
+    # Measured: the stiff plan is back at the cone's edge by node 4 (0.766), the cheap one is at 0.66
+    # there and still outside at node 7 (0.74): it pays the slack instead of turning the camera.
+    assert plan_s[4] >= cos_alpha - 0.005
+    assert plan_c[4] <= cos_alpha - 0.05
+    assert np.all(plan_c[1:] < plan_s[1:])
