@@ -1,6 +1,6 @@
 """Wall-clock time per phase of the closed loop (increasing-speed, pinhole, no plots).
 
-    tools/loop_phases.py [--engine builtin|mujoco] [--duration S]
+    tools/loop_phases.py [--engine builtin|mujoco] [--camera pinhole|rendered] [--duration S]
 
 Wraps the loop's calls (plant step and state reads, camera poll, predictor
 update, preview, reference, NMPC.step, log row) with perf_counter
@@ -19,7 +19,7 @@ from dataclasses import replace
 from pnmpc.controller import NMPC
 from pnmpc.perception import FeaturePredictor
 from pnmpc.sim import Scenario
-from pnmpc.sim.parts import PinholeSource, PlantEngine
+from pnmpc.sim.parts import CameraModel, PinholeSource, PlantEngine
 from pnmpc.sim.plant import Plant
 
 sim = importlib.import_module("pnmpc.sim.simulate")
@@ -42,10 +42,17 @@ def wrap(owner, name: str, label: str) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--engine", default="builtin")
+    ap.add_argument("--camera", default="pinhole")
     ap.add_argument("--duration", type=float, default=20.0)
     a = ap.parse_args()
+    if a.camera == "rendered":
+        a.engine = "mujoco"
     sc = Scenario.load("increasing-speed").with_overrides(duration=a.duration)
-    sc = replace(sc, plant=replace(sc.plant, engine=PlantEngine(a.engine)))
+    sc = replace(
+        sc,
+        plant=replace(sc.plant, engine=PlantEngine(a.engine)),
+        camera=replace(sc.camera, model=CameraModel(a.camera)),
+    )
     sim.simulate(sc.with_overrides(duration=0.2), progress=False, plots=False)  # warm up
     plant_cls = Plant
     if a.engine == "mujoco":
@@ -54,6 +61,16 @@ def main() -> None:
     wrap(plant_cls, "measured_state", "plant state reads")
     wrap(plant_cls, "true_state", "plant state reads")
     wrap(PinholeSource, "poll", "camera poll")
+    if a.camera == "rendered":
+        from pnmpc.perception import apriltag
+        from pnmpc.perception.rendered import RenderedSource
+
+        wrap(RenderedSource, "poll", "camera poll")
+        wrap(RenderedSource, "render", "  render")
+        wrap(apriltag.TagDetector, "find", "  cv2.aruco find")
+        wrap(apriltag.TagDetector, "_subpix", "  cornerSubPix")
+        wrap(apriltag, "refine_corners", "  edge fit")
+        wrap(apriltag.TagDetector, "_pose", "  solvePnP")
     wrap(FeaturePredictor, "update", "predictor update")
     wrap(sim, "_preview", "preview")
     wrap(sim, "_true_features", "true features")
@@ -65,7 +82,7 @@ def main() -> None:
     res = sim.simulate(sc, progress=False, plots=False)
     total = time.perf_counter() - t0
     K = len(res.log["t"])
-    print(f"{a.engine}+pinhole, {a.duration:g} s, {K} steps: {total / a.duration:.4f} s per simulated second")
+    print(f"{a.engine}+{a.camera}, {a.duration:g} s, {K} steps: {total / a.duration:.4f} s per simulated second")
     for label, v in sorted(acc.items(), key=lambda kv: -kv[1]):
         print(f"  {label:18s} {1e6 * v / K:7.1f} us/step  {v / a.duration:.4f} s/sim-s  {100 * v / total:5.1f} %")
     rest = total - sum(acc.values())
