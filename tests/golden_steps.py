@@ -10,6 +10,12 @@ A change that is *meant* to change results (a new formulation, a new default) re
 record on purpose, and says so in its commit::
 
     .venv/bin/python tests/golden_steps.py        # rewrites tests/data/golden_steps.npz
+
+The last bits depend on the machine, not only on the code: NumPy dispatches its ufuncs to the
+CPU's SIMD extensions (AVX2 or AVX-512), OpenBLAS picks its kernels by CPU (Haswell, SkylakeX,
+Zen), and the closed loops amplify a difference of one ulp.  The record therefore stores
+:func:`numeric_platform`; bit-identity is checked only where it matches, and elsewhere the numbers
+must agree within the tolerances of ``test_golden_steps.py`` (measured across two CPU types).
 """
 
 from __future__ import annotations
@@ -21,6 +27,36 @@ from pathlib import Path
 import numpy as np
 
 GOLDEN_FILE = Path(__file__).resolve().parent / "data" / "golden_steps.npz"
+PLATFORM_KEY = "meta/numeric_platform"
+
+# The CPU extensions that change floating-point results (kernel choice, FMA contraction).
+_SIMD_FLAGS = ("sse4_2", "avx", "fma", "avx2", "avx512f", "avx512dq", "avx512bw", "avx512vl", "avx512_vnni")
+
+
+def numeric_platform() -> str:
+    """What, besides the code, decides the last bits here: CPU, NumPy's SIMD dispatch, OpenBLAS's kernels."""
+    import ctypes
+    import glob
+    import os
+    import platform
+
+    from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
+
+    try:
+        flags = next(
+            set(line.split(":", 1)[1].split()) for line in open("/proc/cpuinfo") if line.startswith("flags")
+        )
+    except (OSError, StopIteration):
+        flags = set()
+    corename = "unknown"
+    for lib in glob.glob(os.path.join(os.path.dirname(np.__file__), os.pardir, "numpy.libs", "libscipy_openblas*")):
+        get = getattr(ctypes.CDLL(lib), "scipy_openblas_get_corename64_", None)
+        if get is not None:
+            get.restype = ctypes.c_char_p
+            corename = get().decode()
+    dispatch = ",".join(k for k in __cpu_dispatch__ if __cpu_features__.get(k))
+    simd = ",".join(f for f in _SIMD_FLAGS if f in flags)
+    return f"{platform.machine()} simd={simd} numpy={np.__version__}[{dispatch}] openblas={corename}"
 
 
 def controller_sequence(steps: int = 120) -> dict[str, np.ndarray]:
@@ -83,7 +119,8 @@ def closed_loop(name: str, scenario) -> dict[str, np.ndarray]:
 
 
 def record() -> dict[str, np.ndarray]:
-    out = controller_sequence()
+    out = {PLATFORM_KEY: np.array(numeric_platform())}
+    out.update(controller_sequence())
     for name, sc in closed_loop_cases().items():
         out.update(closed_loop(name, sc))
     return out
@@ -93,4 +130,4 @@ if __name__ == "__main__":
     data = record()
     GOLDEN_FILE.parent.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(GOLDEN_FILE, **data)
-    print(f"wrote {len(data)} arrays to {GOLDEN_FILE}", file=sys.stderr)
+    print(f"wrote {len(data)} arrays to {GOLDEN_FILE} ({data[PLATFORM_KEY]})", file=sys.stderr)
