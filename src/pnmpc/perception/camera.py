@@ -389,6 +389,10 @@ class VirtualCamera:
             feature_index=index,
         )
 
+    def capture_due(self, t: float) -> bool:
+        """Whether :meth:`poll` at time ``t`` (s) would capture a frame (no side effect)."""
+        return t >= self._next_capture_index / self._rate_hz - _TIME_EPS
+
     def poll(self, t: float, p_WB: ArrayLike, R_WB: ArrayLike, M_W: ArrayLike) -> list[CameraMeasurement]:
         """Advance the camera to time ``t`` and collect delivered measurements.
 
@@ -423,7 +427,7 @@ class VirtualCamera:
         if self._last_poll_time is not None and t < self._last_poll_time - _TIME_EPS:
             raise CameraTimeError(f"poll time must not decrease: got t={t!r} after t={self._last_poll_time!r}")
         self._last_poll_time = t
-        if t >= self._next_capture_index / self._rate_hz - _TIME_EPS:
+        if self.capture_due(t):
             p_WB = np.asarray(p_WB, dtype=float)
             R_WB = np.asarray(R_WB, dtype=float)
             M_W = np.asarray(M_W, dtype=float)

@@ -170,7 +170,6 @@ class FeaturePredictor:
         if not math.isfinite(min_std) or min_std < 0.0:
             raise PredictorConfigError(f"min_measurement_std_m must be >= 0 m, got {min_std!r}")
         self._R_floor = min_std**2 * np.eye(3)
-        self._H = np.hstack([np.eye(3), np.zeros((3, self._n - 3))])
         self._t: float | None = None
         self._x = np.zeros(self._n)
         self._P = np.eye(self._n)
@@ -263,13 +262,15 @@ class FeaturePredictor:
         R: NDArray[np.float64],
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         x, P = self._propagate(x, P, t_meas - t_from)
-        H = self._H
-        S = H @ P @ H.T + R
-        K = np.linalg.solve(S, H @ P).T  # P H^T S^-1, S symmetric
-        x = x + K @ (z - H @ x)
+        # H = [I3 0] selects the position: H P is P[0:3], H P H^T is P[0:3, 0:3], H x is x[0:3]
+        # and K H is K in the first three columns (the same numbers as the products).
+        S = P[0:3, 0:3] + R
+        K = np.linalg.solve(S, P[0:3]).T  # P H^T S^-1, S symmetric
+        x = x + K @ (z - x[0:3])
         # Joseph form keeps P symmetric positive definite under round-off,
         # which matters because the horizon queries extrapolate it.
-        A = self._eye_n - K @ H
+        A = self._eye_n.copy()
+        A[:, 0:3] -= K
         P = A @ P @ A.T + K @ R @ K.T
         return x, 0.5 * (P + P.T)
 
@@ -408,13 +409,15 @@ class FeaturePredictor:
         F, _ = self._transition(float(t) - t_post)
         return F @ self._x
 
-    def predict(self, t_query: ArrayLike) -> NDArray[np.float64]:
+    def predict(self, t_query: ArrayLike, out: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
         """Predicted ``[M, M_dot]`` at the given times, without changing the filter.
 
         Parameters
         ----------
         t_query : array_like, shape (K,) or scalar
             Query times, s; normally at or after :attr:`time`.
+        out : ndarray, shape (K, 6), optional
+            Receives the result (it may be a strided view); a new array if omitted.
 
         Returns
         -------
@@ -427,7 +430,10 @@ class FeaturePredictor:
             raise PredictorConfigError(f"t_query must be a scalar or 1-D, got shape {dt.shape}")
         dt = dt[:, None]
         x = self._x
-        out = np.empty((dt.shape[0], 6))
+        if out is None:
+            out = np.empty((dt.shape[0], 6))
+        elif out.shape != (dt.shape[0], 6):
+            raise PredictorConfigError(f"out must have shape ({dt.shape[0]}, 6), got {out.shape}")
         pos, vel = out[:, 0:3], out[:, 3:6]
         # The same operations, in the same order, as pos = p + dt v (+ dt^2/2 a), vel = v (+ dt a).
         np.multiply(dt, x[3:6], out=pos)

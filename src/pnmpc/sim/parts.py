@@ -155,6 +155,12 @@ class FeatureSource(Protocol):
         ...
 
 
+_NO_VALUES = np.zeros(0)
+_NO_VALUES.setflags(write=False)
+_UNUSED_ATTITUDE = np.eye(3)
+_UNUSED_ATTITUDE.setflags(write=False)
+
+
 class PinholeSource:
     """The pinhole :class:`~pnmpc.perception.VirtualCamera` as a :class:`FeatureSource`."""
 
@@ -164,7 +170,8 @@ class PinholeSource:
         self.camera = camera
 
     def poll(self, t: float, body: np.ndarray, features: np.ndarray) -> list[FeatureMeasurement]:
-        R = rotation_zyx(*body[6:9])
+        # The attitude is used only at a capture (a delivered measurement carries its own pose).
+        R = rotation_zyx(*body[6:9]) if self.camera.capture_due(t) else _UNUSED_ATTITUDE
         out = []
         for m in self.camera.poll(t, body[0:3], R, features[:, 0:3]):
             M_W, cov_W = self.camera.measurement_to_world(m)
@@ -172,7 +179,7 @@ class PinholeSource:
         return out
 
     def log_values(self) -> np.ndarray:
-        return np.zeros(0)
+        return _NO_VALUES
 
 
 def sensor_intrinsics(scenario: Scenario) -> CameraIntrinsics:

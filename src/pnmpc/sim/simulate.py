@@ -209,12 +209,10 @@ def _preview(
     """
     t_lost = predictor.time + lost_after_s
     t_hold = t_lost if t > t_lost else t + preview_s
-    pred = predictor.predict(np.minimum(nodes, t_hold))
-    pred[nodes > t_hold, 3:6] = 0.0
-    if out is None:
-        return pred
-    out[...] = pred
-    return out
+    pred = predictor.predict(np.minimum(nodes, t_hold), out=out)
+    # The nodes increase: those after t_hold are a tail.
+    pred[int(np.searchsorted(nodes, t_hold, side="right")) :, 3:6] = 0.0
+    return pred
 
 
 # True feature states are computed for this many control steps at once
