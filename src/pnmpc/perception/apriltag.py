@@ -101,6 +101,9 @@ _REPROJECTION = Bound(0.0, 1e3, "px", lo_open=True)
 _EDGE_PASSES = 3
 _EDGE_CONVERGED_PX = 0.02
 
+# Each corner's successor around a quadrilateral.
+_NEXT = np.array([1, 2, 3, 0])
+
 _EXTRA_HINT = "install the optional extra: pip install 'pnmpc[mujoco]'"
 
 
@@ -227,7 +230,8 @@ class TagDetection:
 
 def _obliquity_deg(position_S: NDArray[np.float64], rotation_S: NDArray[np.float64]) -> float:
     to_camera = -position_S / np.linalg.norm(position_S)
-    return math.degrees(math.acos(float(np.clip(rotation_S[:, 2] @ to_camera, -1.0, 1.0))))
+    cosine = float(rotation_S[:, 2] @ to_camera)
+    return math.degrees(math.acos(max(min(cosine, 1.0), -1.0)))  # np.clip's result, NaN included
 
 
 class TagDetector:
@@ -387,10 +391,10 @@ class TagDetector:
         self._crop_aruco.setDetectorParameters(p)
         quads = self._quads(gray[v0:v1, u0:u1], self._crop_aruco, (u0, v0))
         g = self.box_guard_px
-        lo = np.array([u0 + g if u0 > 0 else -np.inf, v0 + g if v0 > 0 else -np.inf])
-        hi = np.array([u1 - 1 - g if u1 < w else np.inf, v1 - 1 - g if v1 < h else np.inf])
-        wanted = [(i, q) for i, q in quads if self._tag_id is None or i == self._tag_id]
-        if not wanted or not all(np.all(q >= lo) and np.all(q <= hi) for _, q in wanted):
+        ulo, vlo = u0 + g if u0 > 0 else -math.inf, v0 + g if v0 > 0 else -math.inf
+        uhi, vhi = u1 - 1 - g if u1 < w else math.inf, v1 - 1 - g if v1 < h else math.inf
+        wanted = [q for i, q in quads if self._tag_id is None or i == self._tag_id]
+        if not wanted or not all(ulo <= u <= uhi and vlo <= v <= vhi for q in wanted for u, v in q.tolist()):
             return None
         return quads
 
@@ -420,7 +424,7 @@ class TagDetector:
         candidates = [(i, q) for i, q in quads if self._tag_id is None or i == self._tag_id]
         if not candidates:
             return None
-        tag_id, quad = max(candidates, key=lambda item: _area(item[1]))
+        tag_id, quad = candidates[0] if len(candidates) == 1 else max(candidates, key=lambda item: _area(item[1]))
         quad = self._subpix(gray, quad)
         if not self._inside(quad) or math.sqrt(_area(quad)) < self._min_size:
             return None
@@ -444,10 +448,10 @@ class TagDetector:
         """
         p, cv2 = self._params, self._cv2
         q = quad.astype(np.float32)
+        d = q - q[_NEXT]
         sides = np.float32(0.0)
-        for i in range(4):
-            d = q[i] - q[(i + 1) % 4]
-            sides += np.sqrt(np.float32(d[0] * d[0] + d[1] * d[1]))
+        for side in np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]):  # float32, added in OpenCV's order
+            sides += side
         cell = sides / np.float32(4 * BLACK_CELLS)
         win = min(max(1, int(np.rint(np.float32(p.relativeCornerRefinmentWinSize) * cell))), p.cornerRefinementWinSize)
         criteria = (
@@ -460,12 +464,8 @@ class TagDetector:
     def _inside(self, quad: NDArray[np.float64]) -> bool:
         k, m = self._intrinsics, self._border
         # Pixel centres run from 0 to width - 1; the image edge is half a pixel beyond.
-        return bool(
-            np.all(quad[:, 0] >= m - 0.5)
-            and np.all(quad[:, 0] <= k.width - 0.5 - m)
-            and np.all(quad[:, 1] >= m - 0.5)
-            and np.all(quad[:, 1] <= k.height - 0.5 - m)
-        )
+        lo, u_hi, v_hi = m - 0.5, k.width - 0.5 - m, k.height - 0.5 - m
+        return all(lo <= u <= u_hi and lo <= v <= v_hi for u, v in quad.tolist())
 
     def _pose(self, tag_id: int, quad: NDArray[np.float64]) -> TagDetection | None:
         cv2 = self._cv2
@@ -474,10 +474,13 @@ class TagDetector:
             return None
         rotation, _ = cv2.Rodrigues(rvec)
         position = np.asarray(tvec, dtype=float).reshape(3)
-        if not (np.all(np.isfinite(position)) and position[2] > 0.0):
+        x, y, z = position.tolist()
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z) and z > 0.0):
             return None
         projected, _ = cv2.projectPoints(self._object, rvec, tvec, self._K, self._dist)
-        rms = float(np.sqrt(np.mean(np.sum((projected.reshape(4, 2) - quad) ** 2, axis=1))))
+        # RMS over the corners of the distance to the reprojection (summed in NumPy's order).
+        (e0, e1), (e2, e3), (e4, e5), (e6, e7) = (projected.reshape(4, 2) - quad).tolist()
+        rms = math.sqrt((e0 * e0 + e1 * e1 + (e2 * e2 + e3 * e3) + (e4 * e4 + e5 * e5) + (e6 * e6 + e7 * e7)) / 4)
         if rms > self._max_reprojection or _obliquity_deg(position, rotation) > self._max_obliquity:
             return None
         return TagDetection(
@@ -492,7 +495,7 @@ class TagDetector:
 def _area(quad: NDArray[np.float64]) -> float:
     """Area of a quadrilateral (shoelace), px^2."""
     x, y = quad[:, 0], quad[:, 1]
-    return 0.5 * abs(float(x @ np.roll(y, -1) - y @ np.roll(x, -1)))
+    return 0.5 * abs(float(x @ y[_NEXT] - y @ x[_NEXT]))
 
 
 from .tag_edges import refine_corners  # noqa: E402 - tag_edges uses this module's constants

@@ -245,7 +245,7 @@ class RenderedSource:
             R_err = R_WS @ det.rotation_S
             rot_err = math.degrees(math.acos(max(-1.0, min(1.0, 0.5 * (np.trace(R_err) - 1.0)))))
             pos_err = float(np.linalg.norm(M_W - features[j, 0:3]))
-            values += [1.0, *det.corners_px.ravel(), det.reprojection_error_px, pos_err, rot_err]
+            values += [1.0, *det.corners_px.ravel().tolist(), det.reprojection_error_px, pos_err, rot_err]
         self._values[:] = values
 
     def _predicted_box(self, j: int, guard_px: int) -> tuple[int, int, int, int] | None:
@@ -261,12 +261,22 @@ class RenderedSource:
         last, before = self.last_detections[j], self._previous[j]
         if last is None:
             return None
-        q = last.corners_px
-        shift = np.zeros(2) if before is None else q.mean(axis=0) - before.corners_px.mean(axis=0)
-        q = q + shift
-        margin = guard_px + max(BOX_MARGIN_PX, 0.25 * float(np.max(np.ptp(q, axis=0)))) + float(np.max(np.abs(shift)))
-        lo, hi = np.floor(q.min(axis=0) - margin), np.ceil(q.max(axis=0) + margin) + 1
-        return int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1])
+        # On Python floats (the corners' mean, shift, extent and margin as NumPy would compute them).
+        us, vs = zip(*last.corners_px.tolist())
+        du = dv = 0.0
+        if before is not None:
+            bu, bv = zip(*before.corners_px.tolist())
+            du = (us[0] + us[1] + us[2] + us[3]) / 4 - (bu[0] + bu[1] + bu[2] + bu[3]) / 4
+            dv = (vs[0] + vs[1] + vs[2] + vs[3]) / 4 - (bv[0] + bv[1] + bv[2] + bv[3]) / 4
+        us, vs = [u + du for u in us], [v + dv for v in vs]
+        u_lo, u_hi, v_lo, v_hi = min(us), max(us), min(vs), max(vs)
+        margin = guard_px + max(BOX_MARGIN_PX, 0.25 * max(u_hi - u_lo, v_hi - v_lo)) + max(abs(du), abs(dv))
+        return (
+            math.floor(u_lo - margin),
+            math.floor(v_lo - margin),
+            math.ceil(u_hi + margin) + 1,
+            math.ceil(v_hi + margin) + 1,
+        )
 
     def log_values(self) -> np.ndarray:
         """This step's :attr:`log_columns` (NaN when no frame was rendered)."""
