@@ -199,19 +199,19 @@ class RenderedSource:
 
     def poll(self, t: float, body: np.ndarray, features: np.ndarray) -> list[FeatureMeasurement]:
         """Move the tags to ``features``; capture a frame if one is due; return what is delivered by ``t``."""
-        from ..sim.parts import FeatureMeasurement
-
         self.plant.set_tags(features[:, 0:3])
         self._values[:] = np.nan
         if t >= self._next_capture / self._pinhole.rate_hz - _TIME_EPS:
-            self._capture(t, body, features, FeatureMeasurement)
+            self._capture(t, body, features)
             self._next_capture = math.floor((t + _TIME_EPS) * self._pinhole.rate_hz) + 1
         delivered = []
         while self._pending and self._pending[0].capture_time + self._pinhole.latency_s <= t + _TIME_EPS:
             delivered.append(self._pending.popleft())
         return delivered
 
-    def _capture(self, t, body, features, FeatureMeasurement) -> None:
+    def _capture(self, t, body, features) -> None:
+        from ..sim.parts import FeatureMeasurement  # here, not in poll: an import statement at every step costs
+
         mujoco = self.plant.mujoco
         mujoco.mj_kinematics(self.plant.model, self.plant.data)  # the tags moved since the last step
         image = self.render(self._camera)

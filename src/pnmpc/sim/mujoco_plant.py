@@ -100,13 +100,8 @@ def motor_speeds(w0: np.ndarray, tau: np.ndarray, c_tau: np.ndarray, J_r: np.nda
 
 def euler_zyx(R: np.ndarray) -> np.ndarray:
     """``[roll, pitch, yaw]`` of ``R_WB = Rz(yaw) Ry(pitch) Rx(roll)``, rad (yaw in (-pi, pi])."""
-    return np.array(
-        [
-            math.atan2(R[2, 1], R[2, 2]),
-            math.asin(max(-1.0, min(1.0, -R[2, 0]))),
-            math.atan2(R[1, 0], R[0, 0]),
-        ]
-    )
+    r00, _, _, r10, _, _, r20, r21, r22 = np.asarray(R, dtype=float).ravel().tolist()
+    return np.array([math.atan2(r21, r22), math.asin(max(-1.0, min(1.0, -r20))), math.atan2(r10, r00)])
 
 
 class MujocoPlant:
@@ -265,7 +260,8 @@ class MujocoPlant:
         eta = euler_zyx(self.R_WB)
         eta[2] = self._yaw + (eta[2] - self._yaw + math.pi) % (2.0 * math.pi) - math.pi
         self._yaw = float(eta[2])
-        self._body = np.concatenate([d.qpos[0:3], d.qvel[0:3], eta, d.qvel[3:6]])
+        qvel = d.qvel
+        self._body = np.concatenate([d.qpos[0:3], qvel[0:3], eta, qvel[3:6]])
 
     @property
     def body(self) -> np.ndarray:
@@ -357,8 +353,9 @@ class MujocoPlant:
         )
         W2 = W**2
         thrust = self._c_f * 0.5 * (W2[:-1] + W2[1:])  # the mean of c_f w^2 over each step (trapezoid)
+        ctrl = d.ctrl  # one view of MjData's buffer for the sub-steps
         for k in range(self.n_substeps):
-            d.ctrl[:] = thrust[k]
+            ctrl[:] = thrust[k]
             if self._wrench:
                 self._apply_wrench(t0 + k * h, 0.5 * (W[k] + W[k + 1]), (W[k + 1] - W[k]) / h)
             mj.mj_step(m, d)
