@@ -42,12 +42,12 @@ def numeric_platform() -> str:
 
     from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
 
+    flags: set[str] = set()
     try:
-        flags = next(
-            set(line.split(":", 1)[1].split()) for line in open("/proc/cpuinfo") if line.startswith("flags")
-        )
-    except (OSError, StopIteration):
-        flags = set()
+        with open("/proc/cpuinfo") as cpuinfo:
+            flags = next((set(line.split(":", 1)[1].split()) for line in cpuinfo if line.startswith("flags")), flags)
+    except OSError:
+        pass
     corename = "unknown"
     for lib in glob.glob(os.path.join(os.path.dirname(np.__file__), os.pardir, "numpy.libs", "libscipy_openblas*")):
         get = getattr(ctypes.CDLL(lib), "scipy_openblas_get_corename64_", None)

@@ -85,7 +85,7 @@ def main() -> None:
     print(f"{a.engine}+{a.camera}, {a.duration:g} s, {K} steps: {total / a.duration:.4f} s per simulated second")
     for label, v in sorted(acc.items(), key=lambda kv: -kv[1]):
         print(f"  {label:18s} {1e6 * v / K:7.1f} us/step  {v / a.duration:.4f} s/sim-s  {100 * v / total:5.1f} %")
-    rest = total - sum(acc.values())
+    rest = total - sum(v for label, v in acc.items() if not label.startswith(" "))  # indented: inside another
     print(
         f"  {'rest (loop, setup)':18s} {1e6 * rest / K:7.1f} us/step  {rest / a.duration:.4f} s/sim-s  "
         f"{100 * rest / total:5.1f} %"
