@@ -434,7 +434,7 @@ class TagDetector:
             refined = refine_corners(gray, quad)
             if refined is None or not self._inside(refined):
                 break
-            moved = float(np.max(np.abs(refined - quad)))
+            moved = max(map(abs, (refined - quad).ravel().tolist()))
             quad = refined
             if moved < _EDGE_CONVERGED_PX:
                 break
