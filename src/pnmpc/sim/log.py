@@ -205,35 +205,22 @@ class RunLog:
         first = int(min(max(1, capacity), LOG_CHUNK_ROWS)) if isinstance(capacity, (int, np.integer)) else 1
         self._blocks: list[np.ndarray] = [np.full((first, width), np.nan)]
         self._filled = 0  # rows used in the last block
-        self._pending: np.ndarray | None = None  # the row new_row handed out, not yet appended
         self._text: dict[str, list[str]] = {c: [] for c in _TEXT_COLUMNS}
         self.n_rows = 0
         self.writer = LogWriter(path, columns) if path is not None else None
 
     def new_row(self) -> np.ndarray:
-        """A NaN-filled numeric row to fill in (numeric column order), then pass to :meth:`append`.
+        """A NaN-filled numeric row to fill in (numeric column order)."""
+        return np.full(len(self.columns.numeric), np.nan)
 
-        It is the next row of the log's own storage (no copy on append); until
-        appended it is not part of the log.
-        """
-        row = self._next_row()
-        row.fill(np.nan)  # a row handed out before and never appended may hold values
-        self._pending = row
-        return row
-
-    def _next_row(self) -> np.ndarray:
+    def append(self, numeric: np.ndarray, status: str, fallback: str) -> None:
+        """Store one row and write it to the file (if any)."""
         block = self._blocks[-1]
         if self._filled == block.shape[0]:
             block = np.full((LOG_CHUNK_ROWS, block.shape[1]), np.nan)
             self._blocks.append(block)
             self._filled = 0
-        return block[self._filled]
-
-    def append(self, numeric: np.ndarray, status: str, fallback: str) -> None:
-        """Store one row (:meth:`new_row`'s, or any array of the row's length) and write it to the file (if any)."""
-        if numeric is not self._pending:
-            self._next_row()[:] = numeric
-        self._pending = None
+        block[self._filled] = numeric
         self._filled += 1
         text = {"status": status, "fallback": fallback}
         for k, v in text.items():
