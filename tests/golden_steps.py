@@ -34,13 +34,18 @@ _SIMD_FLAGS = ("sse4_2", "avx", "fma", "avx2", "avx512f", "avx512dq", "avx512bw"
 
 
 def numeric_platform() -> str:
-    """What, besides the code, decides the last bits here: CPU, NumPy's SIMD dispatch, OpenBLAS's kernels."""
+    """What, besides the code, decides the last bits here: CPU, NumPy's SIMD dispatch, OpenBLAS's kernels.
+
+    A part that cannot be read (no ``/proc/cpuinfo``, a NumPy without
+    ``show_config(mode="dicts")``, an OpenBLAS outside the wheel's
+    ``numpy.libs``) reads ``unknown``: the string then differs from a record
+    made where it could be read, and the test checks within tolerances
+    instead of bit for bit (never the other way round).
+    """
     import ctypes
     import glob
     import os
     import platform
-
-    from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
 
     flags: set[str] = set()
     try:
@@ -48,31 +53,38 @@ def numeric_platform() -> str:
             flags = next((set(line.split(":", 1)[1].split()) for line in cpuinfo if line.startswith("flags")), flags)
     except OSError:
         pass
+    simd = ",".join(f for f in _SIMD_FLAGS if f in flags) or "unknown"
+    try:
+        dispatch = ",".join(np.show_config(mode="dicts")["SIMD Extensions"]["found"])
+    except (TypeError, KeyError):
+        dispatch = "unknown"
     corename = "unknown"
     for lib in glob.glob(os.path.join(os.path.dirname(np.__file__), os.pardir, "numpy.libs", "libscipy_openblas*")):
         get = getattr(ctypes.CDLL(lib), "scipy_openblas_get_corename64_", None)
         if get is not None:
             get.restype = ctypes.c_char_p
             corename = get().decode()
-    dispatch = ",".join(k for k in __cpu_dispatch__ if __cpu_features__.get(k))
-    simd = ",".join(f for f in _SIMD_FLAGS if f in flags)
     return f"{platform.machine()} simd={simd} numpy={np.__version__}[{dispatch}] openblas={corename}"
 
 
-def controller_sequence(steps: int = 120) -> dict[str, np.ndarray]:
-    """``NMPC.step`` on quad_x (defaults, P = 1), fed its own one-step prediction plus a fixed kick."""
+def controller_sequence(platform: str = "quad_x", steps: int = 120) -> dict[str, np.ndarray]:
+    """``NMPC.step`` on ``platform`` (defaults, P = 1), fed its own one-step prediction plus a fixed kick.
+
+    Keys ``controller/...`` for quad_x, ``controller_<platform>/...`` otherwise.
+    """
     from pnmpc import NMPC, Platform, c_beta_from_pose
 
-    quad = Platform.preset("quad_x")
-    ctrl = NMPC(quad, n_features=1, horizon_steps=20, horizon_s=1.0, control_period_s=0.005)
-    N, n = ctrl.N, quad.n_rotors
+    vehicle = Platform.preset(platform)
+    ctrl = NMPC(vehicle, n_features=1, horizon_steps=20, horizon_s=1.0, control_period_s=0.005)
+    N, n = ctrl.N, vehicle.n_rotors
     x = np.zeros(12 + n + 1)
     x[0:3] = [0.3, -0.2, 1.2]
-    x[12 : 12 + n] = quad.hover_thrusts()
-    x[-1:] = c_beta_from_pose(quad, x, np.zeros(6))
+    x[12 : 12 + n] = vehicle.hover_thrusts()
+    x[-1:] = c_beta_from_pose(vehicle, x, np.zeros(6))
     ref = ctrl.hover_reference((0.0, 0.0, 1.5))
     out: dict[str, list[np.ndarray]] = {
-        k: [] for k in ("u", "motor_torque", "predicted_x", "predicted_input", "status", "counts")
+        k: []
+        for k in ("u", "motor_torque", "predicted_x", "predicted_input", "status", "qp_iterations", "torque_excess")
     }
     for k in range(steps):
         feat = np.zeros((N + 1, 1, 6))
@@ -84,10 +96,16 @@ def controller_sequence(steps: int = 120) -> dict[str, np.ndarray]:
         out["predicted_x"].append(np.asarray(r.predicted_x, float))
         out["predicted_input"].append(np.asarray(r.predicted_input, float))
         out["status"].append(np.asarray([r.status.value]))
-        out["counts"].append(np.asarray([r.qp_iterations, r.torque_excess], float))
+        out["qp_iterations"].append(np.asarray([r.qp_iterations], float))
+        out["torque_excess"].append(np.asarray([r.torque_excess], float))
         x = np.array(r.predicted_x[1], float)
         x[3] += 0.02 * np.sin(0.3 * k)  # a deterministic kick, so that the RTI keeps working
-    return {f"controller/{k}": np.stack(v) for k, v in out.items()}
+    prefix = "controller" if platform == "quad_x" else f"controller_{platform}"
+    return {f"{prefix}/{k}": np.stack(v) for k, v in out.items()}
+
+
+#: The platforms of :func:`controller_sequence` in the record.
+CONTROLLER_PLATFORMS = ("quad_x", "hex_tilted")
 
 
 def closed_loop_cases() -> dict[str, object]:
@@ -120,7 +138,8 @@ def closed_loop(name: str, scenario) -> dict[str, np.ndarray]:
 
 def record() -> dict[str, np.ndarray]:
     out = {PLATFORM_KEY: np.array(numeric_platform())}
-    out.update(controller_sequence())
+    for platform in CONTROLLER_PLATFORMS:
+        out.update(controller_sequence(platform))
     for name, sc in closed_loop_cases().items():
         out.update(closed_loop(name, sc))
     return out
