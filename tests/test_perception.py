@@ -392,3 +392,33 @@ def test_predictor_api_shapes_and_errors():
         FeaturePredictor("constant_velocity")  # type: ignore[arg-type]
     with pytest.raises(PredictorConfigError, match="cov_W"):
         f.update(1.1, [0.0, 0.0, 0.0], -np.eye(3))
+
+
+# --------------------------------------------------------------------- loop helpers
+def test_capture_due_says_exactly_when_poll_captures():
+    """Over polls at 200 Hz of a 60 Hz camera, including times an ulp before each k / 60."""
+    cam = make_camera(rate_hz=60.0, latency_s=0.0, pixel_noise_px=0.0)
+    times = sorted({*(k / 200.0 for k in range(200)), *(np.nextafter(k / 60.0, -1.0) for k in range(1, 60))})
+    captures = 0
+    for t in times:
+        due = cam.capture_due(t)
+        # The marker below the camera is in view and the latency is 0: a capture is delivered at once.
+        delivered = cam.poll(t, np.array([0.0, 0.0, 1.5]), np.eye(3), np.zeros(3))
+        assert due == (len(delivered) == 1), t
+        captures += due
+    assert captures == 60  # one frame per capture instant in [0, 1) s
+
+
+def test_predict_into_a_strided_view_equals_a_new_array():
+    f = FeaturePredictor(MotionModel.CONSTANT_ACCELERATION, 10.0)
+    f.initialize(0.0, [0.1, -0.2, 0.3], 0.01 * np.eye(3), velocity=[1.0, 0.5, -0.2])
+    f.update(0.02, [0.12, -0.19, 0.29], 1e-4 * np.eye(3))
+    nodes = 0.03 + 0.025 * np.arange(21)
+    horizon = np.full((21, 2, 6), np.nan)
+    got = f.predict(nodes, out=horizon[:, 1, :])
+    assert np.shares_memory(got, horizon)
+    np.testing.assert_array_equal(horizon[:, 1, :], f.predict(nodes))
+    assert np.isnan(horizon[:, 0, :]).all()  # the other feature's slot is untouched
+    for bad in (np.empty((20, 6)), np.empty((21, 6), dtype=np.float32), [[0.0] * 6] * 21):
+        with pytest.raises(PredictorConfigError, match="out must be a float64 array of shape"):
+            f.predict(nodes, out=bad)

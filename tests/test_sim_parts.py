@@ -97,3 +97,39 @@ def test_logged_rotor_speeds_are_the_plants_under_a_thrust_coefficient_mismatch(
     np.testing.assert_allclose(logged, np.array(seen), rtol=1e-12)
     model_cf = np.column_stack([run.log[f"f{i + 1}"] for i in range(n)]) / sc.platform.thrust_coefficients
     assert np.all(np.abs(logged - np.sqrt(model_cf)) > 1.0)  # rad/s: the model's c_f would be visibly wrong
+
+
+def test_pinhole_source_equals_the_camera_fed_the_true_attitude_at_every_step():
+    """The source skips the attitude matrix at steps without a capture; the measurements must not change."""
+    from pnmpc.perception import CameraIntrinsics, VirtualCamera
+    from pnmpc.platform_parts import rotation_zyx
+
+    def camera():
+        return VirtualCamera(
+            CameraIntrinsics.from_fov(0.7),
+            np.diag([1.0, -1.0, -1.0]),
+            np.zeros(3),
+            rate_hz=60.0,
+            latency_s=0.01,
+            pixel_noise_px=0.5,
+            rng=np.random.default_rng(3),
+        )
+
+    source, reference = PinholeSource(camera()), camera()
+    features = np.array([[0.1, -0.05, 0.0, 0.0, 0.0, 0.0], [-0.2, 0.1, 0.0, 0.0, 0.0, 0.0]])
+    got = want = 0
+    for k in range(200):
+        t = k / 200.0
+        body = np.zeros(12)
+        body[0:3] = [0.05 * np.sin(t), 0.0, 1.5]
+        body[6:9] = [0.1 * np.sin(3 * t), -0.05 * np.cos(2 * t), 0.3 * t]
+        mine = source.poll(t, body, features)
+        theirs = reference.poll(t, body[0:3], rotation_zyx(*body[6:9]), features[:, 0:3])
+        assert len(mine) == len(theirs)
+        for m, r in zip(mine, theirs):
+            M_W, cov_W = reference.measurement_to_world(r)
+            assert (m.feature_index, m.capture_time) == (r.feature_index, r.capture_time)
+            np.testing.assert_array_equal(m.position_W, M_W)
+            np.testing.assert_array_equal(m.covariance_W, cov_W)
+        got, want = got + len(mine), want + len(theirs)
+    assert got == want > 100  # two features seen in most of the 60 frames a second

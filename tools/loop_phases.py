@@ -1,4 +1,4 @@
-"""Wall-clock time per phase of the closed loop (increasing-speed, pinhole, no plots).
+"""Wall-clock time per phase of the closed loop (increasing-speed, no plots).
 
     tools/loop_phases.py [--engine builtin|mujoco] [--camera pinhole|rendered] [--duration S]
 
@@ -41,12 +41,13 @@ def wrap(owner, name: str, label: str) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--engine", default="builtin")
+    ap.add_argument("--engine", default=None, help="builtin (default) or mujoco (the default with --camera rendered)")
     ap.add_argument("--camera", default="pinhole")
     ap.add_argument("--duration", type=float, default=20.0)
     a = ap.parse_args()
-    if a.camera == "rendered":
-        a.engine = "mujoco"
+    if a.camera == "rendered" and a.engine not in (None, "mujoco"):
+        ap.error("--camera rendered needs --engine mujoco (the rendered camera exists only on the MuJoCo plant)")
+    a.engine = a.engine or ("mujoco" if a.camera == "rendered" else "builtin")
     sc = Scenario.load("increasing-speed").with_overrides(duration=a.duration)
     sc = replace(
         sc,

@@ -424,7 +424,7 @@ class TagDetector:
         candidates = [(i, q) for i, q in quads if self._tag_id is None or i == self._tag_id]
         if not candidates:
             return None
-        tag_id, quad = candidates[0] if len(candidates) == 1 else max(candidates, key=lambda item: _area(item[1]))
+        tag_id, quad = max(candidates, key=lambda item: _area(item[1]))
         quad = self._subpix(gray, quad)
         if not self._inside(quad) or math.sqrt(_area(quad)) < self._min_size:
             return None

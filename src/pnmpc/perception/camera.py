@@ -390,7 +390,18 @@ class VirtualCamera:
         )
 
     def capture_due(self, t: float) -> bool:
-        """Whether :meth:`poll` at time ``t`` (s) would capture a frame (no side effect)."""
+        """Whether :meth:`poll` at time ``t`` would capture a frame (no side effect).
+
+        Parameters
+        ----------
+        t : float
+            Time, s.
+
+        Returns
+        -------
+        bool
+            True when a capture instant ``k / rate_hz`` is due at ``t`` (within 1 ns).
+        """
         return t >= self._next_capture_index / self._rate_hz - _TIME_EPS
 
     def poll(self, t: float, p_WB: ArrayLike, R_WB: ArrayLike, M_W: ArrayLike) -> list[CameraMeasurement]:

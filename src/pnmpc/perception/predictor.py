@@ -416,13 +416,13 @@ class FeaturePredictor:
         ----------
         t_query : array_like, shape (K,) or scalar
             Query times, s; normally at or after :attr:`time`.
-        out : ndarray, shape (K, 6), optional
+        out : ndarray, shape (K, 6), float64, optional
             Receives the result (it may be a strided view); a new array if omitted.
 
         Returns
         -------
         ndarray, shape (K, 6)
-            Rows ``[M (3) m, M_dot (3) m/s]`` in W; a scalar query gives (1, 6).
+            Rows ``[M (3) m, M_dot (3) m/s]`` in W (``out`` if given); a scalar query gives (1, 6).
         """
         t_post = self._require_initialized()
         dt = np.atleast_1d(np.asarray(t_query, dtype=float)) - t_post
@@ -432,8 +432,11 @@ class FeaturePredictor:
         x = self._x
         if out is None:
             out = np.empty((dt.shape[0], 6))
-        elif out.shape != (dt.shape[0], 6):
-            raise PredictorConfigError(f"out must have shape ({dt.shape[0]}, 6), got {out.shape}")
+        elif not isinstance(out, np.ndarray) or out.shape != (dt.shape[0], 6) or out.dtype != np.float64:
+            raise PredictorConfigError(
+                f"out must be a float64 array of shape ({dt.shape[0]}, 6), got {type(out).__name__} "
+                f"{getattr(out, 'dtype', '')} of shape {np.shape(out)}"
+            )
         pos, vel = out[:, 0:3], out[:, 3:6]
         # The same operations, in the same order, as pos = p + dt v (+ dt^2/2 a), vel = v (+ dt a).
         np.multiply(dt, x[3:6], out=pos)

@@ -46,7 +46,7 @@ class _Layout(NamedTuple):
     pairs: NDArray[np.bool_]  # (4, 1, width - 1): its pairs of adjacent samples
 
 
-@functools.lru_cache(maxsize=64)
+@functools.lru_cache(maxsize=8)  # a tag spans a few sample counts at a time; a large one costs ~1 MB
 def _layout(samples: tuple[int, ...]) -> _Layout:
     """The :class:`_Layout` of profiles with ``samples[e]`` samples on edge e."""
     width = max(samples)
@@ -119,10 +119,13 @@ def refine_corners(gray: NDArray[np.uint8], quad: NDArray[np.float64]) -> NDArra
         None when an edge has too few clean profiles (low contrast, occlusion),
         is shorter than 1 px, when adjacent fitted edges are (nearly) parallel,
         or when a corner would move more than :data:`_EDGE_MAX_SHIFT_PX`; the
-        caller then keeps the initial corners.
+        caller then keeps the initial corners.  Also None for non-finite corners.
     """
     black_cells, cv2 = _imports()
-    (x0, y0), (x1, y1), (x2, y2), (x3, y3) = np.asarray(quad, dtype=float).tolist()
+    start = np.asarray(quad, dtype=float).tolist()
+    if not all(math.isfinite(c) for corner in start for c in corner):
+        return None
+    (x0, y0), (x1, y1), (x2, y2), (x3, y3) = start
     xlo, xhi, ylo, yhi = min(x0, x1, x2, x3), max(x0, x1, x2, x3), min(y0, y1, y2, y3), max(y0, y1, y2, y3)
     # Only the tag's surroundings are sampled (the profiles reach at most 0.7 of a side beyond it).
     pad = 0.7 * max(xhi - xlo, yhi - ylo) / black_cells + 4.0
@@ -168,7 +171,7 @@ def refine_corners(gray: NDArray[np.uint8], quad: NDArray[np.float64]) -> NDArra
     light = np.add.reduce(profiles, axis=2, where=layout.light, keepdims=True) / layout.quarter
     # A clean profile has enough contrast and one crossing of the half level (not noise, not occluded).
     below = profiles < (dark + light) * 0.5
-    crossings = np.add.reduce(below[:, :, :-1] > below[:, :, 1:], axis=2, dtype=np.uint8)
+    crossings = np.add.reduce(below[:, :, :-1] > below[:, :, 1:], axis=2, dtype=np.uint16)  # cannot wrap
     span = light - dark
     clean = (span[:, :, 0] >= _EDGE_MIN_CONTRAST) & (crossings == 1)  # (4, 16)
     # The edge sits where the light length beyond it equals the light fraction of the profile:

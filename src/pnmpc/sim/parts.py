@@ -157,7 +157,7 @@ class FeatureSource(Protocol):
 
 _NO_VALUES = np.zeros(0)
 _NO_VALUES.setflags(write=False)
-_UNUSED_ATTITUDE = np.eye(3)
+_UNUSED_ATTITUDE = np.full((3, 3), np.nan)  # NaN: a use at a step without a capture would show
 _UNUSED_ATTITUDE.setflags(write=False)
 
 
