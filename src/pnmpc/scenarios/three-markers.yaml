@@ -22,7 +22,10 @@
 # all sides of the cone), so it cannot brake horizontally either.  With a
 # 1.8 m spread, a drift of the group of 1 m or even 0.4 m (both tried) traps it
 # moving away from a marker at the border, and it diverges; 1.6 m with 0.5 m
-# leaves it a margin (seeds 0-3: min c_beta 0.759-0.765 after 0.5 s).
+# left it a margin on the machine it was tuned on (seeds 0-3: min c_beta
+# 0.759-0.765 after 0.5 s).  Not on an AVX-512 CPU (20 December 2026), whose
+# last bits differ: seeds 0 and 3 diverged at t = 14.0 and 14.5 s after a
+# series of QP failures, and 1.5 m or 1.4 m spreads diverged too (README).
 #
 # `pnmpc simulate three-markers --no-perception` is the ablation: it tracks the
 # 1.5 m reference and loses all three markers (each 6-8 s out of view).
