@@ -31,6 +31,7 @@ from pnmpc.perception.apriltag import (
     tag_texture,
     write_tag_texture,
 )
+from pnmpc.perception.tag_edges import _FRACTIONS
 from pnmpc.platform import CameraIntrinsics
 
 cv2 = pytest.importorskip("cv2")
@@ -444,9 +445,17 @@ def test_edge_fit_finds_the_edges_of_an_area_averaged_square():
         flat = np.round(128.0 - 8.0 * coverage).astype(np.uint8)
         assert refine_corners(flat, truth) is None
 
+    # The largest accepted move of a corner (3 px): the whole square shifted by 2.5 px is found,
+    # by 3.5 px it is refused (its edges are still inside the profiles, which reach 6 px here).
+    shift = np.array([1.0, 0.0])
+    found = refine_corners(image, squares[1] + 2.5 * shift)
+    assert found is not None
+    np.testing.assert_allclose(refine_corners(image, found), squares[1], rtol=0, atol=0.05)  # two passes
+    assert refine_corners(image, squares[1] + 3.5 * shift) is None
+
     # An occluder of uniform grey straddling side 1 (corner 1 to corner 2) between profiles:
-    # these lie at 15 + 70 k / 15 % of the side (k = 0..15), so the bar from between k0 - 1 and k0
-    # to between 14 and 15 covers 15 - k0 of them.
+    # these lie at tag_edges._FRACTIONS of the side (k = 0..15), so the bar from between k0 - 1
+    # and k0 to between 14 and 15 covers 15 - k0 of them.
     truth = squares[0]
     coverage = area_coverage(truth, shape)
     a, side = truth[1], truth[2] - truth[1]
@@ -460,7 +469,7 @@ def test_edge_fit_finds_the_edges_of_an_area_averaged_square():
         return np.round((1.0 - over) * (light - (light - dark) * coverage) + over * grey).astype(np.uint8)
 
     def between(k):
-        return 0.15 + 0.7 * (k - 0.5) / 15
+        return 0.5 * (_FRACTIONS[k - 1] + _FRACTIONS[k])
 
     eight = refine_corners(occluded(between(7), between(15)), truth)
     assert eight is not None
