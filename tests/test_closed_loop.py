@@ -18,7 +18,7 @@ import pytest
 from pnmpc import Platform, c_beta_from_pose, state_derivative
 from pnmpc.controller import SolverStatus
 from pnmpc.model import thrust_rate_values
-from pnmpc.sim import BackAndForthMotion, LogColumns, Scenario, read_log, simulate
+from pnmpc.sim import BackAndForthMotion, LogColumns, Scenario, SimulationDivergedError, read_log, simulate
 
 CONVENTION_COLUMNS_QUAD_P1 = (
     ["t", "px", "py", "pz", "vx", "vy", "vz", "roll", "pitch", "yaw", "wx", "wy", "wz"]
@@ -205,6 +205,36 @@ def test_a_failing_run_leaves_a_readable_log_and_a_failed_summary(tmp_path):
     assert summary["status"].startswith("failed: RuntimeError: injected at step 50")
     assert summary["steps"] == 51
     assert not (tmp_path / "tracking.png").exists()
+
+
+def test_a_vehicle_too_heavy_to_hover_is_flagged_when_it_goes_through_the_ground(tmp_path):
+    """The built-in plant has no floor: a fall is a divergence once B is 0.1 m below z = 0.
+
+    Four times the mass (quad_x cannot lift it): it falls without flipping, so the tilt
+    check alone would let the run "complete" far underground.  The fall from
+    z0 = 1.5 m to -0.1 m takes at least the free fall's time and at most that of the
+    net acceleration g - T_max / m_true with every motor at full thrust from t = 0.
+    """
+    from pnmpc.sim.plant import PlantDisturbances
+
+    sc = short_increasing_speed(duration=3.0)
+    sc = dataclasses.replace(sc, plant=dataclasses.replace(sc.plant, disturbances=PlantDisturbances(mass_scale=4.0)))
+    p = sc.platform
+    m_true, g, drop = 4.0 * p.mass, 9.81, sc.initial_body_state()[2] + 0.1
+    t_max = float(np.sum(p.thrust_bounds[1]))
+    assert t_max < m_true * g  # it cannot hover
+    earliest, latest = math.sqrt(2 * drop / g), math.sqrt(2 * drop / (g - t_max / m_true))
+    with pytest.raises(SimulationDivergedError, match="through the ground") as err:
+        simulate(sc, out_dir=tmp_path, progress=False, plots=False)
+    t_crash = float(str(err.value).split("t = ")[1].split(" s")[0])
+    assert earliest <= t_crash <= latest + 0.05  # + the motors' lag is inside `latest`'s slack
+    log = read_log(tmp_path / "log.csv")
+    # Flagged at the first step that ends below: the last row (the state at its start) is still above.
+    assert t_crash == pytest.approx(log["t"][-1] + sc.control_period_s)
+    assert log["pz"][-1] >= -0.1 > log["pz"][-1] + log["vz"][-1] * sc.control_period_s - 0.01
+    assert np.degrees(np.max(np.abs(np.column_stack([log["roll"], log["pitch"]])))) < 60  # far from flipping
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["status"].startswith("failed: SimulationDivergedError")
 
 
 def test_an_interrupted_run_says_so(tmp_path):

@@ -15,22 +15,30 @@
 # At the reference's height (1.5 m, camera at 1.45 m) the 40 deg half-angle
 # cone covers 1.45 tan(40 deg) = 1.22 m around the point below, less than the
 # 1.6 m spread: to keep all three in view the vehicle has to climb to at least
-# 1.6 / tan(40 deg) + 0.05 = 1.96 m above the centroid (seed 0: 2.14-2.26 m
-# at the three spreads, t = 3.8, 10.4 and 16.1 s) and come down again as they
+# 1.6 / tan(40 deg) + 0.05 = 1.96 m above the centroid (seed 0: 2.40, 2.36 and
+# 2.50 m at the three spreads, t = 3.8, 10.4 and 16.1 s) and come down again as they
 # close, at up to 0.63 m/s, with the motor torques reaching both ends of their
 # range.  While they are spread the vehicle can hardly tilt (the markers lie on
 # all sides of the cone), so it cannot brake horizontally either.  With a
 # 1.8 m spread, a drift of the group of 1 m or even 0.4 m (both tried) traps it
-# moving away from a marker at the border, and it diverges; 1.6 m with 0.5 m
-# left it a margin on the machine it was tuned on (seeds 0-3: min c_beta
-# 0.759-0.765 after 0.5 s).  Not on an AVX-512 CPU (20 December 2026), whose
-# last bits differ: seeds 0 and 3 diverged at t = 14.0 and 14.5 s after a
-# series of QP failures, and 1.5 m or 1.4 m spreads diverged too (README).
+# moving away from a marker at the border, and it diverges.
+#
+# The height weight is 20, not increasing-speed's 80: the climb the spread
+# needs is 0.5-0.8 m above the 1.5 m reference, and a stiff height weight held
+# the vehicle down at the cone's border, where keeping a marker in view means
+# tilting towards it, which accelerates the vehicle away from it.  With 80 the
+# run was lost in 3 of 10 seeds on an AVX-512 CPU (the vehicle ran away from
+# about 4 s and fell; 20 December 2026); with 20 all of 20 seeds, and 8 of 8
+# with that CPU's AVX-512 paths off, kept the three in view (min c_beta after
+# 0.5 s >= 0.740, at most 0.12 s out of view per marker, 0.08 s in 27 of the 28
+# runs) at 2.4-2.6 m.  Tried on 10 seeds each and not taken: tilt limits of 0.5
+# and 0.7 rad (5 and 9 runs fell), HPIPM's balance mode (2 lost), slack_l1 1000
+# (all complete, but up to 9.5 s out of view).
 #
 # `pnmpc simulate three-markers --no-perception` is the ablation: it tracks the
 # 1.5 m reference and loses all three markers (each 6-8 s out of view).
 #
-# Values pinned (the controller is increasing-speed's, with flight's 1 s
+# Values pinned (the controller is increasing-speed's but for the height weight, with flight's 1 s
 # horizon and 1 s preview: the markers' motion is smooth and well predicted).
 name: three-markers
 description: "Three markers spread from under quad_x to 1.6 m and back (cycle 8 -> 5 s); follow their centroid 1.5 m above"
@@ -50,7 +58,7 @@ controller:
   slack_l1: 5000.0
   slack_l2: 100.0
   weights:
-    position: [60, 60, 80]
+    position: [60, 60, 20]   # height 20: see the comment above
     velocity: [3, 3, 3]
     attitude: [3, 3, 10]
     angular_rate: [1, 1, 1]

@@ -52,6 +52,11 @@ __all__ = ["PlotKind", "SimulationDivergedError", "SimulationResult", "simulate"
 
 # Beyond this roll/pitch the Euler angles are near their singularity: the run is lost.
 _MAX_TILT_RAD = math.radians(85.0)
+# The ground is the plane z = 0 (the markers lie on it; MuJoCo's floor).  The built-in plant has
+# no floor, so a vehicle that falls is only seen by its height: B's origin this far below the
+# ground is a crash on any vehicle, while a landed start (B near z = 0) may dip a few cm before
+# its thrust builds.
+_BELOW_GROUND_M = 0.1
 
 
 class PlotKind(enum.Enum):
@@ -305,11 +310,17 @@ class _StepLog:
 
 
 def _check_diverged(scenario: Scenario, plant: PlantProtocol) -> None:
+    """Raise :class:`SimulationDivergedError` when the vehicle is lost: non-finite, flipped or through the ground."""
     nb = plant.body
     if not np.isfinite(nb).all() or max(abs(nb[6]), abs(nb[7])) > _MAX_TILT_RAD:
         raise SimulationDivergedError(
             f"{scenario.name}: the vehicle diverged at t = {plant.t:.3f} s "
             f"(roll {math.degrees(nb[6]):.1f} deg, pitch {math.degrees(nb[7]):.1f} deg)"
+        )
+    if nb[2] < -_BELOW_GROUND_M:
+        raise SimulationDivergedError(
+            f"{scenario.name}: the vehicle went through the ground at t = {plant.t:.3f} s "
+            f"(z = {nb[2]:.2f} m, more than {_BELOW_GROUND_M:g} m below the ground plane z = 0)"
         )
 
 
@@ -358,7 +369,9 @@ def simulate(
     Raises
     ------
     SimulationDivergedError
-        If the plant state becomes non-finite or flips over.
+        If the plant state becomes non-finite, flips over (roll or pitch
+        beyond 85 deg) or goes through the ground (B's origin more than
+        0.1 m below the plane z = 0; the built-in plant has no floor).
     Any exception of the loop (and KeyboardInterrupt) is re-raised after
     ``log.csv`` has been closed and ``summary.json`` written with the status
     ``"interrupted"`` or ``"failed: <error>"``.
