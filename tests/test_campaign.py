@@ -378,6 +378,30 @@ def test_cli_campaign_errors(tmp_path, capsys):
     assert "no campaign.parquet" in capsys.readouterr().err
 
 
+def test_report_counts_the_runs_that_lost_the_vehicle(tmp_path):
+    """The report's table and first panel give the diverged fraction apart from the success rate."""
+    from pnmpc.campaign.report import _page
+
+    def row(speed, status, out_s):
+        return {
+            "speed": speed,
+            "perception": True,
+            "status": status,
+            "time_out_of_view_s": out_s,
+            "min_c_beta": 0.7,
+            "c_beta_margin": -0.066,
+            "tracking_rms_x_m": 0.1,
+        }
+
+    rows = [row(1.0, "completed", 0.0), row(1.0, "completed", 0.5), row(4.0, "completed", 0.0)]
+    rows += [row(4.0, "diverged", 1.0)] * 3
+    lines = _page(rows, "speed", tmp_path / "p.png", "t")
+    table = [ln.split(" | ") for ln in lines if ln.startswith("| all runs")]
+    # mode, value, runs, success, diverged, ...
+    assert [(t[1], t[2], t[3], t[4]) for t in table] == [("1.0", "2", "0.50", "0.00"), ("4.0", "4", "0.25", "0.75")]
+    assert (tmp_path / "p.png").stat().st_size > 10_000
+
+
 def test_first_loss_reports_the_speed_reached_before_the_view_was_lost():
     import numpy as np
 

@@ -4,7 +4,9 @@ For each axis of the campaign (the axis columns of ``campaign.parquet``) one
 page ``DIR/report-<axis>.png`` with three panels against the axis value:
 
 * success rate: the fraction of runs that completed with every feature in
-  view throughout (``status == completed`` and ``time_out_of_view_s == 0``);
+  view throughout (``status == completed`` and ``time_out_of_view_s == 0``),
+  and, dashed, the fraction that diverged (the vehicle was lost: flipped or
+  through the ground);
 * minimum ``c_beta`` (mean over the runs at that value, and the range);
 * tracking RMS in x (mean and range).
 
@@ -102,22 +104,24 @@ def _page(rows: list[dict], axis: str, path: Path, title: str) -> list[str]:
     lines = [
         f"### {axis}",
         "",
-        "| mode | value | runs | success | min c_beta (mean) | tracking RMS x (mean, m) |",
-        "|---|---|---|---|---|---|",
+        "| mode | value | runs | success | diverged | min c_beta (mean) | tracking RMS x (mean, m) |",
+        "|---|---|---|---|---|---|---|",
     ]
     for label, subset in _modes(rows):
         names, xs, groups = _groups(subset, axis)
         x = xs if xs is not None else list(range(len(names)))
         rate = [sum(success(r) for r in g) / len(g) for g in groups]
+        lost = [sum(r.get("status") == RunStatus.DIVERGED.value for r in g) / len(g) for g in groups]
         cb = [_stat(g, "min_c_beta") for g in groups]
         rms = [_stat(g, "tracking_rms_x_m") for g in groups]
-        axes[0].plot(x, rate, "o-", label=label)
+        (line,) = axes[0].plot(x, rate, "o-", label=label)
+        axes[0].plot(x, lost, "x--", color=line.get_color(), label=f"{label}: diverged")
         for ax, st in ((axes[1], cb), (axes[2], rms)):
             mean = np.array([s[0] for s in st])
             ax.plot(x, mean, "o-", label=label)
             ax.fill_between(x, [s[1] for s in st], [s[2] for s in st], alpha=0.2)
-        for n, g, r, c, e in zip(names, groups, rate, cb, rms):
-            lines.append(f"| {label} | {n} | {len(g)} | {r:.2f} | {c[0]:.3f} | {e[0]:.3f} |")
+        for n, g, r, d, c, e in zip(names, groups, rate, lost, cb, rms):
+            lines.append(f"| {label} | {n} | {len(g)} | {r:.2f} | {d:.2f} | {c[0]:.3f} | {e[0]:.3f} |")
         if xs is None:
             for ax in axes:
                 ax.set_xticks(x, names)
@@ -132,7 +136,7 @@ def _page(rows: list[dict], axis: str, path: Path, title: str) -> list[str]:
     if cos_alpha is not None:
         axes[1].axhline(cos_alpha, color="k", ls="--", lw=1, label="cos(alpha): edge of the view")
     axes[0].set_ylim(-0.05, 1.05)
-    axes[0].set_ylabel("success rate (completed, always in view)")
+    axes[0].set_ylabel("success rate (completed, always in view); dashed: diverged")
     axes[1].set_ylabel("min c_beta (mean, range)")
     axes[2].set_ylabel("tracking RMS x, m (mean, range)")
     for ax in axes:
