@@ -89,6 +89,31 @@ def test_a_tag_outside_the_image_gives_no_detection(rig, tag):
     assert values["frame"] == 1 and values["det1"] == 0 and np.isnan(values["det1_u1"])
 
 
+def test_a_region_read_back_alone_has_the_whole_frames_pixels(rig):
+    """The camera reads back only its boxes: each region's pixels are those of the whole frame, which
+    itself is what mujoco.Renderer gives (rows top-down), at the corners and edges of the image too."""
+    _quad, _plant, source = rig
+    _frame(rig, (0.1, -0.05, 1.2), (0.1, 0.05, 0.3))
+    whole = source.last_image
+    assert whole is not None and source.last_image is whole  # read once, then kept
+    k = source.intrinsics
+    assert whole.shape == (k.height, k.width, 3) and whole.std() > 10  # the tag and the ground, not blank
+    for box in [
+        (0, 0, 40, 30),
+        (k.width - 17, k.height - 9, k.width, k.height),
+        (200, 100, 331, 260),
+        (5, 400, 6, 401),
+    ]:
+        u0, v0, u1, v1 = box
+        np.testing.assert_array_equal(source._read(box), whole[v0:v1, u0:u1], err_msg=str(box))
+    np.testing.assert_array_equal(source.render(), whole)  # the mujoco.Renderer image of the same scene
+    assert source.last_image is whole  # an extra render() leaves the capture's image
+    _frame(rig, (0.3, 0.2, 1.4))
+    unread = source.render("chase")  # drawn over before last_image was asked for
+    assert source.last_image is not None and not np.array_equal(source.last_image, unread)
+    np.testing.assert_array_equal(source.last_image, source.render())  # still the capture's view
+
+
 def test_frames_are_rendered_only_at_the_camera_rate(rig):
     """60 Hz camera polled at 200 Hz for 0.5 s: 30 frames, each taken at the first poll at or after k / 60 s."""
     _quad, plant, source = rig

@@ -16,6 +16,14 @@ between captures nothing is drawn.
   the detection is the one the whole image gives, bit for bit
   (:meth:`TagDetector.find`); the box only saves time (``docs/mujoco.md``).
 
+* The whole frame is always drawn, but only what the detector reads is read
+  back from the GL framebuffer: when every tag has a predicted box, each box
+  widened by :data:`READOUT_MARGIN_PX` (MuJoCo resolves the multisampled
+  frame for that rectangle only).  The rest of the frame is read when it is
+  needed: a box that is not conclusive, or :attr:`RenderedSource.last_image`
+  (the video), read on first access.  The pixels are those of a whole-frame
+  read (``tests/test_rendered_camera.py``).
+
 * A detection becomes a measurement of the tag's centre, expressed in W with
   the vehicle's true pose at the capture time, delivered ``latency_s`` later
   and fused by the predictor at its capture time.  Its covariance is the
@@ -45,7 +53,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..platform import CameraIntrinsics, rotation_zyx
-from .apriltag import TagDetection, TagDetector
+from .apriltag import TagDetection, TagDetector, _cv2
 from .camera import VirtualCamera
 
 if TYPE_CHECKING:
@@ -53,13 +61,24 @@ if TYPE_CHECKING:
     from ..sim.parts import FeatureMeasurement
     from ..sim.scenario import Scenario
 
-__all__ = ["BOX_MARGIN_PX", "MIN_PIXEL_NOISE_PX", "RenderedSource", "detection_columns", "detection_figures"]
+__all__ = [
+    "BOX_MARGIN_PX",
+    "MIN_PIXEL_NOISE_PX",
+    "READOUT_MARGIN_PX",
+    "RenderedSource",
+    "detection_columns",
+    "detection_figures",
+]
 
 #: Floor of the pixel noise of a rendered detection's covariance, px (subpixel corners are not exact).
 MIN_PIXEL_NOISE_PX = 0.3
 
 #: Least margin (px) of the predicted box around the tag's expected corners, beyond the detector's guard.
 BOX_MARGIN_PX = 8.0
+
+#: Pixels read back around a predicted box, beyond it: the corner refinement and the edge fit read
+#: a few pixels past the quad, which the box's guard already covers; this is a second allowance.
+READOUT_MARGIN_PX = 16
 
 _TIME_EPS = 1e-9  # as VirtualCamera: poll times k * Tc land a few ulps before k / rate
 _PER_TAG = ("", *(f"_{a}{c}" for c in range(1, 5) for a in "uv"), "_reproj_px", "_pos_err_m", "_rot_err_deg")
@@ -123,7 +142,7 @@ class RenderedSource:
     Attributes
     ----------
     last_image : ndarray (H, W, 3) uint8 or None
-        The last rendered frame.
+        The last rendered frame (read back on first access, until the next frame).
     last_detections : list of (TagDetection or None)
         The last frame's detection of each tag.
     frames, detections : int
@@ -163,12 +182,16 @@ class RenderedSource:
         self._R_BS, self._r_S = self._pinhole.R_BS, self._pinhole.r_S
         self._detectors = [TagDetector(intrinsics, tag_size_m, tag_id=j) for j in range(n_tags)]
         self._renderer = mujoco.Renderer(plant.model, intrinsics.height, intrinsics.width)
+        self._mujoco = mujoco
         self._camera = "onboard"
+        self._full_rect = mujoco.MjrRect(0, 0, intrinsics.width, intrinsics.height)
+        self._gray = np.zeros((intrinsics.height, intrinsics.width), np.uint8)  # the frame's grey levels
+        self._image: np.ndarray | None = None  # the frame read back whole, once asked for
+        self._drawn = False  # a frame is in the framebuffer
         self.log_columns = detection_columns(n_tags)
         self._values = np.full(len(self.log_columns), np.nan)
         self._next_capture = 0
         self._pending: deque[FeatureMeasurement] = deque()
-        self.last_image: np.ndarray | None = None
         self.last_detections: list[TagDetection | None] = [None] * n_tags
         self._previous: list[TagDetection | None] = [None] * n_tags  # the frame before's, for the motion
         self.last_capture_time: float | None = None
@@ -194,8 +217,47 @@ class RenderedSource:
 
     def render(self, camera: str = "onboard") -> np.ndarray:
         """Render the plant's scene as it is now from ``camera``, (H, W, 3) uint8."""
+        self.last_image  # noqa: B018 - read the capture back before the framebuffer is drawn over
+        self._drawn = False
         self._renderer.update_scene(self.plant.data, camera=camera)
         return self._renderer.render()
+
+    @property
+    def last_image(self) -> np.ndarray | None:
+        """The last captured frame, (H, W, 3) uint8, RGB, row 0 at the top (None before the first)."""
+        if self._image is None and self._drawn:
+            k = self.intrinsics
+            self._image = self._read((0, 0, k.width, k.height))
+        return self._image
+
+    def _draw(self) -> None:
+        """Draw the onboard view into the framebuffer, without reading it back."""
+        mujoco, r = self._mujoco, self._renderer
+        r.update_scene(self.plant.data, camera=self._camera)
+        r._gl_context.make_current()  # mujoco.Renderer.render does the same before drawing
+        mujoco.mjr_render(self._full_rect, r._scene, r._mjr_context)
+        self._image, self._drawn = None, True
+
+    def _read(self, box: tuple[int, int, int, int]) -> np.ndarray:
+        """Pixels ``box`` (u0, v0, u1, v1) of the drawn frame, (v1 - v0, u1 - u0, 3) uint8, row 0 at the top."""
+        u0, v0, u1, v1 = box
+        out = np.empty((v1 - v0, u1 - u0, 3), np.uint8)
+        r = self._renderer
+        r._gl_context.make_current()
+        # OpenGL's rows run bottom-up from the lower-left corner.
+        rect = self._mujoco.MjrRect(u0, self.intrinsics.height - v1, u1 - u0, v1 - v0)
+        self._mujoco.mjr_readPixels(out, None, rect, r._mjr_context)
+        return np.ascontiguousarray(out[::-1])
+
+    def _gray_of(self, boxes: list[tuple[int, int, int, int]]) -> np.ndarray:
+        """The frame's grey levels inside ``boxes`` (widened by :data:`READOUT_MARGIN_PX`), read back alone."""
+        k, cv2, gray = self.intrinsics, _cv2(), self._gray
+        m = READOUT_MARGIN_PX
+        for u0, v0, u1, v1 in boxes:
+            u0, v0, u1, v1 = max(u0 - m, 0), max(v0 - m, 0), min(u1 + m, k.width), min(v1 + m, k.height)
+            if u1 > u0 and v1 > v0:
+                gray[v0:v1, u0:u1] = cv2.cvtColor(self._read((u0, v0, u1, v1)), cv2.COLOR_RGB2GRAY)
+        return gray
 
     def poll(self, t: float, body: np.ndarray, features: np.ndarray) -> list[FeatureMeasurement]:
         """Move the tags to ``features``; capture a frame if one is due; return what is delivered by ``t``."""
@@ -214,20 +276,25 @@ class RenderedSource:
 
         mujoco = self.plant.mujoco
         mujoco.mj_kinematics(self.plant.model, self.plant.data)  # the tags moved since the last step
-        image = self.render(self._camera)
-        self.last_image, self.last_capture_time = image, t
+        self._draw()
+        self.last_capture_time = t
         self.frames += 1
         R_WB = rotation_zyx(*body[6:9])
         R_WS = R_WB @ self._R_BS
         origin = body[0:3] + R_WB @ self._r_S
         values = [1.0]
-        gray = self._detectors[0].gray(image) if self._detectors else None
+        boxes = [self._predicted_box(j, d.box_guard_px) for j, d in enumerate(self._detectors)]
+        gray = None
+        if self._detectors and all(b is not None for b in boxes):
+            gray = self._gray_of(boxes)  # type: ignore[arg-type]
         whole = None  # one cv2.aruco pass over the whole image serves every tag that needs it
         for j, detector in enumerate(self._detectors):
-            box = self._predicted_box(j, detector.box_guard_px)
-            quads = detector.find(gray, box) if box is not None else None
+            box = boxes[j]
+            quads = detector.find(gray, box) if box is not None and gray is not None else None
             if quads is None:
-                whole = detector.find(gray) if whole is None else whole
+                if whole is None:
+                    gray = detector.gray(self.last_image)  # the whole frame, read back now
+                    whole = detector.find(gray)
                 quads = whole
             det = detector.detect_gray(gray, quads=quads)
             self._previous[j] = self.last_detections[j]
@@ -284,4 +351,5 @@ class RenderedSource:
 
     def close(self) -> None:
         """Free the renderer's GL context."""
+        self._drawn = False
         self._renderer.close()
