@@ -67,7 +67,8 @@ def main() -> None:
         from pnmpc.perception.rendered import RenderedSource
 
         wrap(RenderedSource, "poll", "camera poll")
-        wrap(RenderedSource, "render", "  render")
+        wrap(RenderedSource, "_draw", "  draw")
+        wrap(RenderedSource, "_read", "  read back")
         wrap(apriltag.TagDetector, "find", "  cv2.aruco find")
         wrap(apriltag.TagDetector, "_subpix", "  cornerSubPix")
         wrap(apriltag, "refine_corners", "  edge fit")
