@@ -237,6 +237,23 @@ def test_a_vehicle_too_heavy_to_hover_is_flagged_when_it_goes_through_the_ground
     assert summary["status"].startswith("failed: SimulationDivergedError")
 
 
+def test_a_scenario_below_z_0_puts_its_ground_there():
+    """Markers 2 m below the origin, the vehicle 1.5 m above them: not "through the ground", and the
+    run is the one at z = 0 moved down by 2 m (nothing in the loop depends on the height itself)."""
+    from pnmpc.sim.divergence import ground_height
+
+    level = short_increasing_speed(duration=1.0)
+    motion = BackAndForthMotion((0.0, 0.0, -2.0), (2.0, 0.0, -2.0), 1.5, 2.5, 4.0)
+    low = dataclasses.replace(level, features=(motion,))
+    assert low.initial_body_state()[2] == pytest.approx(-0.5)
+    assert ground_height(-0.5, np.array([-2.0])) == -2.0 and ground_height(1.5, np.array([0.0])) == 0.0
+    a, b = simulate(level, progress=False, plots=False), simulate(low, progress=False, plots=False)
+    assert b.summary["status"] == "completed"
+    assert b.summary["min_c_beta"] == pytest.approx(a.summary["min_c_beta"], abs=1e-6)
+    np.testing.assert_allclose(b.log["pz"], a.log["pz"] - 2.0, atol=1e-6)
+    np.testing.assert_allclose(b.log["px"], a.log["px"], atol=1e-6)
+
+
 def test_an_interrupted_run_says_so(tmp_path):
     sc = short_increasing_speed(duration=1.0)
 

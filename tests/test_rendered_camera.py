@@ -114,6 +114,29 @@ def test_a_region_read_back_alone_has_the_whole_frames_pixels(rig):
     np.testing.assert_array_equal(source.last_image, source.render())  # still the capture's view
 
 
+def test_a_large_tag_found_in_its_box_reads_back_every_pixel_its_edge_fit_needs(rig):
+    """A 440 px tag whose predicted box is offset by 110 px: the box is conclusive, and the edge fit
+    reads far beyond the box's guard; the region read back covers it, so the detection is the whole
+    frame's, bit for bit (with a fixed 16 px margin it was lost: review of 20 December)."""
+    import dataclasses as dc
+
+    _quad, _plant, source = rig
+    _frame(rig, (0.0, 0.0, 0.18))
+    seen = source.last_detections[0]
+    assert seen is not None and np.ptp(seen.corners_px[:, 0]) > 400
+    shifted = dc.replace(seen, corners_px=seen.corners_px + [110.0, 0.0])
+
+    def detect(last):
+        source.last_detections[0], source._previous[0] = last, last
+        _frame(rig, (0.0, 0.0, 0.18))
+        return source.last_detections[0]
+
+    boxed, whole = detect(shifted), detect(None)  # None: no box, the whole frame is read
+    assert boxed is not None and whole is not None
+    np.testing.assert_array_equal(boxed.corners_px, whole.corners_px)
+    np.testing.assert_array_equal(boxed.position_S, whole.position_S)
+
+
 def test_frames_are_rendered_only_at_the_camera_rate(rig):
     """60 Hz camera polled at 200 Hz for 0.5 s: 30 frames, each taken at the first poll at or after k / 60 s."""
     _quad, plant, source = rig

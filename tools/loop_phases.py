@@ -79,7 +79,7 @@ def main() -> None:
     wrap(type(sc.reference.generator), "__call__", "reference")
     wrap(NMPC, "step", "NMPC.step")
     wrap(sim._StepLog, "write", "log row")
-    wrap(sim, "_check_diverged", "divergence check")
+    wrap(sim, "check_diverged", "divergence check")
     t0 = time.perf_counter()
     res = sim.simulate(sc, progress=False, plots=False)
     total = time.perf_counter() - t0

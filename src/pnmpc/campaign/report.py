@@ -111,16 +111,16 @@ def _page(rows: list[dict], axis: str, path: Path, title: str) -> list[str]:
         names, xs, groups = _groups(subset, axis)
         x = xs if xs is not None else list(range(len(names)))
         rate = [sum(success(r) for r in g) / len(g) for g in groups]
-        lost = [sum(r.get("status") == RunStatus.DIVERGED.value for r in g) / len(g) for g in groups]
+        diverged = [sum(r.get("status") == RunStatus.DIVERGED.value for r in g) / len(g) for g in groups]
         cb = [_stat(g, "min_c_beta") for g in groups]
         rms = [_stat(g, "tracking_rms_x_m") for g in groups]
         (line,) = axes[0].plot(x, rate, "o-", label=label)
-        axes[0].plot(x, lost, "x--", color=line.get_color(), label=f"{label}: diverged")
+        axes[0].plot(x, diverged, "x--", color=line.get_color(), label=f"{label}: diverged")
         for ax, st in ((axes[1], cb), (axes[2], rms)):
             mean = np.array([s[0] for s in st])
             ax.plot(x, mean, "o-", label=label)
             ax.fill_between(x, [s[1] for s in st], [s[2] for s in st], alpha=0.2)
-        for n, g, r, d, c, e in zip(names, groups, rate, lost, cb, rms):
+        for n, g, r, d, c, e in zip(names, groups, rate, diverged, cb, rms):
             lines.append(f"| {label} | {n} | {len(g)} | {r:.2f} | {d:.2f} | {c[0]:.3f} | {e[0]:.3f} |")
         if xs is None:
             for ax in axes:

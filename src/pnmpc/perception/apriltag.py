@@ -312,6 +312,20 @@ class TagDetector:
         #: half the largest adaptive-threshold window, the sub-pixel corner window, and 2 px.
         self.box_guard_px = p.adaptiveThreshWinSizeMax // 2 + 1 + p.cornerRefinementWinSize + 2
 
+    def read_margin_px(self, box: Any) -> int:
+        """Pixels beyond ``box`` (u0, v0, u1, v1) that a detection conclusive in it may read.
+
+        For reading back only a region of a frame: the quad lies at least
+        :attr:`box_guard_px` inside the box, ``cornerSubPix`` moves its corners
+        by at most its half-window, and the edge fit then reads
+        :func:`~pnmpc.perception.tag_edges.read_reach_px` beyond them (the quad's
+        extent bounded by the box's).
+        """
+        u0, v0, u1, v1 = (int(x) for x in box)
+        subpix = self._params.cornerRefinementWinSize
+        reach = subpix + read_reach_px(max(u1 - u0, v1 - v0) + 2.0 * subpix, _EDGE_PASSES)
+        return max(0, math.ceil(reach) + 1 - self.box_guard_px)
+
     @property
     def intrinsics(self) -> CameraIntrinsics:
         """The camera's pinhole model."""
@@ -498,4 +512,4 @@ def _area(quad: NDArray[np.float64]) -> float:
     return 0.5 * abs(float(x @ y[_NEXT] - y @ x[_NEXT]))
 
 
-from .tag_edges import refine_corners  # noqa: E402 - tag_edges uses this module's constants
+from .tag_edges import read_reach_px, refine_corners  # noqa: E402 - tag_edges uses this module's constants

@@ -18,8 +18,9 @@ between captures nothing is drawn.
 
 * The whole frame is always drawn, but only what the detector reads is read
   back from the GL framebuffer: when every tag has a predicted box, each box
-  widened by :data:`READOUT_MARGIN_PX` (MuJoCo resolves the multisampled
-  frame for that rectangle only).  The rest of the frame is read when it is
+  widened by what a detection in it may read (:meth:`TagDetector.read_margin_px`)
+  and :data:`READOUT_MARGIN_PX` (MuJoCo resolves the multisampled frame for
+  that rectangle only).  The rest of the frame is read when it is
   needed: a box that is not conclusive, or :attr:`RenderedSource.last_image`
   (the video), read on first access.  The pixels are those of a whole-frame
   read (``tests/test_rendered_camera.py``).
@@ -76,9 +77,9 @@ MIN_PIXEL_NOISE_PX = 0.3
 #: Least margin (px) of the predicted box around the tag's expected corners, beyond the detector's guard.
 BOX_MARGIN_PX = 8.0
 
-#: Pixels read back around a predicted box, beyond it: the corner refinement and the edge fit read
-#: a few pixels past the quad, which the box's guard already covers; this is a second allowance.
-READOUT_MARGIN_PX = 16
+#: Pixels read back around a predicted box beyond what its detection may read
+#: (:meth:`TagDetector.read_margin_px`): an allowance, not a bound.
+READOUT_MARGIN_PX = 8
 
 _TIME_EPS = 1e-9  # as VirtualCamera: poll times k * Tc land a few ulps before k / rate
 _PER_TAG = ("", *(f"_{a}{c}" for c in range(1, 5) for a in "uv"), "_reproj_px", "_pos_err_m", "_rot_err_deg")
@@ -182,9 +183,11 @@ class RenderedSource:
         self._R_BS, self._r_S = self._pinhole.R_BS, self._pinhole.r_S
         self._detectors = [TagDetector(intrinsics, tag_size_m, tag_id=j) for j in range(n_tags)]
         self._renderer = mujoco.Renderer(plant.model, intrinsics.height, intrinsics.width)
-        self._mujoco = mujoco
+        # Drawing without reading back uses mujoco.Renderer's scene and contexts (its render() draws
+        # with them too, MuJoCo 3.x-4.1); where they are not there, every frame is read back whole.
+        self._drawing_alone = all(hasattr(self._renderer, a) for a in ("_gl_context", "_scene", "_mjr_context"))
         self._camera = "onboard"
-        self._full_rect = mujoco.MjrRect(0, 0, intrinsics.width, intrinsics.height)
+        self._full_rect = mujoco.MjrRect(0, 0, intrinsics.width, intrinsics.height)  # the viewport
         self._gray = np.zeros((intrinsics.height, intrinsics.width), np.uint8)  # the frame's grey levels
         self._image: np.ndarray | None = None  # the frame read back whole, once asked for
         self._drawn = False  # a frame is in the framebuffer
@@ -232,28 +235,41 @@ class RenderedSource:
 
     def _draw(self) -> None:
         """Draw the onboard view into the framebuffer, without reading it back."""
-        mujoco, r = self._mujoco, self._renderer
+        r = self._renderer
         r.update_scene(self.plant.data, camera=self._camera)
-        r._gl_context.make_current()  # mujoco.Renderer.render does the same before drawing
-        mujoco.mjr_render(self._full_rect, r._scene, r._mjr_context)
+        if not self._drawing_alone:
+            self._image, self._drawn = r.render(), True
+            return
+        if r._gl_context:  # as mujoco.Renderer.render, before drawing
+            r._gl_context.make_current()
+        self.plant.mujoco.mjr_render(self._full_rect, r._scene, r._mjr_context)
         self._image, self._drawn = None, True
 
     def _read(self, box: tuple[int, int, int, int]) -> np.ndarray:
         """Pixels ``box`` (u0, v0, u1, v1) of the drawn frame, (v1 - v0, u1 - u0, 3) uint8, row 0 at the top."""
         u0, v0, u1, v1 = box
+        if not self._drawing_alone:
+            return self._image[v0:v1, u0:u1].copy()  # type: ignore[index]
         out = np.empty((v1 - v0, u1 - u0, 3), np.uint8)
-        r = self._renderer
-        r._gl_context.make_current()
-        # OpenGL's rows run bottom-up from the lower-left corner.
-        rect = self._mujoco.MjrRect(u0, self.intrinsics.height - v1, u1 - u0, v1 - v0)
-        self._mujoco.mjr_readPixels(out, None, rect, r._mjr_context)
-        return np.ascontiguousarray(out[::-1])
+        r, mujoco = self._renderer, self.plant.mujoco
+        if r._gl_context:
+            r._gl_context.make_current()
+        # OpenGL's rows run bottom-up from the lower-left corner (mujoco.Renderer flips them too).
+        rect = mujoco.MjrRect(u0, self.intrinsics.height - v1, u1 - u0, v1 - v0)
+        mujoco.mjr_readPixels(out, None, rect, r._mjr_context)
+        return np.ascontiguousarray(out[::-1]) if r._gl_context else out
 
-    def _gray_of(self, boxes: list[tuple[int, int, int, int]]) -> np.ndarray:
-        """The frame's grey levels inside ``boxes`` (widened by :data:`READOUT_MARGIN_PX`), read back alone."""
+    def _read_gray_in(self, boxes: list[tuple[int, int, int, int]]) -> np.ndarray:
+        """Grey levels (H, W) whose pixels in and around ``boxes`` are this frame's, read back alone.
+
+        Around each box: what a detection conclusive in it may read
+        (:meth:`TagDetector.read_margin_px`) plus :data:`READOUT_MARGIN_PX`.
+        The other pixels are left from earlier frames; no detection reads them.
+        """
         k, cv2, gray = self.intrinsics, _cv2(), self._gray
-        m = READOUT_MARGIN_PX
-        for u0, v0, u1, v1 in boxes:
+        for detector, box in zip(self._detectors, boxes):
+            m = detector.read_margin_px(box) + READOUT_MARGIN_PX
+            u0, v0, u1, v1 = box
             u0, v0, u1, v1 = max(u0 - m, 0), max(v0 - m, 0), min(u1 + m, k.width), min(v1 + m, k.height)
             if u1 > u0 and v1 > v0:
                 gray[v0:v1, u0:u1] = cv2.cvtColor(self._read((u0, v0, u1, v1)), cv2.COLOR_RGB2GRAY)
@@ -286,7 +302,7 @@ class RenderedSource:
         boxes = [self._predicted_box(j, d.box_guard_px) for j, d in enumerate(self._detectors)]
         gray = None
         if self._detectors and all(b is not None for b in boxes):
-            gray = self._gray_of(boxes)  # type: ignore[arg-type]
+            gray = self._read_gray_in(boxes)  # type: ignore[arg-type]
         whole = None  # one cv2.aruco pass over the whole image serves every tag that needs it
         for j, detector in enumerate(self._detectors):
             box = boxes[j]

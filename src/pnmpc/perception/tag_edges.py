@@ -14,7 +14,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["refine_corners"]
+__all__ = ["read_reach_px", "refine_corners"]
 
 # Profiles per edge, their half-length in cells, samples per px, least grey-level step (of 255)
 # across the edge, and largest accepted move of a corner.
@@ -78,6 +78,23 @@ def _imports() -> tuple[int, Any]:
     return BLACK_CELLS, _cv2()
 
 
+def _pad_px(extent_px: float, black_cells: int) -> float:
+    """How far beyond a quad's bounding box (its larger side ``extent_px``) one pass reads, px."""
+    # The profiles reach at most 0.7 of a cell beyond an edge; 4 px more for the interpolation.
+    return _EDGE_REACH_CELLS * extent_px / black_cells + 4.0
+
+
+def read_reach_px(extent_px: float, passes: int) -> float:
+    """How far beyond a starting quad's bounding box ``passes`` passes of :func:`refine_corners` read, px.
+
+    Each pass reads :func:`_pad_px` around its start and moves the corners by at
+    most :data:`_EDGE_MAX_SHIFT_PX`, so pass ``k`` starts up to ``k`` shifts away
+    from the first one's start, with an extent up to twice that larger.
+    """
+    moved = _EDGE_MAX_SHIFT_PX * max(passes - 1, 0)
+    return moved + _pad_px(extent_px + 2.0 * moved, _imports()[0])
+
+
 def refine_corners(gray: NDArray[np.uint8], quad: NDArray[np.float64]) -> NDArray[np.float64] | None:
     """Corners of the black square as the intersections of its four fitted edges, px.
 
@@ -127,8 +144,7 @@ def refine_corners(gray: NDArray[np.uint8], quad: NDArray[np.float64]) -> NDArra
         return None
     (x0, y0), (x1, y1), (x2, y2), (x3, y3) = start
     xlo, xhi, ylo, yhi = min(x0, x1, x2, x3), max(x0, x1, x2, x3), min(y0, y1, y2, y3), max(y0, y1, y2, y3)
-    # Only the tag's surroundings are sampled (the profiles reach at most 0.7 of a side beyond it).
-    pad = 0.7 * max(xhi - xlo, yhi - ylo) / black_cells + 4.0
+    pad = _pad_px(max(xhi - xlo, yhi - ylo), black_cells)  # only the tag's surroundings are sampled
     u0, v0 = max(math.floor(xlo - pad), 0), max(math.floor(ylo - pad), 0)
     u1, v1 = min(math.ceil(xhi + pad) + 1, gray.shape[1]), min(math.ceil(yhi + pad) + 1, gray.shape[0])
     image = gray[v0:v1, u0:u1].astype(np.float32)

@@ -31,7 +31,7 @@
 # about 4 s and fell; 20 December 2026); with 20 all of 20 seeds, and 8 of 8
 # with that CPU's AVX-512 paths off, kept the three in view (min c_beta after
 # 0.5 s >= 0.740, at most 0.12 s out of view per marker, 0.08 s in 27 of the 28
-# runs) at 2.4-2.6 m.  Tried on 10 seeds each and not taken: tilt limits of 0.5
+# runs), the highest point of a run at 2.4-2.6 m.  Tried on 10 seeds each and not taken: tilt limits of 0.5
 # and 0.7 rad (5 and 9 runs fell), HPIPM's balance mode (2 lost), slack_l1 1000
 # (all complete, but up to 9.5 s out of view).
 #

@@ -29,7 +29,6 @@ entirely.  This stands for "the operator points the camera at the marker".
 from __future__ import annotations
 
 import enum
-import math
 import sys
 import time
 from collections.abc import Callable
@@ -43,20 +42,13 @@ from ..errors import SimulationDivergedError
 from ..model import _numeric_functions
 from ..perception import FeaturePredictor
 from ._buffered import BufferedFunction
+from .divergence import check_diverged, ground_height
 from .log import LogColumns, RunLog, summarize, write_summary
 from .parts import FeatureSource, PlantProtocol, make_feature_source, make_plant
 from .reference import ReferenceType
 from .scenario import Scenario
 
 __all__ = ["PlotKind", "SimulationDivergedError", "SimulationResult", "simulate"]
-
-# Beyond this roll/pitch the Euler angles are near their singularity: the run is lost.
-_MAX_TILT_RAD = math.radians(85.0)
-# The ground is the plane z = 0 (the markers lie on it; MuJoCo's floor).  The built-in plant has
-# no floor, so a vehicle that falls is only seen by its height: B's origin this far below the
-# ground is a crash on any vehicle, while a landed start (B near z = 0) may dip a few cm before
-# its thrust builds.
-_BELOW_GROUND_M = 0.1
 
 
 class PlotKind(enum.Enum):
@@ -309,21 +301,6 @@ class _StepLog:
         self.log.append(row, res.status.value, res.failure.value)
 
 
-def _check_diverged(scenario: Scenario, plant: PlantProtocol) -> None:
-    """Raise :class:`SimulationDivergedError` when the vehicle is lost: non-finite, flipped or through the ground."""
-    nb = plant.body
-    if not np.isfinite(nb).all() or max(abs(nb[6]), abs(nb[7])) > _MAX_TILT_RAD:
-        raise SimulationDivergedError(
-            f"{scenario.name}: the vehicle diverged at t = {plant.t:.3f} s "
-            f"(roll {math.degrees(nb[6]):.1f} deg, pitch {math.degrees(nb[7]):.1f} deg)"
-        )
-    if nb[2] < -_BELOW_GROUND_M:
-        raise SimulationDivergedError(
-            f"{scenario.name}: the vehicle went through the ground at t = {plant.t:.3f} s "
-            f"(z = {nb[2]:.2f} m, more than {_BELOW_GROUND_M:g} m below the ground plane z = 0)"
-        )
-
-
 def simulate(
     scenario: Scenario,
     out_dir: str | Path | None = None,
@@ -369,9 +346,10 @@ def simulate(
     Raises
     ------
     SimulationDivergedError
-        If the plant state becomes non-finite, flips over (roll or pitch
-        beyond 85 deg) or goes through the ground (B's origin more than
-        0.1 m below the plane z = 0; the built-in plant has no floor).
+        If the vehicle is lost: a non-finite state, a roll or pitch beyond
+        :data:`~pnmpc.sim.divergence.MAX_TILT_RAD`, or B's origin more than
+        :data:`~pnmpc.sim.divergence.BELOW_GROUND_M` below the ground
+        (:func:`~pnmpc.sim.divergence.ground_height`).
     Any exception of the loop (and KeyboardInterrupt) is re-raised after
     ``log.csv`` has been closed and ``summary.json`` written with the status
     ``"interrupted"`` or ``"failed: <error>"``.
@@ -404,6 +382,7 @@ def simulate(
     lost_after = max(pc.lost_after_s, 2.0 / scenario.camera.rate_hz + scenario.camera.latency_s)
     generator = scenario.reference.generator
     offset, followed = _followed(scenario)
+    ground_z = ground_height(plant.body[2], feats0[:, 2])
 
     columns = LogColumns(n, P, source=tuple(source.log_columns))
     K = scenario.n_steps
@@ -486,7 +465,7 @@ def simulate(
                 bar.update(1)
             if callback is not None:
                 callback(k, t, res)
-            _check_diverged(scenario, plant)
+            check_diverged(scenario.name, plant.t, plant.body, ground_z)
     except KeyboardInterrupt:
         status = "interrupted"
         raise
