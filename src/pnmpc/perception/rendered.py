@@ -220,8 +220,7 @@ class RenderedSource:
 
     def render(self, camera: str = "onboard") -> np.ndarray:
         """Render the plant's scene as it is now from ``camera``, (H, W, 3) uint8."""
-        self.last_image  # noqa: B018 - read the capture back before the framebuffer is drawn over
-        self._drawn = False
+        self._keep_capture()
         self._renderer.update_scene(self.plant.data, camera=camera)
         return self._renderer.render()
 
@@ -232,6 +231,11 @@ class RenderedSource:
             k = self.intrinsics
             self._image = self._read((0, 0, k.width, k.height))
         return self._image
+
+    def _keep_capture(self) -> None:
+        """Read the captured frame back whole before its framebuffer is drawn over or freed."""
+        _ = self.last_image
+        self._drawn = False
 
     def _draw(self) -> None:
         """Draw the onboard view into the framebuffer, without reading it back."""
@@ -366,6 +370,6 @@ class RenderedSource:
         return self._values.copy()
 
     def close(self) -> None:
-        """Free the renderer's GL context."""
-        self._drawn = False
+        """Free the renderer's GL context (:attr:`last_image` stays readable)."""
+        self._keep_capture()
         self._renderer.close()
