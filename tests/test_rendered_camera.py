@@ -183,6 +183,31 @@ def test_closed_loop_mujoco_rendered_keeps_the_tag_detected_in_the_fig6_scenario
     assert s["detection_position_error_m"]["median"] < 0.04
 
 
+def test_a_fov_margin_keeps_the_whole_tag_in_the_image():
+    """circle-hover, 3 s, MuJoCo and the rendered camera: with the tag's centre held inside the sensor's
+    cone, its square is cut by the image's edge in some frames (the cone touches the image's short
+    side); with the controller's cone 6 deg narrower (about atan(tag half-diagonal / depth) = 5.5 deg)
+    every frame shows it.  The run's own figures keep the sensor's cone."""
+    import math
+
+    from pnmpc.sim import Scenario, simulate
+    from pnmpc.sim.parts import CameraModel, PlantEngine
+
+    base = Scenario.load("circle-hover").with_overrides(duration=3.0)
+    sc = dataclasses.replace(
+        base,
+        plant=dataclasses.replace(base.plant, engine=PlantEngine.MUJOCO),
+        camera=dataclasses.replace(base.camera, model=CameraModel.RENDERED),
+    )
+    narrowed = dataclasses.replace(sc, controller=dataclasses.replace(sc.controller, fov_margin_deg=6.0))
+    plain, margin = simulate(sc, progress=False, plots=False), simulate(narrowed, progress=False, plots=False)
+    assert plain.summary["detection_rate"] < 0.95  # measured 0.922 on 20 December
+    assert margin.summary["detection_rate"] == 1.0
+    for run, m in ((plain, 0.0), (margin, 6.0)):
+        assert run.summary["fov_margin_deg"] == m
+        assert run.summary["cos_alpha"] == pytest.approx(math.cos(sc.platform.sensor.fov_half_angle))
+
+
 def test_video_shows_the_onboard_image_with_the_detection_beside_the_chase_camera(tmp_path):
     """0.5 s of circle-hover with --video's recorder: 15 frames at 30 fps, the detected tag outlined in green."""
     import imageio.v2 as imageio

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import shutil
 from importlib import resources
@@ -375,3 +376,29 @@ def test_a_rendered_camera_refuses_simulated_dropouts():
         Scenario.from_dict(data)
     data["camera"]["dropout"] = 0.0
     assert Scenario.from_dict(data).camera.dropout == 0.0
+
+
+def test_the_fov_margin_narrows_only_the_controllers_cone_and_is_bounded_by_it():
+    import math
+
+    from pnmpc.sim.scenario_records import ControllerConfig
+
+    sc = Scenario.load("increasing-speed")
+    alpha = sc.platform.sensor.fov_half_angle
+    ctrl = ControllerConfig(fov_margin_deg=6.0).controller_platform(sc.platform)
+    assert ctrl.sensor.fov_half_angle == pytest.approx(alpha - math.radians(6.0), abs=1e-15)
+    np.testing.assert_array_equal(ctrl.sensor.rotation, sc.platform.sensor.rotation)
+    assert ctrl.mass == sc.platform.mass and ControllerConfig().controller_platform(sc.platform) is sc.platform
+    text = (resources.files("pnmpc") / "scenarios" / "increasing-speed.yaml").read_text()
+    limit = math.degrees(alpha) - 5.0
+    ok = Scenario.from_yaml_text(text.replace("horizon_steps: 20", "horizon_steps: 20\n  fov_margin_deg: 6"), "m.yaml")
+    assert ok.controller.fov_margin_deg == 6.0
+    for bad, reason in ((f"{limit + 0.5:g}", f"must be in [0, {limit:.4g}] deg"), ("-1", "must be")):
+        with pytest.raises(ScenarioError) as err:
+            Scenario.from_yaml_text(
+                text.replace("horizon_steps: 20", f"horizon_steps: 20\n  fov_margin_deg: {bad}"), "m.yaml"
+            )
+        msg = str(err.value)
+        assert msg.startswith("m.yaml") and "controller.fov_margin_deg" in msg and reason in msg and "\n" not in msg
+    with pytest.raises(ScenarioError, match=r"controller\.fov_margin_deg"):
+        dataclasses.replace(ok, controller=ControllerConfig(fov_margin_deg=36.0)).with_overrides(platform="quad_x")

@@ -30,7 +30,7 @@ from .reference import (
     HoverReference,
     ReferenceType,
 )
-from .scenario import NAME_RE, Scenario, check_features_visible, steps_problem
+from .scenario import NAME_RE, Scenario, check_features_visible, check_fov_margin, steps_problem
 from .scenario_records import (
     SCENARIO_TERMINAL_SCALE,
     CameraConfig,
@@ -142,6 +142,7 @@ class ScenarioParser(KeyedParser):
                 "camera.dropout", "must be 0 with camera.model: rendered (its dropouts are failed detections)"
             )
         check_features_visible(scenario, self.source)
+        check_fov_margin(scenario, self.source)
         return scenario
 
     def features(self, value: Any) -> tuple[tuple[Mapping, ...], tuple[Motion, ...]]:

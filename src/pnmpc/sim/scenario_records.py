@@ -12,7 +12,7 @@ new key is one line here, e.g. ``model: CameraModel = choice(CameraModel, defaul
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -163,6 +163,10 @@ class ControllerConfig:
     # against its 1 s motors (docs/design.md).
     horizon_motor_factor: float = quantity("controller.horizon_motor_factor", default=1.0)
     perception: bool = flag(default=True)
+    # The controller's cone is the sensor's narrowed by this: a tag whose centre is in the cone can
+    # still be cut by the image's edge (the cone touches the image's short side), and the detector
+    # then loses it; about atan(tag half-diagonal / depth) keeps the whole tag in the image.
+    fov_margin_deg: float = quantity("controller.fov_margin_deg", default=0.0)
     input_bounds: InputBounds = choice(InputBounds, default=InputBounds.MOTOR_TORQUE)
     # None: the natural one for input_bounds.
     input_variable: InputVariable | None = choice(InputVariable, default=None, optional=True)
@@ -198,6 +202,17 @@ class ControllerConfig:
 
         longest = min(MAX_HORIZON_S, self.horizon_steps * MAX_SHOOTING_INTERVAL_S)
         return max(self.horizon_s, min(self.horizon_motor_factor * slowest, longest))
+
+    def controller_platform(self, platform):
+        """The platform the NMPC is built for: ``platform`` with its cone narrowed by ``fov_margin_deg``.
+
+        The plant, the camera and the run's figures keep the sensor's own cone.
+        """
+        if self.fov_margin_deg == 0.0:
+            return platform
+        sensor = platform.sensor
+        narrowed = replace(sensor, fov_half_angle=sensor.fov_half_angle - math.radians(self.fov_margin_deg))
+        return replace(platform, sensor=narrowed)
 
     def nmpc_kwargs(self, control_period_s: float, platform=None) -> dict[str, Any]:
         """Keyword arguments of ``pnmpc.NMPC(platform, n_features=P, **kwargs)``.

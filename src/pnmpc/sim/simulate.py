@@ -366,7 +366,8 @@ def simulate(
     platform = scenario.platform
     n, P = platform.n_rotors, scenario.n_features
     cam_seq, plant_seq = np.random.SeedSequence(seed).spawn(2)
-    ctrl = NMPC(platform, n_features=P, **scenario.controller.nmpc_kwargs(scenario.control_period_s, platform))
+    ctrl_platform = scenario.controller.controller_platform(platform)
+    ctrl = NMPC(ctrl_platform, n_features=P, **scenario.controller.nmpc_kwargs(scenario.control_period_s, platform))
     if plant is None:
         plant = make_plant(scenario, np.random.default_rng(plant_seq))
     own_source = source is None
@@ -504,6 +505,7 @@ def simulate(
                 "input_bounds": scenario.controller.input_bounds.value,
                 "input_variable": ctrl.input_variable.value,
                 "fov_constraint": ctrl.options.fov_constraint.value,
+                "fov_margin_deg": scenario.controller.fov_margin_deg,
                 "predictor_model": scenario.predictor.model.value,
                 "plant_engine": scenario.plant.engine.value,
                 "camera_model": scenario.camera.model.value,
