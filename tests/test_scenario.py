@@ -402,3 +402,5 @@ def test_the_fov_margin_narrows_only_the_controllers_cone_and_is_bounded_by_it()
         assert msg.startswith("m.yaml") and "controller.fov_margin_deg" in msg and reason in msg and "\n" not in msg
     with pytest.raises(ScenarioError, match=r"controller\.fov_margin_deg"):
         dataclasses.replace(ok, controller=ControllerConfig(fov_margin_deg=36.0)).with_overrides(platform="quad_x")
+    with pytest.raises(ScenarioError, match=r"must be in \[0, 35\] deg for platform 'quad_x'"):
+        ControllerConfig(fov_margin_deg=36.0).controller_platform(sc.platform)  # the API refuses it too

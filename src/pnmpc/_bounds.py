@@ -161,7 +161,7 @@ _SCENARIO = {
     "controller.horizon_steps": Bound(2, 500, "steps", integer=True),
     "controller.horizon_s": Bound(0.0, 60.0, "s", lo_open=True),
     "controller.horizon_motor_factor": Bound(0.0, 10.0, "rotor time constants"),
-    # At most: the sensor's half-angle less MIN_CONTROLLER_FOV_DEG (pnmpc.sim.scenario.check_fov_margin).
+    # At most: the sensor's half-angle less MIN_CONTROLLER_FOV_DEG (ControllerConfig.controller_platform).
     "controller.fov_margin_deg": Bound(0.0, 60.0, "deg"),
     # controller.slack_l1, slack_l2: the option records' ranges ("options.slack_l1", below).
     "initial.position": Bound(-1e3, 1e3, "m"),

@@ -56,7 +56,6 @@ Keys (optional ones with their defaults)::
 
 from __future__ import annotations
 
-import math
 import re
 from collections.abc import Mapping
 from dataclasses import replace
@@ -336,21 +335,12 @@ def steps_problem(duration_s: float, rate_hz: float) -> str | None:
     return None
 
 
-#: Least half-angle, deg, that ``controller.fov_margin_deg`` leaves to the controller's cone.
-MIN_CONTROLLER_FOV_DEG = 5.0
-
-
 def check_fov_margin(scenario: Scenario, source: str) -> None:
-    """``controller.fov_margin_deg`` leaves the controller a cone of at least :data:`MIN_CONTROLLER_FOV_DEG`."""
-    alpha = math.degrees(scenario.platform.sensor.fov_half_angle)
-    limit = alpha - MIN_CONTROLLER_FOV_DEG
-    margin = scenario.controller.fov_margin_deg
-    if margin > limit:
-        raise ScenarioError(
-            f"{source}: key 'controller.fov_margin_deg' must be in [0, {limit:.4g}] deg for platform "
-            f"'{scenario.platform.name}' (its half-angle {alpha:.4g} deg less {MIN_CONTROLLER_FOV_DEG:g}), "
-            f"got {margin:g}"
-        )
+    """``controller.fov_margin_deg`` leaves the controller a cone (:meth:`ControllerConfig.controller_platform`)."""
+    try:
+        scenario.controller.controller_platform(scenario.platform)
+    except ScenarioError as exc:
+        raise ScenarioError(f"{source}: {exc}") from None
 
 
 def check_features_visible(scenario: Scenario, source: str) -> None:

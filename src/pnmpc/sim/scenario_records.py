@@ -145,6 +145,10 @@ SCENARIO_SLACK_L2 = 100.0
 SCENARIO_TERMINAL_SCALE = 0.5
 
 
+#: Least half-angle, deg, that ``controller.fov_margin_deg`` leaves to the controller's cone.
+MIN_CONTROLLER_FOV_DEG = 5.0
+
+
 @record
 class ControllerConfig:
     """NMPC settings, the ``controller`` section; :meth:`nmpc_kwargs` maps them to :class:`pnmpc.NMPC` arguments.
@@ -207,10 +211,23 @@ class ControllerConfig:
         """The platform the NMPC is built for: ``platform`` with its cone narrowed by ``fov_margin_deg``.
 
         The plant, the camera and the run's figures keep the sensor's own cone.
+
+        Raises
+        ------
+        ScenarioError
+            If the margin leaves less than :data:`MIN_CONTROLLER_FOV_DEG` of the sensor's half-angle.
         """
         if self.fov_margin_deg == 0.0:
             return platform
         sensor = platform.sensor
+        alpha = math.degrees(sensor.fov_half_angle)
+        limit = alpha - MIN_CONTROLLER_FOV_DEG
+        if self.fov_margin_deg > limit:
+            raise ScenarioError(
+                f"key 'controller.fov_margin_deg' must be in [0, {limit:.4g}] deg for platform "
+                f"'{platform.name}' (its half-angle {alpha:.4g} deg less {MIN_CONTROLLER_FOV_DEG:g}), "
+                f"got {self.fov_margin_deg:g}"
+            )
         narrowed = replace(sensor, fov_half_angle=sensor.fov_half_angle - math.radians(self.fov_margin_deg))
         return replace(platform, sensor=narrowed)
 
