@@ -306,6 +306,53 @@ def test_a_run_cancelled_on_the_cluster_is_recorded_and_the_campaign_goes_on(cli
     assert again.executed == [target] and read_table(tmp_path)[-1]["status"] == "completed"
 
 
+def _has_loaded_the_controller() -> bool:
+    import sys
+
+    return "pnmpc.controller" in sys.modules and "pnmpc.sim.simulate" in sys.modules
+
+
+@DASK
+def test_the_warm_up_reaches_every_worker_and_the_cluster_is_quiet(client, tmp_path):
+    """One problem, two workers: both import and load it before the runs (a cold one paid ~0.45 s).
+
+    The local cluster's periodic work is slowed (runner.QUIET_LOCAL_CLUSTER) on the scheduler
+    and on the workers alike.
+    """
+    from pnmpc.campaign.runner import _warm
+
+    client.restart()  # fresh worker processes: nothing imported
+    assert not any(client.run(_has_loaded_the_controller).values())
+    spec = parse_campaign(BASE + "seeds: [0, 1, 2, 3]\n", source="c.yaml")
+    said = []
+    _warm(client, list(spec.runs), said.append)
+    loaded = client.run(_has_loaded_the_controller)
+    assert len(loaded) == 2 and all(loaded.values()), loaded
+    assert "1 distinct problem(s) ready on 2 worker(s)" in said[0]
+
+    import dask
+
+    def settings():
+        return [dask.config.get(k) for k in ("distributed.admin.tick.interval", "distributed.worker.profile.enabled")]
+
+    assert all(v == ["200ms", False] for v in client.run(settings).values())
+    assert client.run_on_scheduler(settings) == ["200ms", False]
+
+
+def test_quiet_settings_leave_what_the_user_configured():
+    import dask
+
+    from pnmpc.campaign.runner import QUIET_LOCAL_CLUSTER, _shipped_default, _unless_user_set
+
+    shipped = {k: _shipped_default(k) for k in QUIET_LOCAL_CLUSTER}
+    assert shipped["distributed.admin.tick.interval"] == "20ms"  # distributed's own file
+    with dask.config.set(shipped):  # as a user who configured nothing (an open local cluster sets them)
+        assert _unless_user_set(QUIET_LOCAL_CLUSTER) == QUIET_LOCAL_CLUSTER
+    with dask.config.set({**shipped, "distributed.admin.tick.interval": "50ms"}):
+        kept = _unless_user_set(QUIET_LOCAL_CLUSTER)
+    assert "distributed.admin.tick.interval" not in kept and len(kept) == len(QUIET_LOCAL_CLUSTER) - 1
+
+
 @DASK
 def test_a_scheduler_that_retries_crashes_itself_is_not_retried_on_top(tmp_path):
     import dask

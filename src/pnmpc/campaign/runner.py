@@ -48,6 +48,20 @@ __all__ = ["CampaignOutcome", "local_client", "require_dask", "run_campaign"]
 
 #: Worker deaths after which a run is recorded as a final failure (not run again by ``--resume``).
 LOST_WORKER_DEATHS = 2
+
+#: Dask's periodic work slowed down on the local cluster, where it competes with the runs for the
+#: same cores.  With distributed's defaults an idle 2-worker cluster used 6 % of a core in the
+#: client's process (scheduler, nannies) and 4 % in each worker: 14 % of a core, which two busy
+#: workers on two cores lose (docs/campaigns.md, "Speed").  These settings cut it to about 2 %.
+#: The price: the dashboard's system and memory plots refresh every 2 s and 1 s, a blocked event
+#: loop is noticed after 200 ms, and the dashboard's "Profile" page stays empty.  A key to which the
+#: user's Dask configuration (a file or a DASK_* variable) gives another value keeps that value.
+QUIET_LOCAL_CLUSTER = {
+    "distributed.admin.tick.interval": "200ms",  # the event-loop watchdog (default 20 ms)
+    "distributed.worker.profile.enabled": False,  # the statistical profiler, 100 samples a second
+    "distributed.worker.memory.monitor-interval": "1s",  # the nannies' memory polls (default 100 ms)
+    "distributed.admin.system-monitor.interval": "2s",  # CPU, memory and network samples (default 500 ms)
+}
 CAMPAIGN_MARK = "campaign.json"
 
 
@@ -161,7 +175,11 @@ def _client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
         stack.callback(quiet.setLevel, level)
         stack.enter_context(
             dask.config.set(
-                {"distributed.scheduler.allowed-failures": 0, "distributed.scheduler.worker-saturation": 1.0}
+                {
+                    "distributed.scheduler.allowed-failures": 0,
+                    "distributed.scheduler.worker-saturation": 1.0,
+                    **_unless_user_set(QUIET_LOCAL_CLUSTER),
+                }
             )
         )
         cluster = stack.enter_context(
@@ -175,6 +193,27 @@ def _client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
             yield client
         finally:
             client.close()
+
+
+def _shipped_default(key: str) -> Any:
+    """The value Dask's packages ship for the dotted ``key`` (their own YAML files), or None."""
+    import dask
+    import distributed  # noqa: F401 - registers distributed's shipped defaults
+
+    value = None
+    for defaults in dask.config.defaults:  # later ones override
+        node: Any = defaults
+        for part in key.split("."):
+            node = node.get(part) if isinstance(node, dict) else None
+        value = node if node is not None else value
+    return value
+
+
+def _unless_user_set(settings: dict[str, Any]) -> dict[str, Any]:
+    """The ``settings`` whose key still has the value Dask ships (a user's other value wins)."""
+    import dask
+
+    return {k: v for k, v in settings.items() if dask.config.get(k, None) == _shipped_default(k)}
 
 
 def check_single_threaded(client, where: str) -> None:
@@ -290,22 +329,42 @@ def run_campaign(
 
 
 def _warm(client, todo: list[RunSpec], say) -> float:
-    """One solver build per distinct problem, spread over the workers."""
+    """One solver build per distinct problem, spread over the workers, and every worker warm.
+
+    Problem i is built on worker i mod W; a worker left without one (more
+    workers than problems) does the first problem's step from the cache.
+    A cold worker's first run would otherwise also pay its imports and the
+    solver's load (about 0.45 s on the project's VM, 10 % of a 24-run
+    benchmark on 2 workers), which a campaign of thousands of runs does not
+    see but its speed-up on a small one does.
+    """
     t0 = time.perf_counter()
     firsts: dict[str, RunSpec] = {}
     for run in todo:
         if run.fault is None:
             with contextlib.suppress(Exception):  # a run that cannot even parse reports it itself
                 firsts.setdefault(problem_key(run), run)
+    problems = list(firsts.values())
+    workers = sorted(client.scheduler_info().get("workers", {})) or [None]
+    jobs = [(run, workers[i % len(workers)]) for i, run in enumerate(problems)]
+    if problems:
+        jobs += [(problems[0], w) for w in workers[len(problems) :]]
     futures = [
-        client.submit(warm_solver, run, key=f"warm-{run.run_id}-{uuid.uuid4().hex[:8]}", pure=False)
-        for run in firsts.values()
+        client.submit(
+            warm_solver,
+            run,
+            key=f"warm-{run.run_id}-{uuid.uuid4().hex[:8]}",
+            pure=False,
+            workers=None if w is None else [w],
+            allow_other_workers=True,  # a worker that leaves meanwhile does not hold the warm-up up
+        )
+        for run, w in jobs
     ]
     for f in futures:
         with contextlib.suppress(Exception):
             f.result()
     wall = time.perf_counter() - t0
-    say(f"solvers: {len(futures)} distinct problem(s) ready in {wall:.1f} s")
+    say(f"solvers: {len(problems)} distinct problem(s) ready on {len(workers)} worker(s) in {wall:.1f} s")
     return wall
 
 
