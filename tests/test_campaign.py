@@ -316,8 +316,8 @@ def _has_loaded_the_controller() -> bool:
 def test_the_warm_up_reaches_every_worker_and_the_cluster_is_quiet(client, tmp_path):
     """One problem, two workers: both import and load it before the runs (a cold one paid ~0.45 s).
 
-    The local cluster's periodic work is slowed (runner.QUIET_LOCAL_CLUSTER) on the scheduler
-    and on the workers alike.
+    The local cluster's periodic work is slowed (runner.QUIET_LOCAL_CLUSTER): read off the
+    scheduler's and the workers' own timers, not the configuration.
     """
     from pnmpc.campaign.runner import _warm
 
@@ -330,16 +330,54 @@ def test_the_warm_up_reaches_every_worker_and_the_cluster_is_quiet(client, tmp_p
     assert len(loaded) == 2 and all(loaded.values()), loaded
     assert "1 distinct problem(s) ready on 2 worker(s)" in said[0]
 
-    import dask
+    def worker_timers(dask_worker):
+        return dask_worker._tick_interval, "profile" in dask_worker.periodic_callbacks
 
-    def settings():
-        return [dask.config.get(k) for k in ("distributed.admin.tick.interval", "distributed.worker.profile.enabled")]
+    assert all(v == (0.2, False) for v in client.run(worker_timers).values())
+    assert client.run_on_scheduler(lambda dask_scheduler: dask_scheduler._tick_interval) == 0.2
+    nannies = client.cluster.workers.values()
+    assert all(n.memory_manager.memory_monitor_interval == 1.0 for n in nannies)
 
-    assert all(v == ["200ms", False] for v in client.run(settings).values())
-    assert client.run_on_scheduler(settings) == ["200ms", False]
+
+class _FakeFuture:
+    def result(self):
+        return {}
+
+
+class _FakeClient:
+    """Seven workers, of which scheduler_info lists five unless asked for all (distributed 2025.4-2026.x)."""
+
+    def __init__(self):
+        self.addresses = [f"tcp://w{i}:1" for i in range(7)]
+        self.targets = []
+
+    def scheduler_info(self, n_workers=5):
+        shown = self.addresses if n_workers == -1 else self.addresses[:n_workers]
+        return {"workers": {a: {} for a in shown}}
+
+    def submit(self, fn, run, *, workers=None, **kwargs):
+        self.targets.append(workers)
+        return _FakeFuture()
+
+
+def test_the_warm_up_spreads_over_every_listed_worker():
+    from pnmpc.campaign.runner import _warm
+
+    fake = _FakeClient()
+    spec = parse_campaign(BASE + "grid: {controller.perception: [true, false]}\n", source="c.yaml")
+    said = []
+    _warm(fake, list(spec.runs), said.append)
+    # two problems on the first two workers, the first problem's step on each of the other five
+    assert sorted(w[0] for w in fake.targets) == sorted(fake.addresses) and len(fake.targets) == 7
+    assert "2 distinct problem(s) ready on 7 worker(s)" in said[0]
+    empty = _FakeClient()
+    empty.addresses = []
+    _warm(empty, list(spec.runs), said.append)
+    assert empty.targets == [None, None] and "no worker when the warm-up began" in said[1]
 
 
 def test_quiet_settings_leave_what_the_user_configured():
+    """A key the user's Dask configuration sets to another value than Dask ships is left alone."""
     import dask
 
     from pnmpc.campaign.runner import QUIET_LOCAL_CLUSTER, _shipped_default, _unless_user_set

@@ -13,8 +13,9 @@
   speed-up is what this machine's two cores give this work; no scheduler can beat it.
 
 The campaign's speed-up divided by the bare one is the campaign layer's parallel efficiency, which
-does not depend on how well the machine's cores scale at that moment.  A measuring aid
-(docs/campaigns.md, "Speed"), not part of the library.
+depends less on how well the machine's cores scale at that moment than either speed-up (not
+nothing: the two are measured one after the other).  A measuring aid (docs/campaigns.md,
+"Speed"), not part of the library.
 """
 
 from __future__ import annotations

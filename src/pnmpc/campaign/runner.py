@@ -50,10 +50,8 @@ __all__ = ["CampaignOutcome", "local_client", "require_dask", "run_campaign"]
 LOST_WORKER_DEATHS = 2
 
 #: Dask's periodic work slowed down on the local cluster, where it competes with the runs for the
-#: same cores.  With distributed's defaults an idle 2-worker cluster used 6 % of a core in the
-#: client's process (scheduler, nannies) and 4 % in each worker: 14 % of a core, which two busy
-#: workers on two cores lose (docs/campaigns.md, "Speed").  These settings cut it to about 2 %.
-#: The price: the dashboard's system and memory plots refresh every 2 s and 1 s, a blocked event
+#: same cores (docs/campaigns.md, "Speed", measures what it took and what these leave).  The
+#: price: the dashboard's system and memory plots refresh every 2 s and 1 s, a blocked event
 #: loop is noticed after 200 ms, and the dashboard's "Profile" page stays empty.  A key to which the
 #: user's Dask configuration (a file or a DASK_* variable) gives another value keeps that value.
 QUIET_LOCAL_CLUSTER = {
@@ -334,9 +332,8 @@ def _warm(client, todo: list[RunSpec], say) -> float:
     Problem i is built on worker i mod W; a worker left without one (more
     workers than problems) does the first problem's step from the cache.
     A cold worker's first run would otherwise also pay its imports and the
-    solver's load (about 0.45 s on the project's VM, 10 % of a 24-run
-    benchmark on 2 workers), which a campaign of thousands of runs does not
-    see but its speed-up on a small one does.
+    solver's load (docs/campaigns.md, "Speed"), which a campaign of
+    thousands of runs hardly sees but its speed-up on a small one does.
     """
     t0 = time.perf_counter()
     firsts: dict[str, RunSpec] = {}
@@ -345,7 +342,8 @@ def _warm(client, todo: list[RunSpec], say) -> float:
             with contextlib.suppress(Exception):  # a run that cannot even parse reports it itself
                 firsts.setdefault(problem_key(run), run)
     problems = list(firsts.values())
-    workers = sorted(client.scheduler_info().get("workers", {})) or [None]
+    present = sorted(client.scheduler_info(n_workers=-1).get("workers", {}))  # all: some versions list 5
+    workers: list[str | None] = list(present) or [None]  # none yet: no restriction
     jobs = [(run, workers[i % len(workers)]) for i, run in enumerate(problems)]
     if problems:
         jobs += [(problems[0], w) for w in workers[len(problems) :]]
@@ -364,7 +362,8 @@ def _warm(client, todo: list[RunSpec], say) -> float:
         with contextlib.suppress(Exception):
             f.result()
     wall = time.perf_counter() - t0
-    say(f"solvers: {len(problems)} distinct problem(s) ready on {len(workers)} worker(s) in {wall:.1f} s")
+    where = f"on {len(present)} worker(s)" if present else "(no worker when the warm-up began)"
+    say(f"solvers: {len(problems)} distinct problem(s) ready {where} in {wall:.1f} s")
     return wall
 
 
