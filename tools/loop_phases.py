@@ -78,7 +78,7 @@ def main() -> None:
     wrap(sim, "_true_features", "true features")
     wrap(type(sc.reference.generator), "__call__", "reference")
     wrap(NMPC, "step", "NMPC.step")
-    wrap(sim._StepLog, "write", "log row")
+    wrap(importlib.import_module("pnmpc.sim._step_log").StepLog, "write", "log row")
     wrap(sim, "check_diverged", "divergence check")
     t0 = time.perf_counter()
     res = sim.simulate(sc, progress=False, plots=False)
