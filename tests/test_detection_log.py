@@ -7,7 +7,8 @@ import pytest
 
 from pnmpc import Platform
 from pnmpc.perception.rendered import detection_columns
-from pnmpc.sim.log import LogColumns, summarize
+from pnmpc.sim.log import LogColumns
+from pnmpc.sim.summary import summarize
 
 
 def test_detection_rate_is_detected_frames_over_rendered_frames():

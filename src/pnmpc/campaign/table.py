@@ -19,7 +19,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from ..sim.log import write_summary
+from ..sim.summary import write_summary
 from .spec import CampaignSpec, RunSpec
 from .worker import RunStatus
 

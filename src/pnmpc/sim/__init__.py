@@ -8,7 +8,7 @@
 Importing this package does not load acados; :func:`simulate` does.
 """
 
-from .log import LogColumns, RunLog, read_log, summarize, write_summary
+from .log import LogColumns, RunLog, read_log
 from .motions import (
     BackAndForthMotion,
     CircleMotion,
@@ -31,6 +31,7 @@ from .scenario import (
     builtin_scenarios,
 )
 from .simulate import PlotKind, SimulationDivergedError, SimulationResult, simulate
+from .summary import summarize, write_summary
 
 __all__ = [
     "BackAndForthMotion",

@@ -44,10 +44,11 @@ from ..perception import FeaturePredictor
 from ._buffered import BufferedFunction
 from ._step_log import StepLog
 from .divergence import check_diverged, ground_height
-from .log import LogColumns, RunLog, summarize, write_summary
+from .log import LogColumns, RunLog
 from .parts import FeatureSource, PlantProtocol, make_feature_source, make_plant
 from .reference import ReferenceType
 from .scenario import Scenario
+from .summary import summarize, write_summary
 
 __all__ = ["PlotKind", "SimulationDivergedError", "SimulationResult", "simulate"]
 
