@@ -117,3 +117,24 @@ def test_bench_dispatches_to_pnmpc_bench(monkeypatch):
     monkeypatch.setattr(pnmpc, "bench", fake, raising=False)
     assert main(["bench", "--json", "x.json"]) == 0
     assert seen["argv"] == ["--json", "x.json"]
+
+
+def test_c_stdout_goes_to_the_run_file_and_comes_back(tmp_path, capfd):
+    """What C code prints on fd 1 (acados's QP messages) lands in the file, not on the terminal."""
+    import ctypes
+
+    from pnmpc._c_stdout import c_stdout_to
+
+    libc = ctypes.CDLL(None)
+    path = tmp_path / "acados.log"
+    with c_stdout_to(path):
+        libc.printf(b"QP solver returned error status 3\n")
+        libc.fflush(None)
+    libc.printf(b"after\n")
+    libc.fflush(None)
+    assert path.read_text() == "QP solver returned error status 3\n"
+    assert capfd.readouterr().out == "after\n"
+    with c_stdout_to(tmp_path / "missing" / "acados.log"):  # cannot be opened: nothing redirected
+        libc.printf(b"kept\n")
+        libc.fflush(None)
+    assert capfd.readouterr().out == "kept\n"

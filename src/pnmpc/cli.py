@@ -33,6 +33,7 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from ._c_stdout import c_stdout_to
 from .errors import LogFormatError, PnmpcError, short_repr
 
 __all__ = ["main"]
@@ -247,7 +248,8 @@ def _cmd_simulate(args) -> int:
         print(f"pnmpc: {scenario.summary_line()} -> {out}", file=sys.stderr)
     started = time.time()
     try:
-        with _c_stdout_to(out / "acados.log"):
+        out.mkdir(parents=True, exist_ok=True)
+        with c_stdout_to(out / "acados.log"):
             extra = {"video": True} if args.video else {}  # the plain call unless asked (tests fake simulate)
             result = simulate(scenario, out_dir=out, progress=not args.quiet, **extra)
     except KeyboardInterrupt:
@@ -395,26 +397,6 @@ def _one_line(message: str, limit: int = 500) -> str:
     lines = message.splitlines()
     text = lines[0] if lines else ""
     return text if len(text) <= limit else text[: limit - 3] + "..."
-
-
-@contextlib.contextmanager
-def _c_stdout_to(path: Path):
-    """Send what C code prints on stdout (acados's QP warnings) to ``path``.
-
-    acados reports e.g. "QP solver returned error status 3" with printf; the
-    controller already turns that into a status, so the terminal stays clean.
-    """
-    path.parent.mkdir(parents=True, exist_ok=True)
-    sys.stdout.flush()
-    saved = os.dup(1)
-    with open(path, "ab") as sink:
-        os.dup2(sink.fileno(), 1)
-        try:
-            yield
-        finally:
-            sys.stdout.flush()
-            os.dup2(saved, 1)
-            os.close(saved)
 
 
 def _cmd_scenarios(args) -> int:

@@ -13,15 +13,13 @@ import enum
 import os
 import signal
 import socket
-import sys
 import tempfile
-import threading
 import time
 import traceback
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from .._c_stdout import c_stdout_to
 from .spec import Fault, RunSpec
 
 __all__ = ["RunStatus", "execute_run", "first_loss", "problem_key", "warm_solver"]
@@ -98,7 +96,7 @@ def execute_run(run: RunSpec, out_dir: str | None, logs: bool = False, plots: bo
         try:
             if run.fault is not None:
                 _inject(run.fault)
-            with _c_stdout_to(str(folder / "acados.log") if folder is not None else os.devnull):
+            with c_stdout_to(str(folder / "acados.log") if folder is not None else os.devnull):
                 result = simulate(scenario, folder, seed=run.seed, progress=False, plots=plots)
             summary = result.summary
             record.update(first_loss(result.log, summary.get("cos_alpha")))
@@ -149,7 +147,7 @@ def _read_run(folder: Path) -> tuple[dict | None, dict | None]:
 
 def _diverged_record(simulate, diverged, scenario, scratch: Path, seed: int) -> tuple[dict | None, dict | None]:
     """Run a diverging scenario again with its log into ``scratch``; its summary and log."""
-    with _c_stdout_to(os.devnull):
+    with c_stdout_to(os.devnull):
         try:
             simulate(scenario, scratch, seed=seed, progress=False, plots=False)
         except diverged:
@@ -188,39 +186,6 @@ def first_loss(log: dict, cos_alpha: float | None) -> dict[str, float | None]:
     }
 
 
-#: Held while a run's C stdout is redirected: fd 1 belongs to the process, so two runs in one
-#: multi-threaded worker would swap each other's files (the campaign refuses such workers; this
-#: also keeps a worker that joins a cluster later correct, at the price of running its runs one by one).
-_C_STDOUT_LOCK = threading.RLock()
-
-
-@contextlib.contextmanager
-def _c_stdout_to(path: str) -> Iterator[None]:
-    """acados prints QP failures on the C stdout: into ``path`` (the run's ``acados.log``, or /dev/null).
-
-    A campaign's solver failures are counted in each run's summary
-    (``solver_failures``); a worker's terminal would only interleave them.
-    One redirection at a time per process (:data:`_C_STDOUT_LOCK`).
-    """
-    with _C_STDOUT_LOCK:
-        sys.stdout.flush()
-        saved = os.dup(1)
-        try:
-            fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
-        except OSError:
-            os.close(saved)
-            yield
-            return
-        try:
-            os.dup2(fd, 1)
-            os.close(fd)
-            yield
-        finally:
-            sys.stdout.flush()
-            os.dup2(saved, 1)
-            os.close(saved)
-
-
 def problem_key(run: RunSpec) -> str:
     """What decides the run's solver, from the scenario mapping: platform, features and controller.
 
@@ -250,7 +215,7 @@ def warm_solver(run: RunSpec) -> dict[str, Any]:
         one_step = RunSpec(
             run.run_id, run.axes, run.seed, {**run.scenario_data, "duration_s": 1.0 / rate}, run.source, run.base_dir
         )
-        with _c_stdout_to(os.devnull):
+        with c_stdout_to(os.devnull):
             simulate(one_step.scenario(), None, seed=run.seed, progress=False, plots=False)
         error = ""
     except Exception as exc:  # noqa: BLE001 - the runs themselves will report it
