@@ -22,18 +22,15 @@ command always exits with 130, never by the signal.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import math
-import os
-import signal
 import sys
-import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
 
 from ._c_stdout import c_stdout_to
+from ._interrupts import interrupt_once, interrupts_received
 from .errors import LogFormatError, PnmpcError, short_repr
 
 __all__ = ["main"]
@@ -259,7 +256,7 @@ def _cmd_simulate(args) -> int:
         print(f"pnmpc: error: {exc}; the partial log is in {out / 'log.csv'}", file=sys.stderr)
         return EXIT_FAILED
     except Exception:
-        if not _sigints:
+        if not interrupts_received():
             raise
         # Ctrl-C inside Python code called back from C (CasADi) surfaces as a SystemError.
         print(f"pnmpc: interrupted; {_what_was_written(out, started)}", file=sys.stderr)
@@ -294,102 +291,6 @@ def _what_was_written(out: Path, started: float) -> str:
     stale = " (the log.csv there is from an earlier run)" if "log.csv" in present else ""
     held = f"; {out} holds {', '.join(present[:6])}{', ...' if len(present) > 6 else ''}" if present else ""
     return f"before the first control step (while the solver was built or loaded): nothing was logged{stale}{held}"
-
-
-_sigints = 0  # SIGINTs received while the current command runs (see _interrupt_once)
-
-
-#: After an interrupt, further SIGINTs within this time are ignored (a double Ctrl-C
-#: must not cut short the closing of the log); a later one interrupts again.
-INTERRUPT_DEBOUNCE_S = 1.0
-#: This many SIGINTs in one command quit at once with 130 (the last resort).
-INTERRUPTS_TO_QUIT = 4
-
-
-@contextlib.contextmanager
-def _interrupt_once(program: bool):
-    """SIGINT raises KeyboardInterrupt, debounced; the command exits with 130 however often it comes.
-
-    The first SIGINT raises KeyboardInterrupt.  Further ones within
-    :data:`INTERRUPT_DEBOUNCE_S` of the last raise are ignored, so that the run
-    can close its log and write its summary; a later one raises again (the
-    first may have been swallowed inside a C callback); the
-    :data:`INTERRUPTS_TO_QUIT`-th quits at once with 130.  ``_sigints`` counts
-    them: an exception that escapes after one (e.g. a ``SystemError`` when the
-    interrupt hit Python code called back from C) is an interruption too.
-
-    Parameters
-    ----------
-    program : bool
-        True when ``main`` runs as the program (the ``pnmpc`` command): after
-        an interrupt, SIGINT stays ignored on exit, so the exiting interpreter
-        is never killed by the signal.  Otherwise (``main([...])`` called from
-        Python, or no interrupt) the previous handler is restored.  Outside
-        the main thread (where signals cannot be handled) nothing is installed.
-    """
-    global _sigints
-    _sigints = 0
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    last_raise = -math.inf
-    owed = False  # a KeyboardInterrupt deferred out of a C callback
-
-    def handler(signum, frame):
-        global _sigints
-        nonlocal last_raise, owed
-        now = time.monotonic()
-        if not owed:
-            _sigints += 1
-            if _sigints >= INTERRUPTS_TO_QUIT:
-                with contextlib.suppress(Exception):
-                    sys.stdout.flush()
-                os._exit(EXIT_INTERRUPTED)
-            if now - last_raise < INTERRUPT_DEBOUNCE_S:
-                os.write(2, b"pnmpc: interrupted again; closing the log (press Ctrl-C twice more to quit at once)\n")
-                return
-        if _in_c_callback(frame) and alarm_ok:
-            # CasADi calls Python helpers from C and swallows what they raise:
-            # raise a few ms later instead (SIGALRM runs this handler again).
-            owed = True
-            signal.setitimer(signal.ITIMER_REAL, 0.005)
-            return
-        owed = False
-        last_raise = now
-        raise KeyboardInterrupt
-
-    def on_alarm(signum, frame):
-        if owed:
-            handler(signal.SIGINT, frame)
-
-    try:
-        previous = signal.signal(signal.SIGINT, handler)
-    except (ValueError, OSError):  # no signal handling here
-        yield
-        return
-    alarm_ok = hasattr(signal, "setitimer") and signal.getsignal(signal.SIGALRM) in (signal.SIG_DFL, None)
-    previous_alarm = signal.signal(signal.SIGALRM, on_alarm) if alarm_ok else None
-    try:
-        yield
-    finally:
-        if alarm_ok:
-            signal.setitimer(signal.ITIMER_REAL, 0)
-            signal.signal(signal.SIGALRM, previous_alarm)
-        # Exiting after an interrupt: ignore further SIGINTs.  (A Python handler
-        # would not do: the interpreter's finalisation resets it to SIG_DFL, and
-        # a Ctrl-C then would kill the exiting process by the signal.)
-        signal.signal(signal.SIGINT, signal.SIG_IGN if program and _sigints else previous)
-
-
-def _in_c_callback(frame, depth: int = 3) -> bool:
-    """Whether ``frame`` may be Python code that CasADi's C layer called (it or a near caller is CasADi's)."""
-    for _ in range(depth):
-        if frame is None:
-            return False
-        if str(frame.f_globals.get("__name__", "")).startswith("casadi"):
-            return True
-        frame = frame.f_back
-    return False
 
 
 def _one_line(message: str, limit: int = 500) -> str:
@@ -606,11 +507,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(bench.main(argv[1:]) or 0)
     parser = _build_parser()
     try:
-        with _interrupt_once(program):
+        with interrupt_once(program, EXIT_INTERRUPTED):
             try:
                 return _dispatch(parser, argv)
             except Exception:
-                if not _sigints:
+                if not interrupts_received():
                     raise
                 # The interrupt surfaced as another exception (raised inside a C callback).
                 print("pnmpc: interrupted", file=sys.stderr)
