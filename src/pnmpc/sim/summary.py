@@ -166,27 +166,18 @@ def summarize(
     u_lo, u_hi = constant_thrust_rate_bounds(platform)
     tol = 1e-9
     if K:
-        f_use = (f - g_lo) / (g_hi - g_lo)
-        tau_use = (tau - t_lo) / (t_hi - t_lo)
+        for name, unit, v, lo, hi in (("thrust", "N", f, g_lo, g_hi), ("torque", "Nm", tau, t_lo, t_hi)):
+            use = (v - lo) / (hi - lo)  # 0 at the lower bound, 1 at the upper
+            out[f"{name}_{unit}"] = {
+                "min": float(v.min()),
+                "max": float(v.max()),
+                "bound_min": float(lo.min()),
+                "bound_max": float(hi.max()),
+            }
+            out[f"{name}_peak_use"] = float(use.max())
+            out[f"{name}_low_use"] = float(use.min())
+            out[f"{name}_within_limits"] = bool(np.all(v >= lo - tol) and np.all(v <= hi + tol))
         u_use = (u - u_lo) / (u_hi - u_lo)
-        out["thrust_N"] = {
-            "min": float(f.min()),
-            "max": float(f.max()),
-            "bound_min": float(g_lo.min()),
-            "bound_max": float(g_hi.max()),
-        }
-        out["thrust_peak_use"] = float(f_use.max())
-        out["thrust_low_use"] = float(f_use.min())
-        out["thrust_within_limits"] = bool(np.all(f >= g_lo - tol) and np.all(f <= g_hi + tol))
-        out["torque_Nm"] = {
-            "min": float(tau.min()),
-            "max": float(tau.max()),
-            "bound_min": float(t_lo.min()),
-            "bound_max": float(t_hi.max()),
-        }
-        out["torque_peak_use"] = float(tau_use.max())
-        out["torque_low_use"] = float(tau_use.min())
-        out["torque_within_limits"] = bool(np.all(tau >= t_lo - tol) and np.all(tau <= t_hi + tol))
         out["u_peak_use"] = float(np.nanmax(u_use))
         out["u_low_use"] = float(np.nanmin(u_use))
         if "tau_cmd1" in log:
