@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import multiprocessing as mp
+import os
 
 import numpy as np
 import pytest
@@ -539,6 +540,45 @@ def test_cache_hits_and_concurrent_builds_do_not_collide(tmp_path, monkeypatch):
     # A different problem gets a different entry.
     other = pnmpc.NMPC(Platform.preset("quad_x"), n_features=0, horizon_steps=12)
     assert other.cache_entry.directory != again.cache_entry.directory
+
+
+def test_the_compile_flags_do_not_change_the_numbers(quad, ctrl):
+    """The tests build their solvers at -O0 (conftest, PNMPC_COMPILE_FLAGS); users get -O2.
+
+    The same closed loop, bit for bit, on a solver built with the users' default: an offset
+    to regulate away and a feature starting outside the cone (the FoV slack active).
+    """
+    from pnmpc.options import COMPILE_FLAGS_ENV, DEFAULT_COMPILE_FLAGS
+
+    assert ctrl.options.compile_flags == os.environ[COMPILE_FLAGS_ENV]
+    users = pnmpc.NMPC(quad, n_features=1, control_period_s=CONTROL_PERIOD, compile_flags=DEFAULT_COMPILE_FLAGS)
+    assert users.cache_entry.directory != ctrl.cache_entry.directory or ctrl.options.compile_flags == "-O2"
+    runs = []
+    for c in (ctrl, users):
+        c.reset()
+        x = hover_state(quad, 1)
+        x[0:3] = [0.4, -0.3, 1.8]
+        radius = 1.85 * math.tan(quad.sensor.fov_half_angle)
+        _, results = simulate_nominal(
+            quad, c, x, hover_ref(c, [0.0, 0.0, 1.5]), static_feature([1.1 * radius, 0.0, 0.0]), 1.0
+        )
+        runs.append(results)
+    assert max(r.max_slack for r in runs[0]) > 0.0  # the soft constraint was active
+    for a, b in zip(*runs):
+        assert a.status == b.status and a.qp_iterations == b.qp_iterations
+        assert np.array_equal(a.motor_torque, b.motor_torque) and np.array_equal(a.predicted_x, b.predicted_x)
+
+
+def test_a_bad_compile_flags_variable_is_named(monkeypatch):
+    from pnmpc.options import COMPILE_FLAGS_ENV, FormulationOptions
+
+    monkeypatch.setenv(COMPILE_FLAGS_ENV, "-O2; rm -rf /")
+    with pytest.raises(ControllerArgumentError, match=f"environment variable {COMPILE_FLAGS_ENV} must be"):
+        FormulationOptions()
+    monkeypatch.setenv(COMPILE_FLAGS_ENV, "-O1 -g")
+    assert FormulationOptions().compile_flags == "-O1 -g"
+    monkeypatch.delenv(COMPILE_FLAGS_ENV)
+    assert FormulationOptions().compile_flags == "-O2"
 
 
 def test_missing_compiler_is_a_clear_error(tmp_path, monkeypatch):

@@ -14,6 +14,7 @@ reads the member names of earlier files (``PARTIAL_CONDENSING_HPIPM``).
 from __future__ import annotations
 
 import enum
+import os
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields, replace
@@ -158,6 +159,24 @@ class CBetaWeightLaw:
 
 
 _COMPILE_FLAGS = re.compile(r"-[A-Za-z0-9=._+-]+( -[A-Za-z0-9=._+-]+)*")
+#: The environment variable that, when set, replaces ``-O2`` as the default of
+#: :attr:`FormulationOptions.compile_flags` (a machine-wide choice, e.g. for a cluster's nodes).
+#: The tests set ``-O0``: the generated functions compile about 4x faster and give the same numbers
+#: (no -ffast-math, no FMA contraction on x86-64 without -march; tests/test_controller.py checks it).
+COMPILE_FLAGS_ENV = "PNMPC_COMPILE_FLAGS"
+DEFAULT_COMPILE_FLAGS = "-O2"
+
+
+def _default_compile_flags() -> str:
+    value = os.environ.get(COMPILE_FLAGS_ENV)
+    if value is None:
+        return DEFAULT_COMPILE_FLAGS
+    if not _COMPILE_FLAGS.fullmatch(value):
+        raise ControllerArgumentError(
+            f"environment variable {COMPILE_FLAGS_ENV} must be compiler options such as '-O2' "
+            f"(dash-prefixed words of letters, digits and = . _ + -), got {short_repr(value)}"
+        )
+    return value
 
 
 @record
@@ -197,7 +216,8 @@ class FormulationOptions:
     # 3 IPM iterations a step where 1e-6 takes 4, with the same closed loop.
     qp_tol: float = quantity("options.qp_tol", default=1e-4)
     qp_warm_start: QPWarmStart = QPWarmStart.PRIMAL
-    compile_flags: str = "-O2"  # for the generated CasADi functions
+    # For the generated CasADi functions; default -O2, or $PNMPC_COMPILE_FLAGS (COMPILE_FLAGS_ENV).
+    compile_flags: str = field(default_factory=_default_compile_flags)
     qp_ric_alg: RiccatiAlgorithm = RiccatiAlgorithm.SQUARE_ROOT
     sqp_max_iter: int = quantity("options.sqp_max_iter", default=100)  # only for NLPSolver.SQP
     sqp_tol: float = quantity("options.sqp_tol", default=1e-8)  # only for NLPSolver.SQP
