@@ -127,14 +127,14 @@ def test_c_stdout_goes_to_the_run_file_and_comes_back(tmp_path, capfd):
 
     libc = ctypes.CDLL(None)
     path = tmp_path / "acados.log"
+    libc.printf(b"before\n")  # buffered by C's stdio (fd 1 is not a terminal here): must not land in the file
     with c_stdout_to(path):
-        libc.printf(b"QP solver returned error status 3\n")
-        libc.fflush(None)
+        libc.printf(b"QP solver returned error status 3\n")  # no fflush: the redirection must flush it
     libc.printf(b"after\n")
     libc.fflush(None)
     assert path.read_text() == "QP solver returned error status 3\n"
-    assert capfd.readouterr().out == "after\n"
+    assert capfd.readouterr().out == "before\nafter\n"
     with c_stdout_to(tmp_path / "missing" / "acados.log"):  # cannot be opened: nothing redirected
         libc.printf(b"kept\n")
-        libc.fflush(None)
+    libc.fflush(None)
     assert capfd.readouterr().out == "kept\n"

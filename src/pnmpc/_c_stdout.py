@@ -9,6 +9,7 @@ worker would only interleave them.  The run's ``acados.log`` keeps them.
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import os
 import sys
 import threading
@@ -23,6 +24,15 @@ __all__ = ["c_stdout_to"]
 _C_STDOUT_LOCK = threading.RLock()
 
 
+def _flush_c_stdio() -> None:
+    """Flush C's stdio buffers: printf output still buffered must go where fd 1 pointed when it was written."""
+    sys.stdout.flush()
+    try:
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, AttributeError):  # no C library to ask (not Linux/glibc): nothing buffered there to lose
+        pass
+
+
 @contextlib.contextmanager
 def c_stdout_to(path: str | Path) -> Iterator[None]:
     """Send what C code prints on fd 1 to ``path`` (appended; ``os.devnull`` drops it).
@@ -31,7 +41,7 @@ def c_stdout_to(path: str | Path) -> Iterator[None]:
     nothing is redirected (the run matters more than its messages).
     """
     with _C_STDOUT_LOCK:
-        sys.stdout.flush()
+        _flush_c_stdio()
         saved = os.dup(1)
         try:
             fd = os.open(os.fspath(path), os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
@@ -44,6 +54,6 @@ def c_stdout_to(path: str | Path) -> Iterator[None]:
             os.close(fd)
             yield
         finally:
-            sys.stdout.flush()
+            _flush_c_stdio()
             os.dup2(saved, 1)
             os.close(saved)
