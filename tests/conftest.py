@@ -17,8 +17,9 @@ TEST_SOLVER_CACHE = Path(
 os.environ["PNMPC_CACHE_DIR"] = str(TEST_SOLVER_CACHE)
 # The generated functions at -O0 (pnmpc.options.COMPILE_FLAGS_ENV): the same numbers as the users' -O2,
 # compiled about 4x faster, and compiling solvers is most of a fresh checkout's test time.
-# tests/test_controller.py checks the equality; PNMPC_COMPILE_FLAGS=-O2 make test runs all at -O2.
-os.environ.setdefault("PNMPC_COMPILE_FLAGS", "-O0")
+# tests/test_controller.py checks the equality.  A user's own PNMPC_COMPILE_FLAGS does not reach the
+# tests; PNMPC_TEST_COMPILE_FLAGS=-O2 make test runs them as users build.
+os.environ["PNMPC_COMPILE_FLAGS"] = os.environ.get("PNMPC_TEST_COMPILE_FLAGS") or "-O0"
 
 # Modules whose tests build several solvers or fly closed loops (Dask clusters, MuJoCo, rendering):
 # marked `slow`, so that `make test-fast` (-m "not family and not slow") is the quick subset.

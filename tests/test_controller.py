@@ -551,8 +551,12 @@ def test_the_compile_flags_do_not_change_the_numbers(quad, ctrl):
     from pnmpc.options import COMPILE_FLAGS_ENV, DEFAULT_COMPILE_FLAGS
 
     assert ctrl.options.compile_flags == os.environ[COMPILE_FLAGS_ENV]
+    if ctrl.options.compile_flags == DEFAULT_COMPILE_FLAGS:
+        pytest.skip("the suite runs at the users' flags (PNMPC_TEST_COMPILE_FLAGS): nothing to compare")
     users = pnmpc.NMPC(quad, n_features=1, control_period_s=CONTROL_PERIOD, compile_flags=DEFAULT_COMPILE_FLAGS)
-    assert users.cache_entry.directory != ctrl.cache_entry.directory or ctrl.options.compile_flags == "-O2"
+    for c, flags in ((ctrl, ctrl.options.compile_flags), (users, DEFAULT_COMPILE_FLAGS)):
+        makefile = (c.cache_entry.directory / "Makefile").read_text()
+        assert f" {flags}" in next(line for line in makefile.splitlines() if line.startswith("CFLAGS")), flags
     runs = []
     for c in (ctrl, users):
         c.reset()

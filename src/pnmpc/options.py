@@ -43,6 +43,8 @@ from ._choices import (
 from .errors import ControllerArgumentError, short_repr
 
 __all__ = [
+    "COMPILE_FLAGS_ENV",
+    "DEFAULT_COMPILE_FLAGS",
     "CBetaWeightLaw",
     "CostModule",
     "CostWeights",
@@ -160,9 +162,11 @@ class CBetaWeightLaw:
 
 _COMPILE_FLAGS = re.compile(r"-[A-Za-z0-9=._+-]+( -[A-Za-z0-9=._+-]+)*")
 #: The environment variable that, when set, replaces ``-O2`` as the default of
-#: :attr:`FormulationOptions.compile_flags` (a machine-wide choice, e.g. for a cluster's nodes).
-#: The tests set ``-O0``: the generated functions compile about 4x faster and give the same numbers
-#: (no -ffast-math, no FMA contraction on x86-64 without -march; tests/test_controller.py checks it).
+#: :attr:`FormulationOptions.compile_flags` (a machine-wide choice).  The cache key holds the
+#: flags' text, not the CPU: with ``-march=native``, give each kind of machine its own cache.
+#: The tests build at ``-O0``: about 4x faster to compile, and the same numbers, since the solver
+#: is compiled with ``-std=c99`` (no FMA contraction) and no ``-ffast-math``
+#: (tests/test_controller.py checks it).
 COMPILE_FLAGS_ENV = "PNMPC_COMPILE_FLAGS"
 DEFAULT_COMPILE_FLAGS = "-O2"
 
@@ -188,6 +192,10 @@ class FormulationOptions:
     control period of the motor commands).  Changing any of them builds (or
     loads) another solver.  The numbers' ranges: ``options.<field>`` in
     :data:`pnmpc._bounds.BOUNDS`, checked on construction.
+
+    ``compile_flags`` (the generated code's compiler options) defaults to
+    ``-O2``, or to ``$PNMPC_COMPILE_FLAGS`` (:data:`COMPILE_FLAGS_ENV`) when
+    that is set; an invalid value of the variable is refused, naming it.
     """
 
     as_option: ClassVar[bool] = True  # errors name the keyword argument (pnmpc._bounds.check_fields)
