@@ -90,7 +90,7 @@ def detection_figures(log: Mapping[str, np.ndarray], P: int, stats: Callable[[np
 
     ``detection_rate`` is detected frames / rendered frames (``docs/formats.md``),
     over all tags: detected (frame, tag) pairs / (frames * P).  ``stats`` summarises an array
-    (:func:`pnmpc.sim.log.summarize`'s median, p99, max, mean).
+    (:func:`pnmpc.sim.summary.summarize`'s median, p99, max, mean).
     """
     frames = np.asarray(log["frame"], dtype=float) == 1.0
     n_frames = int(frames.sum())

@@ -443,6 +443,7 @@ def simulate(
                 "input_variable": ctrl.input_variable.value,
                 "fov_constraint": ctrl.options.fov_constraint.value,
                 "fov_margin_deg": scenario.controller.fov_margin_deg,
+                "compile_flags": ctrl.options.compile_flags,  # the machine's PNMPC_COMPILE_FLAGS may differ
                 "predictor_model": scenario.predictor.model.value,
                 "plant_engine": scenario.plant.engine.value,
                 "camera_model": scenario.camera.model.value,
