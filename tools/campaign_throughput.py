@@ -1,9 +1,9 @@
 #!/usr/bin/env python3
 """Campaign throughput with 1 and 2 local Dask workers, against the machine's own ceiling.
 
-    .venv/bin/python tools/campaign_throughput.py [OUT_DIR] [--repeat R]
+    .venv/bin/python tools/campaign_throughput.py [OUT_DIR] [--repeat R] [--duration S]
 
-24 runs of 3 s of ``increasing-speed`` on one solver.  Each repeat measures, one after the other:
+24 runs of ``increasing-speed`` (3 s each unless ``--duration``) on one solver.  Each repeat measures, one after the other:
 
 * the campaign with 1 and with 2 local Dask workers: runs per minute, from the first submission to
   the last result (starting the cluster is excluded), and the overhead per run outside
@@ -32,8 +32,8 @@ from pnmpc.campaign import parse_campaign, read_table, run_campaign
 from pnmpc.campaign.worker import execute_run, warm_solver
 
 TEXT = (
-    "name: bench\nscenario: increasing-speed\nduration_s: 3.0\n"
-    "grid: {features.0.speed_end_mps: [1.0, 2.0]}\nseeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11]\n"
+    "name: bench\nscenario: increasing-speed\nduration_s: {duration}\n"
+    "grid: {{features.0.speed_end_mps: [1.0, 2.0]}}\nseeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11]\n"
 )
 
 
@@ -101,9 +101,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("out", nargs="?", default=None, help="scratch folder (default: a new temporary one)")
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--duration", type=float, default=3.0, help="simulated seconds per run")
     a = ap.parse_args()
     base = a.out or tempfile.mkdtemp(prefix="pnmpc-throughput-")
-    spec = parse_campaign(TEXT)
+    spec = parse_campaign(TEXT.format(duration=a.duration))
     bare = BareCeiling(spec.runs)
     campaign_ups, bare_ups, efficiencies = [], [], []
     try:
