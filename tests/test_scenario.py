@@ -222,6 +222,7 @@ def test_controller_options_map_to_nmpc_arguments(tmp_path):
             "input_bounds": "motor_torque",
             "qp_solver": "FULL_CONDENSING_QPOASES",
             "slack_l1": 1000.0,
+            "qp_mu0": 300.0,
             "weights": {"position": [10, 20, 30], "terminal_scale": 0.5},
             "c_beta_weight": {"high": 100, "low": 1},
             "perception": False,
@@ -234,6 +235,8 @@ def test_controller_options_map_to_nmpc_arguments(tmp_path):
     assert kw["qp_solver"] is QPSolver.FULL_CONDENSING_QPOASES
     # an unset slack_l2 takes the scenario default, not the NMPC one
     assert kw["slack_l1"] == 1000.0 and kw["slack_l2"] == SCENARIO_SLACK_L2
+    assert kw["qp_mu0"] == 300.0
+    assert "qp_mu0" not in Scenario.load(write(tmp_path, variant())).controller.nmpc_kwargs(0.005)  # the NMPC's
     assert kw["weights"] == CostWeights(position=(10.0, 20.0, 30.0), terminal_scale=0.5)
     assert kw["c_beta_weight"] == CBetaWeightLaw(high=100.0, low=1.0)
     assert kw["perception"] is False
@@ -326,6 +329,7 @@ from pnmpc.sim.scenario_records import CameraConfig, ControllerConfig, InitialSt
         (PlantConfig, "plant", "substep_s", 0.01, "must be in [1e-05, 0.001] s, got 0.01"),
         # RuntimeOptions's own range (options.slack_l1), reported at the file's key
         (ControllerConfig, "controller", "slack_l1", 0, "must be in (0, 1e+09] (weight), got 0"),
+        (ControllerConfig, "controller", "qp_mu0", 0, "must be in (0, 1000000], got 0"),
         (ControllerConfig, "controller", "horizon_steps", 1, "must be an integer in [2, 500] steps, got 1"),
         (
             ControllerConfig,

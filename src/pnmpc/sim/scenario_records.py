@@ -156,7 +156,7 @@ class ControllerConfig:
     ``None`` means "the NMPC's default".  The slack penalties and the terminal
     weight default to the scenario values above.  ``weights`` and
     ``c_beta_weight`` are the option records (their own checks), and
-    ``slack_l1``/``slack_l2`` have the ranges of :class:`pnmpc.options.RuntimeOptions`.
+    ``slack_l1``/``slack_l2`` and ``qp_mu0`` have the ranges of :class:`pnmpc.options.RuntimeOptions`.
     """
 
     horizon_steps: int = quantity("controller.horizon_steps", default=20)
@@ -179,6 +179,8 @@ class ControllerConfig:
     nlp_solver: NLPSolver | None = choice(NLPSolver, default=None, optional=True)
     slack_l1: float | None = quantity("options.slack_l1", default=SCENARIO_SLACK_L1, optional=True)
     slack_l2: float | None = quantity("options.slack_l2", default=SCENARIO_SLACK_L2, optional=True)
+    # HPIPM's initial barrier; None: the NMPC's.  A stiff slack wants a larger one (docs/design.md).
+    qp_mu0: float | None = quantity("options.qp_mu0", default=None, optional=True)
     weights: CostWeights | None = CostWeights(terminal_scale=SCENARIO_TERMINAL_SCALE)
     c_beta_weight: CBetaWeightLaw | None = None
 
@@ -244,7 +246,16 @@ class ControllerConfig:
             "input_bounds": self.input_bounds,
             "fov_constraint": self.fov_constraint,
         }
-        for name in ("input_variable", "qp_solver", "nlp_solver", "slack_l1", "slack_l2", "weights", "c_beta_weight"):
+        for name in (
+            "input_variable",
+            "qp_solver",
+            "nlp_solver",
+            "slack_l1",
+            "slack_l2",
+            "qp_mu0",
+            "weights",
+            "c_beta_weight",
+        ):
             value = getattr(self, name)
             if value is not None:
                 kw[name] = value
