@@ -430,6 +430,15 @@ def test_multi_threaded_workers_are_refused(tmp_path):
     assert not (tmp_path / "runs").exists()  # nothing ran
 
 
+@pytest.mark.parametrize("workers", [-1, 1.5, True])
+def test_a_bad_worker_count_is_refused_before_a_cluster_starts(workers):
+    from pnmpc.campaign import local_client
+
+    with pytest.raises(CampaignError, match=r"workers must be an integer >= 0 \(0 or None: one per core\)"):
+        with local_client(workers):
+            pass
+
+
 @DASK
 def test_report_draws_every_axis(client, tmp_path):
     from pnmpc.campaign import run_campaign

@@ -152,18 +152,19 @@ class NMPC:
     Parameters
     ----------
     platform : Platform
-    n_features : int
-        Number ``P`` of perception features (``P >= 0``).
-    horizon_steps : int
-        Shooting intervals ``N`` (default 20).
-    horizon_s : float
-        Horizon ``T`` in s (default 1.0).
+        The vehicle whose model, limits and sensor the OCP uses.
+    n_features : int, optional
+        Number ``P`` of perception features, in [0, 16] (default 1).
+    horizon_steps : int, optional
+        Shooting intervals ``N``, in [2, 500] (default 20).
+    horizon_s : float, optional
+        Horizon ``T``, s, in (0, 60] (default 1.0); ``T / N`` must be in [1e-3, 1] s.
     options : NMPCOptions, FormulationOptions, RuntimeOptions or a tuple of the two records, optional
         The options as records: what shapes the generated solver
         (:class:`~pnmpc.options.FormulationOptions`, the cache key) and what
         is read at run time (:class:`~pnmpc.options.RuntimeOptions`).  The
         defaults where omitted.
-    **fields
+    **fields : Any
         Fields of either record, a shorthand that changes single fields of
         ``options``, e.g. ``qp_solver=QPSolver.FULL_CONDENSING_QPOASES``,
         ``nlp_solver=NLPSolver.SQP``, ``input_bounds=InputBounds.CONSTANT``,
@@ -274,6 +275,11 @@ class NMPC:
 
         HPIPM's settings that acados_template lacks, the slack weights and,
         for ``CostModule.NONLINEAR_LS``, the weight matrices.
+
+        Parameters
+        ----------
+        solver : AcadosOcpSolver
+            A solver of this controller's OCP (same ``N``, ``P`` and options); modified in place.
         """
         slacks = slack_weights(self.platform, self.n_features, self.options.formulation, self.options.runtime)
         w = self.node_cost_weights()
@@ -287,7 +293,15 @@ class NMPC:
 
     # ------------------------------------------------------------------ helpers
     def hover_reference(self, position=(0.0, 0.0, 1.0), yaw: float = 0.0) -> np.ndarray:
-        """An (N+1, 18) reference that holds ``position`` and ``yaw``."""
+        """An (N+1, 18) reference that holds ``position`` and ``yaw``.
+
+        Parameters
+        ----------
+        position : array_like, shape (3,), optional
+            Position to hold, in W, m (default ``(0, 0, 1)``); the other columns but yaw are zero.
+        yaw : float, optional
+            Yaw to hold, rad (default 0).
+        """
         ref = np.zeros((self.N + 1, REFERENCE_DIM))
         ref[:, 0:3] = position
         ref[:, 8] = yaw
@@ -386,6 +400,19 @@ class NMPC:
 
         Runs before the new state is known.  Call :meth:`feedback` with the
         state next.  Only for ``NLPSolver.SQP_RTI``.
+
+        Parameters
+        ----------
+        reference : array_like, shape (N+1, 18)
+            ``[p, v, eta, omega, acc, omega_dot]`` per shooting node (m, m/s, rad, rad/s, m/s^2, rad/s^2).
+        features : array_like, shape (N+1, P, 6)
+            Predicted ``[M_j, M_j_dot]`` per node, in W (m, m/s).
+
+        Raises
+        ------
+        ControllerArgumentError
+            Another NLP solver than ``SQP_RTI``, or a wrong shape; non-finite values raise here
+            (before the first step: in :meth:`feedback`).
         """
         if self.options.nlp_solver is not NLPSolver.SQP_RTI:
             raise ControllerArgumentError("prepare()/feedback() split needs nlp_solver=NLPSolver.SQP_RTI")
@@ -407,7 +434,13 @@ class NMPC:
 
     @_exclusive
     def feedback(self, x) -> StepResult:
-        """RTI feedback phase: the QP with the new ``x0``; returns the step result."""
+        """RTI feedback phase: the QP with the new ``x0``; returns the step result.
+
+        Parameters
+        ----------
+        x : array_like, shape (12 + n + P,)
+            Current state; its ``c_beta`` part is recomputed from the pose and the prepared features.
+        """
         t0 = time.perf_counter()
         if not self._prepared:
             raise ControllerArgumentError("feedback() needs a prepare() first")

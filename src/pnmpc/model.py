@@ -621,14 +621,34 @@ def state_derivative(platform: Platform, x, u, features) -> np.ndarray:
 
 
 def output_map(platform: Platform, x, u, features) -> np.ndarray:
-    """Evaluate ``y = h(x, u)`` of eq. 15, shape (18 + P,)."""
+    """Evaluate the output ``y = h(x, u)`` of eq. 15 (here a function of ``x`` alone), shape (18 + P,).
+
+    Parameters
+    ----------
+    platform : Platform
+    x : array_like, shape (12 + n + P,)
+        State; ``y`` takes its ``c_beta`` from the augmented state, not from the pose.
+    u : array_like, shape (n,)
+        ``gamma_dot``, N/s (``y`` does not depend on it: ``acc`` and ``omega_dot`` come from ``gamma``).
+    features : array_like, shape (P, 6)
+        ``[M_j, M_j_dot]`` in W; only its row count ``P`` matters here.
+    """
     feats = _check_features(features)
     _, h, _ = _numeric_functions(platform, feats.shape[0])
     return np.asarray(h(np.asarray(x, float), np.asarray(u, float), feats.ravel())).ravel()
 
 
 def c_beta_from_pose(platform: Platform, x, features) -> np.ndarray:
-    """``c_beta`` of each feature from the pose in ``x`` (algebraic), shape (P,)."""
+    """``c_beta`` of each feature from the pose in ``x`` (algebraic), shape (P,).
+
+    Parameters
+    ----------
+    platform : Platform
+    x : array_like, shape (12 + n + P,)
+        State; only ``p`` (m) and ``eta`` (rad) are used.
+    features : array_like, shape (P, 6)
+        ``[M_j, M_j_dot]`` in W (m, m/s); only the positions ``M_j`` are used.
+    """
     feats = _check_features(features)
     _, _, cb = _numeric_functions(platform, feats.shape[0])
     x = np.asarray(x, float)

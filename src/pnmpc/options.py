@@ -150,6 +150,18 @@ class CBetaWeightLaw:
             raise record_error(self, "high_until_fraction", reason)
 
     def breakpoints(self, cos_alpha: float) -> tuple[float, float]:
+        """The breakpoints ``(c_high, c_low)`` of the law, as cosines.
+
+        Parameters
+        ----------
+        cos_alpha : float
+            Cosine of the sensor's FoV half-angle (not checked).
+
+        Returns
+        -------
+        tuple of float
+            ``cos_alpha + fraction * (1 - cos_alpha)`` for ``high_until_fraction`` and ``low_from_fraction``.
+        """
         span = 1.0 - cos_alpha
         return cos_alpha + self.high_until_fraction * span, cos_alpha + self.low_from_fraction * span
 
@@ -353,7 +365,14 @@ class NMPCOptions:
         return self.formulation.code_key()
 
     def replace(self, **changes: Any) -> NMPCOptions:
-        """A copy with fields of either record changed (by field name), validated."""
+        """A copy with fields of either record changed (by field name), validated.
+
+        Parameters
+        ----------
+        **changes : Any
+            Field names of either record, or ``formulation=`` / ``runtime=`` (whole records), as in
+            :meth:`from_kwargs`; unknown names raise :class:`~pnmpc.errors.ControllerArgumentError`.
+        """
         return NMPCOptions.from_kwargs(changes, base=self)
 
     @classmethod
@@ -363,6 +382,18 @@ class NMPCOptions:
         ``options`` is None, an :class:`NMPCOptions`, one record or a tuple of
         records (:class:`FormulationOptions`, :class:`RuntimeOptions`);
         ``kwargs`` then change single fields (see :meth:`from_kwargs`).
+
+        Parameters
+        ----------
+        options : NMPCOptions, FormulationOptions, RuntimeOptions, tuple or list of them, optional
+            The base records, applied in order (a later one replaces an earlier one's part); the defaults if None.
+        kwargs : mapping of str to Any, optional
+            Field changes applied on top (:meth:`from_kwargs`); none if None.
+
+        Raises
+        ------
+        ControllerArgumentError
+            An item of ``options`` of another type, or a refused field (:meth:`from_kwargs`).
         """
         base = cls()
         records = options if isinstance(options, (tuple, list)) else () if options is None else (options,)
@@ -386,6 +417,18 @@ class NMPCOptions:
 
         ``formulation=`` and ``runtime=`` pass whole records; other names
         change single fields of them (of ``base``, or the defaults).
+
+        Parameters
+        ----------
+        kwargs : mapping of str to Any
+            Field names of either record to values, plus ``formulation`` / ``runtime``.
+        base : NMPCOptions, optional
+            The options changed; the defaults if None.
+
+        Raises
+        ------
+        ControllerArgumentError
+            An unknown name, a record of the wrong type, or a value its record or :meth:`validate` refuses.
         """
         kwargs = dict(kwargs)
         base = base if base is not None else cls()

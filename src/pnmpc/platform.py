@@ -68,7 +68,13 @@ class Platform:
     # ------------------------------------------------------------ constructors
     @classmethod
     def preset(cls, name: str | PlatformPreset) -> Platform:
-        """Load a shipped preset, e.g. ``"quad_x"`` or ``"hex_tilted"``."""
+        """Load a shipped preset, e.g. ``"quad_x"`` or ``"hex_tilted"``.
+
+        Parameters
+        ----------
+        name : str or PlatformPreset
+            The preset's name (a :class:`PlatformPreset` value); another raises :class:`PlatformError`.
+        """
         try:
             if not isinstance(name, (PlatformPreset, str)):  # Enum's own error would repr the whole value
                 raise ValueError
@@ -86,6 +92,11 @@ class Platform:
         The file must be a regular file of at most 1 MiB of UTF-8 text
         (:func:`pnmpc._yaml_io.read_text_file`); anything else raises
         :class:`PlatformError`.
+
+        Parameters
+        ----------
+        path : str or Path
+            The platform file; it becomes the platform's ``source``.
         """
         path = Path(path)
         text = read_text_file(path, PlatformError, "platform file")
@@ -96,20 +107,47 @@ class Platform:
         """Parse YAML text (safe loader, bounded: :func:`pnmpc._yaml_io.load_yaml`) and validate it.
 
         ``text`` may also be UTF-8 ``bytes``.  Every failure is a :class:`PlatformError`.
+
+        Parameters
+        ----------
+        text : str or bytes
+            The platform file's YAML: at most 2**20 bytes, or characters for a ``str``.
+        source : str, optional
+            Where the text came from: named in the errors and kept as the platform's ``source``.
         """
         data = parse_yaml(text, source, PlatformError)
         return cls.from_dict(data, source=source)
 
     @classmethod
     def from_dict(cls, data: Any, source: str = "<dict>") -> Platform:
-        """Validate a mapping with the platform file's keys."""
+        """Validate a mapping with the platform file's keys.
+
+        Parameters
+        ----------
+        data : mapping
+            The platform file's content as parsed YAML (``docs/formats.md``).
+        source : str, optional
+            Where the data came from: named in the errors and kept as the platform's ``source``.
+
+        Raises
+        ------
+        PlatformError
+            Naming ``source`` and the key.
+        """
         from ._platform_file import PlatformParser
 
         return PlatformParser(source).parse(data)
 
     @classmethod
     def from_spec(cls, spec: str | Path | Platform) -> Platform:
-        """A preset name, a platform file path, or an existing platform."""
+        """A preset name, a platform file path, or an existing platform.
+
+        Parameters
+        ----------
+        spec : str, Path, PlatformPreset or Platform
+            A platform is returned as it is; a preset's name loads the preset (before any file of that name);
+            anything else is read as a platform file (:meth:`from_yaml`).
+        """
         if isinstance(spec, Platform):
             return spec
         if isinstance(spec, PlatformPreset):
@@ -181,7 +219,13 @@ class Platform:
         return np.array(cols).T
 
     def allocation_rank(self, tol: float = 1e-9) -> int:
-        """``rank(G)``: 4 for collinear quadrotors, up to 6 for tilted rotors."""
+        """``rank(G)``: 4 for collinear quadrotors, up to 6 for tilted rotors.
+
+        Parameters
+        ----------
+        tol : float, optional
+            Singular values of ``G`` at or below it count as zero (``numpy.linalg.matrix_rank``).
+        """
         return int(np.linalg.matrix_rank(self.allocation_matrix(), tol=tol))
 
     # ------------------------------------------------------------ thrust limits
@@ -217,19 +261,37 @@ class Platform:
 
     # ------------------------------------------------------------ motor model
     def speed_from_thrust(self, gamma: np.ndarray) -> np.ndarray:
-        """Rotor speeds ``w = sqrt(f / c_f)``, rad/s, shape (n,)."""
+        """Rotor speeds ``w = sqrt(f / c_f)``, rad/s, shape (n,).
+
+        Parameters
+        ----------
+        gamma : array_like, shape (n,)
+            Propeller forces ``f``, N; negative ones count as 0.
+        """
         return np.sqrt(np.maximum(np.asarray(gamma, float), 0.0) / self.thrust_coefficients)
 
     def motor_time_constants(self, gamma: np.ndarray) -> np.ndarray:
         """Time constants of the rotor speeds at forces ``gamma``, s, shape (n,).
 
         ``J_r / (2 c_tau w)``: ``J_r w_dot = tau - c_tau w^2`` linearised at
-        ``w``, torque held.  Slowest at low speed, fastest at ``speed_max``.
+        ``w``, torque held.  Slowest at low speed, fastest at the top of the thrust range
+        (``thrust_bounds[1]``, where ``w = min(speed_max, sqrt(torque_max / c_tau))``).
+
+        Parameters
+        ----------
+        gamma : array_like, shape (n,)
+            Propeller forces, N (negative ones count as 0); a zero force gives an infinite time constant.
         """
         return self.rotor_inertias / (2.0 * self.drag_coefficients * self.speed_from_thrust(gamma))
 
     def thrust_from_speed(self, w: np.ndarray) -> np.ndarray:
-        """Propeller forces ``f = c_f w^2``, N, shape (n,)."""
+        """Propeller forces ``f = c_f w^2``, N, shape (n,).
+
+        Parameters
+        ----------
+        w : array_like, shape (n,)
+            Rotor speeds, rad/s (not checked against the speed limits).
+        """
         return self.thrust_coefficients * np.asarray(w, float) ** 2
 
     # ------------------------------------------------------------ identity

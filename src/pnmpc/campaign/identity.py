@@ -83,7 +83,18 @@ def _platform_text(data: dict, base_dir: Path | None) -> str:
 
 
 def run_id_of(scenario_data: dict, base_dir: Path | None, fault: str | None = None) -> str:
-    """The run id of a resolved scenario mapping (16 hex digits)."""
+    """The run id of a resolved scenario mapping (16 hex digits).
+
+    Parameters
+    ----------
+    scenario_data : dict
+        The run's resolved scenario mapping (seed and duration included), hashed as :func:`canonical_json`.
+    base_dir : Path or None
+        Where a relative ``platform`` file path resolves (the current directory if None); that file's
+        text is hashed too (nothing for a preset, or a file that cannot be read).
+    fault : str or None, optional
+        The test-only fault's name (e.g. ``"raise"``); hashed only if not empty.
+    """
     h = hashlib.sha256()
     h.update(canonical_json(scenario_data).encode())
     h.update(b"\0platform\0" + _platform_text(scenario_data, base_dir).encode())

@@ -142,6 +142,16 @@ def local_client(workers: int | None = None) -> Iterator[Any]:
 
     ``workers`` single-threaded worker processes (default: one per core),
     each under a nanny that restarts it if its run kills it.
+
+    Parameters
+    ----------
+    workers : int, optional
+        Number of worker processes, >= 0; None (or 0) for ``os.cpu_count()``.
+
+    Raises
+    ------
+    CampaignError
+        If ``workers`` is not an integer >= 0.
     """
     with _client(None, workers) as client:
         yield client
@@ -162,6 +172,9 @@ def _client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
         finally:
             client.close()
         return
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 0):
+        shown = workers if isinstance(workers, int) else type(workers).__name__
+        raise CampaignError(f"workers must be an integer >= 0 (0 or None: one per core), got {shown}")
     n = workers or os.cpu_count() or 1
     import logging
 

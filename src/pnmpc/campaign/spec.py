@@ -201,6 +201,12 @@ def builtin_campaigns() -> dict[str, str]:
 def load_campaign(name_or_path: str | Path) -> CampaignSpec:
     """Load a built-in campaign by name, or a campaign file, and expand its runs.
 
+    Parameters
+    ----------
+    name_or_path : str or Path
+        A built-in campaign's name (an existing file of that name wins), or a campaign file; its
+        relative scenario path resolves against the file's folder.
+
     Raises
     ------
     CampaignError
@@ -222,7 +228,22 @@ def load_campaign(name_or_path: str | Path) -> CampaignSpec:
 
 
 def parse_campaign(text: str, source: str = "<string>", base_dir: Path | None = None) -> CampaignSpec:
-    """Parse campaign YAML text; see the module docstring for the keys."""
+    """Parse campaign YAML text; see the module docstring for the keys.
+
+    Parameters
+    ----------
+    text : str or bytes
+        The campaign file's YAML (UTF-8 if bytes).
+    source : str, optional
+        Where the text came from, named in the errors.
+    base_dir : Path, optional
+        Where a relative scenario file path resolves; the current directory if None.
+
+    Raises
+    ------
+    CampaignError
+        One line naming ``source`` (and the key, for a refused value).
+    """
     data = parse_yaml(text, source, CampaignError)
     return _CampaignParser(source, base_dir).parse(data)
 
@@ -480,7 +501,7 @@ class _CampaignParser:
         for i, entry in enumerate(value):
             if not isinstance(entry, Mapping) or not {"seed", "fault"} <= set(entry) <= {"seed", "fault", "where"}:
                 raise self.fail(
-                    f"test_faults[{i}]", "must be {seed: N, fault: raise|exit|segfault, where: {axis: value}}"
+                    f"test_faults[{i}]", "must be {seed: N, fault: raise|diverge|exit|segfault, where: {axis: value}}"
                 )
             where = entry.get("where", {})
             if not isinstance(where, Mapping):

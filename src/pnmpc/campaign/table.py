@@ -113,7 +113,15 @@ def _cell(value: Any) -> Any:
 
 
 def table_rows(spec: CampaignSpec, out_dir: Path) -> list[dict[str, Any]]:
-    """One row per finished run of ``spec``, in the campaign's run order."""
+    """One row per finished run of ``spec``, in the campaign's run order.
+
+    Parameters
+    ----------
+    spec : CampaignSpec
+        The campaign whose runs are looked up.
+    out_dir : Path
+        The campaign's output folder (its ``runs/<run_id>/`` records); a run without a whole record is left out.
+    """
     rows = []
     for run in spec.runs:
         record, summary = read_record(out_dir, run.run_id)
@@ -147,7 +155,15 @@ def _pyarrow():
 
 
 def write_table(spec: CampaignSpec, out_dir: Path) -> list[dict[str, Any]]:
-    """Write ``campaign.parquet`` and ``campaign.csv`` from the records; returns the rows."""
+    """Write ``campaign.parquet`` and ``campaign.csv`` from the records; returns the rows.
+
+    Parameters
+    ----------
+    spec : CampaignSpec
+        The campaign whose finished runs make the rows (:func:`table_rows`).
+    out_dir : Path
+        The campaign's output folder, which must exist; both tables are written into it.
+    """
     pa, pq = _pyarrow()
 
     out_dir = Path(out_dir)
@@ -184,7 +200,13 @@ def _csv_text(v: Any) -> str:
 
 
 def read_table(out_dir: str | Path) -> list[dict[str, Any]]:
-    """The rows of ``DIR/campaign.parquet`` as dicts."""
+    """The rows of ``DIR/campaign.parquet`` as dicts.
+
+    Parameters
+    ----------
+    out_dir : str or Path
+        The campaign's output folder ``DIR``; without a ``campaign.parquet`` a :class:`CampaignError` is raised.
+    """
     _, pq = _pyarrow()
 
     path = Path(out_dir) / "campaign.parquet"

@@ -276,6 +276,11 @@ class VirtualCamera:
 
         The tag spans ``fx * tag_size_m / Z`` pixels, so a pixel error ``sigma``
         on its apparent size gives ``sigma_Z = Z**2 * sigma / (fx * tag_size_m)``.
+
+        Parameters
+        ----------
+        Z : float
+            Depth along the optical axis, m (not checked; only its square enters).
         """
         return float(Z) ** 2 * self._pixel_noise_px / (self._intrinsics.fx * self._tag_size_m)
 

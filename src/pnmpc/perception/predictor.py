@@ -404,7 +404,13 @@ class FeaturePredictor:
         return True
 
     def state_at(self, t: float) -> NDArray[np.float64]:
-        """Full predicted state mean at time ``t``, shape (n_state,)."""
+        """Full predicted state mean at time ``t``, shape (n_state,).
+
+        Parameters
+        ----------
+        t : float
+            Query time, s; before :attr:`time` the mean is extrapolated backwards.
+        """
         t_post = self._require_initialized()
         F, _ = self._transition(float(t) - t_post)
         return F @ self._x
@@ -453,7 +459,12 @@ class FeaturePredictor:
         """Predicted state covariance at time ``t``, shape (n_state, n_state).
 
         Units follow the state (m^2, m^2/s, ...). Without new measurements it
-        grows with ``t - time``.
+        grows with ``|t - time|``.
+
+        Parameters
+        ----------
+        t : float
+            Query time, s; before :attr:`time` the covariance grows with ``|t - time|`` too.
         """
         t_post = self._require_initialized()
         _, P = self._propagate(self._x, self._P, float(t) - t_post)

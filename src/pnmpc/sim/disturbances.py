@@ -78,7 +78,14 @@ class Gust:
         check_fields(self)
 
     def force_at(self, t: np.ndarray) -> np.ndarray:
-        """Force at times ``t`` (K,), shape (K, 3), N."""
+        """Force at times ``t`` (K,), shape (K, 3), N.
+
+        Parameters
+        ----------
+        t : float or ndarray, shape (K,)
+            Times, s; the force is ``force_n`` for ``start_s <= t < start_s + duration_s`` (1 ns
+            tolerance on both edges), zero elsewhere.
+        """
         t = np.atleast_1d(np.asarray(t, dtype=float))
         # Sub-step times are built as t0 + k h and land a few ulps off the
         # window's edges: compare with a tolerance far below any sub-step.

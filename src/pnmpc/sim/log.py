@@ -127,7 +127,17 @@ class LogColumns:
         return {c: i for i, c in enumerate(self.numeric)}
 
     def group(self, prefix: str, count: int, suffix: str = "") -> list[str]:
-        """E.g. ``group("f", 4)`` -> ``["f1", "f2", "f3", "f4"]``."""
+        """E.g. ``group("f", 4)`` -> ``["f1", "f2", "f3", "f4"]``.
+
+        Parameters
+        ----------
+        prefix : str
+            Text before the 1-based index.
+        count : int
+            Number of names; none when ``count <= 0``.
+        suffix : str, optional
+            Text after the index, e.g. ``"_x"``.
+        """
         return [f"{prefix}{i + 1}{suffix}" for i in range(count)]
 
 
@@ -211,7 +221,17 @@ class RunLog:
         return np.full(len(self.columns.numeric), np.nan)
 
     def append(self, numeric: np.ndarray, status: str, fallback: str) -> None:
-        """Store one row and write it to the file (if any)."""
+        """Store one row and write it to the file (if any).
+
+        Parameters
+        ----------
+        numeric : ndarray, shape (len(columns.numeric),)
+            The numeric columns in :attr:`LogColumns.numeric` order (e.g. from :meth:`new_row`).
+        status : str
+            The ``status`` column.
+        fallback : str
+            The ``fallback`` column: why the step fell back, ``"none"`` when it did not.
+        """
         block = self._blocks[-1]
         if self._filled == block.shape[0]:
             block = np.full((LOG_CHUNK_ROWS, block.shape[1]), np.nan)
@@ -243,10 +263,22 @@ class RunLog:
 def read_log(path: str | Path) -> dict[str, np.ndarray]:
     """Read a ``log.csv`` into a dict of column arrays.
 
-    Text columns (``status``, ``fallback``) come back as str arrays, all others
-    as float.  A last line cut short by a crash is skipped.  The file must be a
-    regular file of at most :data:`MAX_LOG_BYTES` bytes of UTF-8 text, with
-    lines of at most :data:`MAX_LOG_LINE_BYTES` bytes.
+    Text columns (``status``, ``fallback``) come back as str arrays, the numeric
+    ones as float.  A row with another number of fields than the header (a
+    last line cut short by a crash) is skipped.  The file must be a regular
+    file of at most :data:`MAX_LOG_BYTES` bytes of UTF-8 text, with lines of at
+    most :data:`MAX_LOG_LINE_BYTES` characters.
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``log.csv`` file.
+
+    Returns
+    -------
+    dict of str -> ndarray
+        One array per header column, one entry per row that has as many fields as the header (other
+        rows are skipped); a column holding a value that is not a number comes back as str.
 
     Raises
     ------

@@ -90,7 +90,13 @@ class Motion(ABC):
         """
 
     def position_at(self, t: ArrayLike) -> NDArray[np.float64]:
-        """Feature position ``M`` at time(s) ``t``, shape (3,) or (K, 3), m."""
+        """Feature position ``M`` at time(s) ``t``, shape (3,) or (K, 3), m.
+
+        Parameters
+        ----------
+        t : float or array_like, shape (K,)
+            Time, s (as :meth:`state`).
+        """
         return self.state(t)[..., 0:3]
 
 
@@ -111,6 +117,13 @@ class StaticMotion(Motion):
         check_fields(self, error=MotionConfigError)
 
     def state(self, t: ArrayLike) -> NDArray[np.float64]:
+        """Feature ``[M, M_dot]`` at time(s) ``t``: shape (6,) for a scalar ``t``, else (K, 6), m and m/s in W.
+
+        Parameters
+        ----------
+        t : float or array_like, shape (K,)
+            Time, s (only its shape matters); ValueError if ``t`` has more than one dimension.
+        """
         ts, scalar = _times(t)
         pos = np.broadcast_to(np.asarray(self.position), (ts.size, 3))
         return _pack(pos, np.zeros((ts.size, 3)), scalar)
@@ -166,7 +179,13 @@ class BackAndForthMotion(Motion):
         return (np.asarray(self.end) - np.asarray(self.start)) / self.length_m
 
     def speed_envelope(self, t: ArrayLike) -> NDArray[np.float64]:
-        """Ramped peak speed ``v(t)``, m/s, same shape as ``t``."""
+        """Ramped peak speed ``v(t)``, m/s, same shape as ``t``.
+
+        Parameters
+        ----------
+        t : float or array_like
+            Time, s; clipped to ``[0, ramp_time_s]`` (``v(0)`` before 0, ``speed_end_mps`` after the ramp).
+        """
         t = np.asarray(t, dtype=float)
         T = float(self.ramp_time_s)  # type: ignore[arg-type]  # set in __post_init__
         v0, v1 = self.speed_start_mps, self.speed_end_mps
@@ -187,6 +206,13 @@ class BackAndForthMotion(Motion):
         return np.where(t < 0.0, v0 * t, ramp_part + v1 * np.maximum(t - T, 0.0))
 
     def state(self, t: ArrayLike) -> NDArray[np.float64]:
+        """Feature ``[M, M_dot]`` at time(s) ``t``: shape (6,) for a scalar ``t``, else (K, 6), m and m/s in W.
+
+        Parameters
+        ----------
+        t : float or array_like, shape (K,)
+            Time, s; ValueError if ``t`` has more than one dimension.
+        """
         ts, scalar = _times(t)
         L = self.length_m
         phase = 2.0 / L * self._distance_integral(ts)
@@ -232,6 +258,13 @@ class CircleMotion(Motion):
         return self.speed_mps / self.radius
 
     def state(self, t: ArrayLike) -> NDArray[np.float64]:
+        """Feature ``[M, M_dot]`` at time(s) ``t``: shape (6,) for a scalar ``t``, else (K, 6), m and m/s in W.
+
+        Parameters
+        ----------
+        t : float or array_like, shape (K,)
+            Time, s; ValueError if ``t`` has more than one dimension.
+        """
         ts, scalar = _times(t)
         w = self.angular_rate
         a = w * ts + self.phase0
@@ -268,6 +301,13 @@ class FigureEightMotion(Motion):
         check_fields(self, error=MotionConfigError)
 
     def state(self, t: ArrayLike) -> NDArray[np.float64]:
+        """Feature ``[M, M_dot]`` at time(s) ``t``: shape (6,) for a scalar ``t``, else (K, 6), m and m/s in W.
+
+        Parameters
+        ----------
+        t : float or array_like, shape (K,)
+            Time, s; ValueError if ``t`` has more than one dimension.
+        """
         ts, scalar = _times(t)
         w = 2.0 * math.pi / self.period_s
         zeros = np.zeros_like(ts)

@@ -162,7 +162,13 @@ _UNUSED_ATTITUDE.setflags(write=False)
 
 
 class PinholeSource:
-    """The pinhole :class:`~pnmpc.perception.VirtualCamera` as a :class:`FeatureSource`."""
+    """The pinhole :class:`~pnmpc.perception.VirtualCamera` as a :class:`FeatureSource`.
+
+    Parameters
+    ----------
+    camera : VirtualCamera
+        The camera polled (kept as :attr:`camera`; its capture clock advances with each poll).
+    """
 
     log_columns: tuple[str, ...] = ()
 
@@ -170,6 +176,17 @@ class PinholeSource:
         self.camera = camera
 
     def poll(self, t: float, body: np.ndarray, features: np.ndarray) -> list[FeatureMeasurement]:
+        """Advance the camera to ``t``; return the measurements delivered by then, in W, oldest first.
+
+        Parameters
+        ----------
+        t : float
+            Current time, s; must not decrease between calls (:class:`~pnmpc.errors.CameraTimeError`).
+        body : ndarray, shape (12,)
+            True ``[p, v, eta, omega]`` at ``t`` (m, m/s, rad, rad/s); only ``p`` and ``eta`` are used.
+        features : ndarray, shape (P, 6)
+            True ``[M_j, M_j_dot]`` in W at ``t`` (m, m/s); only the positions are used.
+        """
         # The attitude is used only at a capture (a delivered measurement carries its own pose).
         R = rotation_zyx(*body[6:9]) if self.camera.capture_due(t) else _UNUSED_ATTITUDE
         out = []

@@ -179,9 +179,9 @@ class Plant:
     platform : Platform
         The nominal platform (the one the controller uses).
     control_period_s : float
-        Zero-order-hold period of the torque command, s (> 0).
+        Zero-order-hold period of the torque command, s, in [1/2000, 1/10] (``ScenarioError`` otherwise).
     substep_s : float
-        Largest RK4 sub-step, s (> 0, default 1 ms).  The period is split
+        Largest RK4 sub-step, s (the range of ``plant.substep_s``, default 1 ms).  The period is split
         into ``ceil(control_period_s / substep_s)`` equal sub-steps.
     disturbances : PlantDisturbances, optional
         Mismatch and disturbances; none by default.
@@ -288,6 +288,11 @@ class Plant:
         ``torque`` (n, N m; default: the last applied one) only matters with
         the rotor-inertia effects.  Costs one extra function call: the loop
         uses :attr:`PlantStep.acceleration_start` instead.
+
+        Parameters
+        ----------
+        torque : ndarray, shape (n,), optional
+            Motor torques, N m, saturated first (:meth:`saturate`); None: the last applied ones.
         """
         tau = self._last_torque if torque is None else self.saturate(torque)
         _, acc = self._fun(self._s, tau, self._external_force(self.t))
@@ -313,6 +318,15 @@ class Plant:
 
         ``c_beta`` is computed from the noisy pose.  Draws from :attr:`rng`
         only when the noise is active.
+
+        Parameters
+        ----------
+        features : ndarray, shape (P, 6) or (P, 3), optional
+            Features ``[M_j, M_j_dot]`` or ``M_j`` in W, m (as :meth:`true_state`); None gives P = 0.
+
+        Returns
+        -------
+        ndarray, shape (12 + n + P,)
         """
         noise = self.disturbances.estimate_noise
         body = self._s[:12].copy()
@@ -336,7 +350,13 @@ class Plant:
 
     # ------------------------------------------------------------------ dynamics
     def saturate(self, torque: np.ndarray) -> np.ndarray:
-        """Clip torques to the platform's motor limits, N m, (n,)."""
+        """Clip torques to the platform's motor limits, N m, (n,).
+
+        Parameters
+        ----------
+        torque : array_like, shape (n,)
+            Motor torques, N m; clipped to ``[torque_min, torque_max]`` per rotor (NaN stays NaN).
+        """
         # minimum(maximum()) is np.clip's result (NaN included) at a fraction of its call overhead.
         return np.minimum(np.maximum(np.asarray(torque, dtype=float), self._tau_lo), self._tau_hi)
 
@@ -372,8 +392,22 @@ class Plant:
     def step(self, torque: np.ndarray) -> PlantStep:
         """Hold ``torque`` (n,), N m, for one control period and advance the plant.
 
-        The torques are saturated first.  Raises ValueError if the command is
-        not finite (the caller decides what a non-finite command means).
+        The torques are saturated first; a command that is not finite is refused
+        (the caller decides what a non-finite command means).
+
+        Parameters
+        ----------
+        torque : array_like, shape (n,)
+            Commanded motor torques, N m, finite; clipped to ``[torque_min, torque_max]`` (:meth:`saturate`).
+
+        Returns
+        -------
+        PlantStep
+
+        Raises
+        ------
+        ScenarioError
+            (a ``ValueError``) If ``torque`` is not ``n`` finite values.
         """
         torque = np.asarray(torque, dtype=float)
         if torque.shape != (self.platform.n_rotors,) or not np.isfinite(torque).all():

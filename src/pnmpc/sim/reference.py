@@ -99,7 +99,13 @@ class FollowFeatureReference:
         return ref
 
     def initial_position(self, feature_positions: np.ndarray) -> np.ndarray:
-        """Reference position for the true feature positions (P, 3) at t = 0, m."""
+        """Reference position for the true feature positions (P, 3) at t = 0, m.
+
+        Parameters
+        ----------
+        feature_positions : ndarray, shape (P, 3)
+            Feature positions in W, m (further columns are ignored); returns row ``feature`` + ``offset``.
+        """
         return np.asarray(feature_positions, dtype=float)[self.feature, 0:3] + np.asarray(self.offset)
 
 
@@ -142,7 +148,13 @@ class FollowCentroidReference:
         return ref
 
     def initial_position(self, feature_positions: np.ndarray) -> np.ndarray:
-        """Reference position for the true feature positions (P, 3) at t = 0, m."""
+        """Reference position for the true feature positions (P, 3) at t = 0, m.
+
+        Parameters
+        ----------
+        feature_positions : ndarray, shape (P, 3)
+            Feature positions in W, m (further columns are ignored); returns their mean + ``offset``.
+        """
         return np.asarray(feature_positions, dtype=float)[:, 0:3].mean(axis=0) + np.asarray(self.offset)
 
 
@@ -171,5 +183,11 @@ class HoverReference:
         return ref
 
     def initial_position(self, feature_positions: np.ndarray) -> np.ndarray:
-        """The hover point, m (the features do not matter)."""
+        """The hover point, m (the features do not matter).
+
+        Parameters
+        ----------
+        feature_positions : ndarray, shape (P, 3)
+            Feature positions in W, m; ignored.
+        """
         return np.asarray(self.position, dtype=float)

@@ -163,6 +163,12 @@ class Scenario:
     def load(cls, name_or_path: str | Path) -> Scenario:
         """Load a built-in scenario by name, or a scenario file.
 
+        Parameters
+        ----------
+        name_or_path : str or Path
+            A built-in name (:func:`builtin_scenarios`; an existing file of that name wins) or a scenario
+            file (regular, at most 1 MiB of UTF-8); its relative platform path resolves from its folder.
+
         Raises
         ------
         ScenarioError
@@ -192,13 +198,44 @@ class Scenario:
         ``text`` may also be UTF-8 ``bytes``.  ``base_dir`` is where relative
         platform paths resolve (the scenario file's folder); None means the
         current directory.
+
+        Parameters
+        ----------
+        text : str or bytes
+            The YAML document (bytes: UTF-8); at most 1 MiB.
+        source : str, optional
+            Name of the document in error messages and :attr:`source`.
+        base_dir : Path, optional
+            Folder of relative platform paths; None: the current directory.
+
+        Raises
+        ------
+        ScenarioError
+            If the YAML is malformed, exceeds a limit, or the scenario is invalid.
+        PlatformError
+            If the platform file it names is invalid.
         """
         data = parse_yaml(text, source, ScenarioError)  # the safe loader, refusing duplicate keys
         return cls.from_dict(data, source=source, base_dir=base_dir)
 
     @classmethod
     def from_dict(cls, data: Any, source: str = "<dict>", base_dir: Path | None = None) -> Scenario:
-        """Validate a mapping with the scenario file's keys."""
+        """Validate a mapping with the scenario file's keys.
+
+        Parameters
+        ----------
+        data : mapping
+            The parsed document (``docs/formats.md``, "Scenario file"); None is refused as empty.
+        source : str, optional
+            Name of the data in error messages and :attr:`source`.
+        base_dir : Path, optional
+            Folder of relative platform paths; None: the current directory.
+
+        Raises
+        ------
+        ScenarioError, PlatformError
+            As :meth:`from_yaml_text`.
+        """
         from ._scenario_parser import ScenarioParser
 
         return ScenarioParser(source, base_dir).parse(data)
@@ -224,7 +261,13 @@ class Scenario:
         return self.controller.perception
 
     def feature_states(self, t: float) -> np.ndarray:
-        """True ``[M_j, M_j_dot]`` of every feature at ``t``, shape (P, 6)."""
+        """True ``[M_j, M_j_dot]`` of every feature at ``t``, shape (P, 6).
+
+        Parameters
+        ----------
+        t : float
+            Time, s.
+        """
         return np.array([m.state(float(t)) for m in self.features]).reshape(-1, 6)
 
     def initial_body_state(self) -> np.ndarray:

@@ -202,7 +202,17 @@ class ControllerConfig:
             raise record_error(self, name, reason, error=ScenarioError) from None
 
     def horizon_for(self, platform) -> float:
-        """``horizon_s``, lengthened to ``horizon_motor_factor`` rotor time constants at hover, s."""
+        """``horizon_s``, lengthened to ``horizon_motor_factor`` rotor time constants at hover, s.
+
+        The lengthening stops at ``min(MAX_HORIZON_S, horizon_steps * MAX_SHOOTING_INTERVAL_S)``
+        (:mod:`pnmpc.controller`); ``horizon_s`` itself is never shortened.
+
+        Parameters
+        ----------
+        platform : Platform
+            Whose slowest rotor time constant at the hover forces (:meth:`pnmpc.Platform.motor_time_constants`)
+            is used.
+        """
         slowest = float(np.max(platform.motor_time_constants(platform.hover_thrusts())))
         from ..controller import MAX_HORIZON_S, MAX_SHOOTING_INTERVAL_S
 
@@ -213,6 +223,15 @@ class ControllerConfig:
         """The platform the NMPC is built for: ``platform`` with its cone narrowed by ``fov_margin_deg``.
 
         The plant, the camera and the run's figures keep the sensor's own cone.
+
+        Parameters
+        ----------
+        platform : Platform
+            The scenario's platform; returned as it is when ``fov_margin_deg`` is 0.
+
+        Returns
+        -------
+        Platform
 
         Raises
         ------
@@ -237,6 +256,18 @@ class ControllerConfig:
         """Keyword arguments of ``pnmpc.NMPC(platform, n_features=P, **kwargs)``.
 
         With ``platform``, the horizon is :meth:`horizon_for` it; without, ``horizon_s``.
+
+        Parameters
+        ----------
+        control_period_s : float
+            The run's control period, s (``1 / control_rate_hz``), passed on as it is.
+        platform : Platform, optional
+            The platform whose rotor time constants set the horizon (:meth:`horizon_for`); None: ``horizon_s``.
+
+        Returns
+        -------
+        dict of str -> Any
+            The fields that are None (the NMPC's default) are left out.
         """
         kw: dict[str, Any] = {
             "horizon_steps": self.horizon_steps,

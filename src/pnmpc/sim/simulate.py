@@ -158,7 +158,18 @@ class SimulationResult:
         return path
 
     def plot_all(self, out_dir: str | Path | None = None) -> list[Path]:
-        """Every page into ``out_dir`` (default :attr:`out_dir`); returns the paths."""
+        """Every page into ``out_dir`` (default :attr:`out_dir`); returns the paths.
+
+        Parameters
+        ----------
+        out_dir : str or Path, optional
+            Folder of the ``<kind>.png`` pages, one per :class:`PlotKind` (created if needed); None: :attr:`out_dir`.
+
+        Raises
+        ------
+        ValueError
+            If ``out_dir`` is None and the result has no :attr:`out_dir`.
+        """
         folder = Path(out_dir) if out_dir is not None else self.out_dir
         if folder is None:
             raise ValueError("give out_dir: this result has none")

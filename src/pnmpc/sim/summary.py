@@ -85,9 +85,14 @@ def summarize(
     log : mapping
         Column arrays (:meth:`RunLog.arrays` or :func:`read_log`).
     platform : Platform
-    scenario_name, seed, perception, status
-        Recorded as they are.  ``status`` is ``"completed"``,
-        ``"interrupted"`` or ``"failed: <error>"``.
+    scenario_name : str
+        Recorded as ``scenario``.
+    seed : int
+        Recorded as ``int(seed)``.
+    perception : bool
+        Whether the run had the perception constraint and cost, recorded as ``bool(perception)``.
+    status : str
+        Recorded as it is: ``"completed"``, ``"interrupted"`` or ``"failed: <error>"``.
     wall_time_s : float
         Wall time of the run, s (for the real-time factor).
     reference_offset : (3,), optional
@@ -96,8 +101,10 @@ def summarize(
     reference_features : sequence of int, optional
         The 0-based features whose centroid the reference follows (one for
         ``follow_feature``, all for ``follow_centroid``); default ``[0]``.
-    settle_s : float
+    settle_s : float, optional
         The "after the first ... s" figures start here, s.
+    extra : mapping, optional
+        Further JSON-serialisable entries, merged in last (they replace computed keys of the same name).
 
     Returns
     -------
@@ -255,7 +262,16 @@ def _torque_command_figures(log: Mapping[str, np.ndarray], applied: np.ndarray, 
 
 
 def write_summary(path: str | Path, summary: Mapping[str, Any]) -> None:
-    """Write ``summary.json`` (pretty-printed, NaN written as null)."""
+    """Write ``summary.json`` (pretty-printed, NaN and infinities written as null).
+
+    Parameters
+    ----------
+    path : str or Path
+        The file, overwritten; its folder must exist.
+    summary : mapping
+        JSON-serialisable values (:func:`summarize`); NumPy scalars are converted, and NaN and
+        infinities in floats, lists, tuples and dicts are written as null.
+    """
 
     def clean(v):
         if isinstance(v, float) and not math.isfinite(v):

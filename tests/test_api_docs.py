@@ -1,0 +1,215 @@
+"""The documentation covers the interface: every public parameter, every file key.
+
+* Each callable of the public packages' ``__all__`` (functions, constructors,
+  public methods) names each of its parameters in its numpydoc ``Parameters``
+  section, and names no parameter it does not have.
+* Each key the scenario parser accepts has a row in its section's table of
+  docs/formats.md, and each row names a key the parser accepts.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import importlib
+import inspect
+import re
+from pathlib import Path
+
+import pytest
+
+from pnmpc._bounds import section_keys
+
+PUBLIC_PACKAGES = ("pnmpc", "pnmpc.sim", "pnmpc.perception", "pnmpc.campaign")
+FORMATS = Path(__file__).resolve().parent.parent / "docs" / "formats.md"
+
+_SECTION = re.compile(r"^(?P<indent>[ ]*)(?P<title>[A-Z][A-Za-z ]+)\n(?P=indent)-{3,}\n", re.M)
+_ENTRY = re.compile(r"^(\*{0,2}[A-Za-z_]\w*(?:\s*,\s*\*{0,2}[A-Za-z_]\w*)*)\s*(?::.*)?$")
+
+
+def numpydoc_parameters(doc: str | None) -> set[str]:
+    """The names in a numpydoc docstring's ``Parameters`` and ``Other Parameters`` sections (``*``s dropped)."""
+    doc = inspect.cleandoc(doc or "")
+    heads = list(_SECTION.finditer(doc))
+    names: set[str] = set()
+    for i, head in enumerate(heads):
+        if head["title"] not in ("Parameters", "Other Parameters"):
+            continue
+        body = doc[head.end() : heads[i + 1].start() if i + 1 < len(heads) else len(doc)]
+        for line in body.splitlines():
+            match = _ENTRY.match(line)  # entries start at the section's indentation, descriptions below them
+            if match:
+                names.update(n.strip().lstrip("*") for n in match[1].split(","))
+    return names
+
+
+def _public_callables():
+    seen: set[int] = set()
+    for package in PUBLIC_PACKAGES:
+        module = importlib.import_module(package)
+        for name in module.__all__:
+            obj = getattr(module, name)
+            if id(obj) in seen:
+                continue
+            seen.add(id(obj))
+            where = f"{package}.{name}"
+            if inspect.isfunction(obj):
+                yield where, obj, obj.__doc__
+            elif inspect.isclass(obj) and not issubclass(obj, (enum.Enum, BaseException)):
+                if getattr(obj, "_is_protocol", False):
+                    continue  # an interface: its implementations document their methods
+                if not dataclasses.is_dataclass(obj) and "__init__" in vars(obj):
+                    yield where, obj.__init__, f"{obj.__doc__ or ''}\n\n{obj.__init__.__doc__ or ''}"
+                for attr, value in vars(obj).items():
+                    if isinstance(value, (staticmethod, classmethod)):
+                        value = value.__func__
+                    if not attr.startswith("_") and inspect.isfunction(value):
+                        yield f"{where}.{attr}", value, value.__doc__
+
+
+PUBLIC_CALLABLES = sorted(_public_callables(), key=lambda item: item[0])
+
+
+def test_the_docstring_parser_reads_numpydoc():
+    doc = """Summary.
+
+    Parameters
+    ----------
+    t : float
+        Time, s.  A line that looks: like an entry is indented, so it is not one.
+    x, y : ndarray, shape (3,)
+    **fields
+        Shorthand.
+
+    Returns
+    -------
+    out : ndarray
+    """
+    assert numpydoc_parameters(doc) == {"t", "x", "y", "fields"}
+    assert numpydoc_parameters("Summary only.") == set()
+
+
+def test_the_public_api_is_large_enough_to_check():
+    # A broken walk (an import that silently yields nothing) would make the next test vacuous.
+    names = {where for where, _, _ in PUBLIC_CALLABLES}
+    assert len(names) > 100
+    assert {"pnmpc.NMPC.step", "pnmpc.simulate", "pnmpc.campaign.run_campaign", "pnmpc.sim.Plant.step"} <= names
+
+
+@pytest.mark.parametrize(("where", "function", "doc"), PUBLIC_CALLABLES, ids=[c[0] for c in PUBLIC_CALLABLES])
+def test_every_public_parameter_is_documented(where, function, doc):
+    parameters = [p for p in inspect.signature(function).parameters if p not in ("self", "cls")]
+    documented = numpydoc_parameters(doc)
+    missing = [p for p in parameters if p not in documented]
+    assert not missing, f"{where}: parameters without an entry in its numpydoc 'Parameters': {missing}"
+    stale = sorted(documented - set(parameters))
+    assert not stale, f"{where}: documented parameters it does not have: {stale}"
+
+
+# ------------------------------------------------------------------ docs/formats.md against the parser
+
+
+def _formats_tables() -> dict[str, list[tuple[str, set[str]]]]:
+    return _formats_tables_of(FORMATS.read_text(encoding="utf-8"))
+
+
+def _formats_tables_of(text: str) -> dict[str, list[tuple[str, set[str]]]]:
+    """``{section heading: [(the paragraph before the table, {backticked names of its first column})]}``."""
+    tables: dict[str, list[tuple[str, set[str]]]] = {}
+    heading, paragraph, current, in_paragraph = "", "", None, False
+    for line in text.splitlines():
+        if line.startswith("#"):
+            heading, current = line.lstrip("#").strip(), None
+        elif line.startswith("|"):
+            if current is None:
+                current = set()
+                tables.setdefault(heading, []).append((paragraph, current))
+                continue  # the header row
+            first = line.split("|")[1]
+            current.update(re.findall(r"`([^`]+)`", first))
+        else:
+            current = None
+            if line.strip() and not in_paragraph:
+                paragraph = line  # a paragraph's first line
+            in_paragraph = bool(line.strip())
+    return tables
+
+
+def _table(section: str, introduced_by: str = "") -> set[str]:
+    found = [names for intro, names in _formats_tables()[section] if intro.startswith(introduced_by)]
+    assert found, f"docs/formats.md has no table in '{section}' after a line starting {introduced_by!r}"
+    return found[-1] if introduced_by else found[0]
+
+
+def _scenario_sections():
+    from pnmpc.options import CBetaWeightLaw, CostWeights
+    from pnmpc.sim import Scenario
+    from pnmpc.sim._scenario_parser import _DISTURBANCE_KEYS
+    from pnmpc.sim.scenario_records import CameraConfig, ControllerConfig, InitialState, PlantConfig, PredictorConfig
+
+    return [
+        ("top level", _table("Top level"), section_keys(Scenario)),
+        ("camera", _table("camera"), section_keys(CameraConfig)),
+        ("controller", _table("controller"), section_keys(ControllerConfig)),
+        ("controller.weights", _table("controller", "`controller.weights`"), section_keys(CostWeights)),
+        ("controller.c_beta_weight", _table("controller", "`controller.c_beta_weight`"), section_keys(CBetaWeightLaw)),
+        ("initial", _table("initial"), section_keys(InitialState) | {"attitude_deg"}),
+        ("predictor", _table("predictor"), section_keys(PredictorConfig)),
+        # gust.start_s, estimate_noise.thrust ...: their section's key is the part before the dot
+        ("plant", {k.split(".")[0] for k in _table("plant")}, section_keys(PlantConfig) | _DISTURBANCE_KEYS),
+    ]
+
+
+@pytest.mark.parametrize(
+    "index",
+    range(8),
+    ids=lambda i: ["top", "camera", "controller", "weights", "c_beta_weight", "initial", "predictor", "plant"][i],
+)
+def test_every_scenario_key_has_a_row_in_formats_md(index):
+    section, documented, accepted = _scenario_sections()[index]
+    assert accepted - documented == set(), f"docs/formats.md, scenario section '{section}': keys without a row"
+    assert documented - accepted == set(), f"docs/formats.md, scenario section '{section}': rows the parser refuses"
+
+
+def test_every_feature_motion_key_has_a_row_in_formats_md():
+    from pnmpc.sim.motions import _SPEC_KEYS
+
+    tables = [names for _, names in _formats_tables()["features"]]
+    motions, keys = tables[0], tables[1]
+    assert motions == {kind.value for kind in _SPEC_KEYS}
+    accepted = {k for required, optional in _SPEC_KEYS.values() for k in (*required, *optional)}
+    assert accepted == keys
+
+
+def test_every_platform_file_key_has_a_row_in_formats_md():
+    from pnmpc._platform_file import _PROPELLER_KEYS, _ROTOR_KEYS, _SENSOR_KEYS, _TOP_KEYS
+
+    rows = _table("Platform file")
+    by_prefix: dict[str, set[str]] = {"": set(), "propeller": set(), "rotors[i]": set(), "sensor": set()}
+    for row in rows:
+        if row.startswith("."):
+            continue  # "`sensor.intrinsics.width`, `.height`": the rest of the same row's key
+        prefix, _, key = row.rpartition(".")
+        if prefix in by_prefix:
+            by_prefix[prefix].add(key)
+    assert by_prefix[""] == _TOP_KEYS
+    assert by_prefix["propeller"] == _PROPELLER_KEYS
+    # a rotor takes any propeller key: one row says so ("rotors[i].<propeller key>")
+    assert by_prefix["rotors[i]"] == (_ROTOR_KEYS - _PROPELLER_KEYS) | {"<propeller key>"}
+    assert by_prefix["sensor"] == _SENSOR_KEYS
+
+
+def test_every_campaign_key_and_table_column_is_in_campaigns_md():
+    from pnmpc.campaign import METRIC_COLUMNS, PERTURBATIONS
+    from pnmpc.campaign.spec import _RANDOM_KEYS, _TOP_KEYS
+    from pnmpc.campaign.table import RECORD_COLUMNS
+
+    text = (FORMATS.parent / "campaigns.md").read_text(encoding="utf-8")
+    example = text.split("## The campaign file", 1)[1].split("```yaml", 1)[1].split("```", 1)[0]
+    written = set(re.findall(r"^\s*([a-z_]+):", example, re.M))
+    assert _TOP_KEYS | _RANDOM_KEYS <= written, "a campaign file key is missing from the example of docs/campaigns.md"
+    columns = set().union(*(names for _, names in _formats_tables_of(text)["The table"]))
+    for name in (*METRIC_COLUMNS, *RECORD_COLUMNS):
+        assert name in columns, f"docs/campaigns.md, 'The table': no row names the column {name!r}"
+    for name in PERTURBATIONS:
+        assert f"`{name}`" in text, f"docs/campaigns.md does not describe perturbations.{name}"
