@@ -5,7 +5,7 @@ last successful step, shifted to the current time, is applied; after
 ``max_consecutive_failures`` failures in a row (or with no plan at all) a
 hover command takes over until the solver succeeds again.  Both go through
 the same motor model as the C step's commands
-(:func:`pnmpc.model.motor_command_function`), so the torque stays inside the
+(:func:`pnmpc.motor_model.motor_command_function`), so the torque stays inside the
 motor's range and ``gamma_dot`` is what that torque gives.
 """
 
@@ -16,7 +16,8 @@ import time
 import numpy as np
 
 from ._results import Failure, SolverStatus, StepResult
-from .model import StateLayout, motor_command_function
+from .model import StateLayout
+from .motor_model import motor_command_function
 from .options import InputVariable
 from .platform import Platform
 

@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy.optimize import linprog, minimize_scalar
 
-from .model import constant_thrust_rate_bounds
+from .motor_model import constant_thrust_rate_bounds
 
 if TYPE_CHECKING:
     from .platform import Platform
@@ -77,7 +77,7 @@ class Agility:
     gamma_dot_min_nps, gamma_dot_max_nps : ndarray, shape (n,)
         Thrust-rate bounds at the hover forces, N/s: the ``u`` that
         ``tau_min`` and ``tau_max`` give at the hover rotor speeds (eq. 9,
-        ``pnmpc.model.constant_thrust_rate_bounds``).
+        ``pnmpc.motor_model.constant_thrust_rate_bounds``).
     motor_time_constant_s : ndarray, shape (n,)
         ``J_r / (2 c_tau w_hover)``, s: the time constant of the rotor speed
         linearised about hover, torque held.

@@ -342,7 +342,7 @@ def describe_platform(platform) -> str:
         Several lines, SI units stated on each.
     """
     from .agility import Agility
-    from .model import constant_thrust_rate_bounds
+    from .motor_model import constant_thrust_rate_bounds
 
     G = platform.allocation_matrix()
     hover = platform.hover_thrusts()

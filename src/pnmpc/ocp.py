@@ -32,11 +32,13 @@ from .model import (
     SymbolicModel,
     build_model,
     c_beta_weight_of_levels,
-    constant_thrust_rate_bounds,
     discrete_step,
+    rk4_substeps,
+)
+from .motor_model import (
+    constant_thrust_rate_bounds,
     holding_torque,
     motor_command_function,
-    rk4_substeps,
     rotor_speed,
     torque_from_thrust_rate,
 )
@@ -433,7 +435,7 @@ def batched_step_sources(
     The helper recomputes x0's ``c_beta`` in C from the same symbolic
     expression as the model, evaluates the adaptive weight law
     (:func:`pnmpc.model.c_beta_weight_of_levels`), and turns the
-    plan into motor commands with :func:`pnmpc.model.motor_command_function`,
+    plan into motor commands with :func:`pnmpc.motor_model.motor_command_function`,
     so the hot path needs no Python arithmetic.
     """
     m = desc.model

@@ -137,7 +137,7 @@ static void set_x0(@MODEL@_solver_capsule *c, double *x0)
     ocp_nlp_constraints_model_set(c->nlp_config, c->nlp_dims, c->nlp_in, 0, "ubx", x0);
 }
 
-/* The first input as motor commands (pnmpc.model.motor_command_function):
+/* The first input as motor commands (pnmpc.motor_model.motor_command_function):
  * out = [gamma_dot, gamma_next, w, tau] (4 NU), and the plan's torque excess. */
 static void motor_commands(const double *x0, const double *u_plan, double *out, double *excess)
 {

@@ -29,7 +29,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
-from ..model import constant_thrust_rate_bounds, thrust_rate_bounds
+from ..motor_model import constant_thrust_rate_bounds, thrust_rate_bounds
 
 __all__ = ["compare_page", "timing_page", "tracking_page"]
 

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from ..model import constant_thrust_rate_bounds
+from ..motor_model import constant_thrust_rate_bounds
 from .log import BODY_COLUMNS
 
 __all__ = ["model_acceleration", "summarize", "write_summary"]
