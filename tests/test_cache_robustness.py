@@ -25,7 +25,7 @@ from pathlib import Path
 
 import pytest
 
-from pnmpc import _solver_cache, _stepper
+from pnmpc import _build_store, _solver_cache, _stepper
 from pnmpc.errors import SolverBuildError
 
 # Prints one JSON line about the controller it builds (or the typed error it gets).
@@ -88,10 +88,10 @@ class Cache:
         self.model = self.library.name[len("libacados_ocp_solver_") : -len(".so")]
 
     def solver_ok(self) -> bool:
-        return _solver_cache.verify_entry(self.solver, _solver_cache.solver_files(self.model))[0] is not None
+        return _build_store.verify_entry(self.solver, _solver_cache.solver_files(self.model))[0] is not None
 
     def stepper_ok(self) -> bool:
-        return _solver_cache.verify_entry(self.stepper, (self.extension.name,))[0] is not None
+        return _build_store.verify_entry(self.stepper, (self.extension.name,))[0] is not None
 
 
 @pytest.fixture
@@ -167,13 +167,13 @@ def test_a_step_binding_that_verifies_but_does_not_import_is_rebuilt_once(cache)
     # Garbage that matches its manifest: only the import can tell.
     cache.extension.write_bytes(b"\x7fELF not really" * 100)
     manifest = json.loads((cache.stepper / "pnmpc-build.json").read_text())
-    digest, size = _solver_cache._file_digest(cache.extension)
+    digest, size = _build_store._file_digest(cache.extension)
     manifest["files"][cache.extension.name] = {"sha256": digest, "size": size}
     (cache.stepper / "pnmpc-build.json").write_text(json.dumps(manifest))
     assert cache.stepper_ok()
     out = run_controller(cache.root)
     assert out["binding"] == "EXTENSION" and out["status"] == "SUCCESS"
-    assert _solver_cache.entry_id(cache.stepper) != manifest["id"]  # rebuilt
+    assert _build_store.entry_id(cache.stepper) != manifest["id"]  # rebuilt
 
 
 def test_a_step_binding_that_never_imports_is_a_typed_error(cache, monkeypatch):
@@ -186,12 +186,12 @@ def test_a_step_binding_that_never_imports_is_a_typed_error(cache, monkeypatch):
         raise ImportError(f"{path}: undefined symbol: PyFoo")
 
     monkeypatch.setattr(_stepper, "_import", broken_import)
-    before = _solver_cache.entry_id(cache.stepper)
+    before = _build_store.entry_id(cache.stepper)
     with pytest.raises(
         _stepper.StepperUnavailable, match=rf"does not import .*undefined symbol.*; delete {cache.stepper}"
     ):
         _stepper.load_stepper_module.__wrapped__()
-    assert len(imports) == 2 and _solver_cache.entry_id(cache.stepper) != before
+    assert len(imports) == 2 and _build_store.entry_id(cache.stepper) != before
 
 
 def test_a_moved_cache_loads_from_its_own_directory(tmp_path):
@@ -303,10 +303,10 @@ def fake_build(log: list):
 
 def test_verify_entry_names_each_kind_of_damage(tmp_path):
     root, log = tmp_path / "root", []
-    final, built, _ = _solver_cache.atomic_build(root, "k", fake_build(log), FILES)
-    assert built and _solver_cache.verify_entry(final, FILES)[0]["files"].keys() == set(FILES)
-    assert _solver_cache.verify_entry(root / "absent", FILES) == (None, None)
-    assert "does not list extra.so" in _solver_cache.verify_entry(final, (*FILES, "extra.so"))[1]
+    final, built, _ = _build_store.atomic_build(root, "k", fake_build(log), FILES)
+    assert built and _build_store.verify_entry(final, FILES)[0]["files"].keys() == set(FILES)
+    assert _build_store.verify_entry(root / "absent", FILES) == (None, None)
+    assert "does not list extra.so" in _build_store.verify_entry(final, (*FILES, "extra.so"))[1]
     damage = {
         "lib.so is missing": lambda: (final / "lib.so").unlink(),
         "lib.so has 10 bytes, its manifest 8192": lambda: os.truncate(final / "lib.so", 10),
@@ -319,23 +319,23 @@ def test_verify_entry_names_each_kind_of_damage(tmp_path):
     }
     for expected, hurt in damage.items():
         hurt()
-        manifest, problem = _solver_cache.verify_entry(final, FILES)
+        manifest, problem = _build_store.verify_entry(final, FILES)
         assert manifest is None and expected in problem, (expected, problem)
         # ... and the next atomic_build repairs it.
         n = len(log)
-        again, built, _ = _solver_cache.atomic_build(root, "k", fake_build(log), FILES)
-        assert built and len(log) == n + 1 and _solver_cache.verify_entry(again, FILES)[0] is not None
+        again, built, _ = _build_store.atomic_build(root, "k", fake_build(log), FILES)
+        assert built and len(log) == n + 1 and _build_store.verify_entry(again, FILES)[0] is not None
     assert sorted(p.name for p in root.iterdir()) == ["k", "k.lock"]
 
 
 def test_reject_rebuilds_an_entry_that_failed_to_load_once(tmp_path):
     root, log = tmp_path / "root", []
-    final, _, _ = _solver_cache.atomic_build(root, "k", fake_build(log), FILES)
-    first = _solver_cache.entry_id(final)
-    _, built, _ = _solver_cache.atomic_build(root, "k", fake_build(log), FILES, reject="some-other-build")
+    final, _, _ = _build_store.atomic_build(root, "k", fake_build(log), FILES)
+    first = _build_store.entry_id(final)
+    _, built, _ = _build_store.atomic_build(root, "k", fake_build(log), FILES, reject="some-other-build")
     assert not built and len(log) == 1
-    _, built, _ = _solver_cache.atomic_build(root, "k", fake_build(log), FILES, reject=first)
-    assert built and len(log) == 2 and _solver_cache.entry_id(final) != first
+    _, built, _ = _build_store.atomic_build(root, "k", fake_build(log), FILES, reject=first)
+    assert built and len(log) == 2 and _build_store.entry_id(final) != first
 
 
 @pytest.mark.parametrize(
@@ -345,7 +345,7 @@ def test_reject_rebuilds_an_entry_that_failed_to_load_once(tmp_path):
 def test_entry_permissions_follow_the_umask(tmp_path, umask, dirs, files, executables):
     old = os.umask(umask)
     try:
-        final, _, _ = _solver_cache.atomic_build(tmp_path / "root", "k", fake_build([]), FILES)
+        final, _, _ = _build_store.atomic_build(tmp_path / "root", "k", fake_build([]), FILES)
     finally:
         os.umask(old)
     mode = lambda p: stat.S_IMODE(p.stat().st_mode)  # noqa: E731
@@ -374,7 +374,7 @@ def test_stale_tmp_directories_are_removed_when_building(tmp_path):
     young = tmp_dir("young.tmp-building", old=False)
     with open(root / "busy.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
-        _solver_cache.atomic_build(root, "k", fake_build([]), FILES)
+        _build_store.atomic_build(root, "k", fake_build([]), FILES)
     assert not own.exists() and not own_damaged.exists() and not old_free.exists()
     assert old_busy.exists() and young.exists()
 
@@ -382,11 +382,11 @@ def test_stale_tmp_directories_are_removed_when_building(tmp_path):
 def test_a_cache_root_that_is_a_file_is_a_typed_error(tmp_path):
     (tmp_path / "root").write_text("x")
     with pytest.raises(SolverBuildError, match="cannot create the solver cache"):
-        _solver_cache.atomic_build(tmp_path / "root", "k", fake_build([]), FILES)
+        _build_store.atomic_build(tmp_path / "root", "k", fake_build([]), FILES)
 
 
 def test_a_build_that_does_not_produce_its_files_leaves_nothing(tmp_path):
     root = tmp_path / "root"
     with pytest.raises(SolverBuildError, match=r"did not produce data.json"):
-        _solver_cache.atomic_build(root, "k", lambda tmp, final: (tmp / "lib.so").write_text("x"), FILES)
+        _build_store.atomic_build(root, "k", lambda tmp, final: (tmp / "lib.so").write_text("x"), FILES)
     assert sorted(p.name for p in root.iterdir()) == ["k.lock"]

@@ -27,7 +27,7 @@ from importlib import resources
 from pathlib import Path
 from types import ModuleType
 
-from . import _solver_cache, _step_abi
+from . import _build_store, _solver_cache, _step_abi
 from .errors import StepperUnavailable  # defined in errors.py; importable from here as before
 
 _MODULE = "_pnmpc_stepper"
@@ -77,15 +77,13 @@ def load_stepper_module() -> ModuleType:
             )
 
     root, key = _solver_cache.cache_root() / "stepper", _key(source, header)
-    directory, _, _ = _solver_cache.atomic_build(root, key, build, (filename,))
+    directory, _, _ = _build_store.atomic_build(root, key, build, (filename,))
     try:
         return _import(directory / filename)
     except (ImportError, OSError):
         pass
     # It matches its manifest and still does not import: rebuild it once.
-    directory, _, _ = _solver_cache.atomic_build(
-        root, key, build, (filename,), reject=_solver_cache.entry_id(directory)
-    )
+    directory, _, _ = _build_store.atomic_build(root, key, build, (filename,), reject=_build_store.entry_id(directory))
     try:
         return _import(directory / filename)
     except (ImportError, OSError) as exc:
