@@ -115,7 +115,7 @@ def test_constant_bounds_plans_leave_the_torque_range_and_the_summary_says_so():
     The guard clamps the command, so the command stays inside the range, and
     the summary counts the steps whose plan left it (a detector that works).
     """
-    from pnmpc.cli import torque_command_warning
+    from pnmpc._cli_text import torque_command_warning
     from pnmpc.options import InputBounds
 
     base = short_increasing_speed(duration=2.0)
