@@ -13,22 +13,19 @@ step in :mod:`pnmpc._step_abi`.
 
 from __future__ import annotations
 
-import collections
-import functools
-import inspect
 import math
 import time
 from time import perf_counter
-from typing import Any
 
 import numpy as np
 
 from ._bounds import bound, check_argument
+from ._exclusive import exclusive, new_token
 from ._fallback import FallbackPolicy
 from ._results import Failure, SolverStatus, StepResult
 from ._solver_handle import ACADOS_MAXITER, ACADOS_NAN, ACADOS_SUCCESS, SolverHandle, apply_runtime_options
 from ._step_abi import Command, HeaderSlot, ReturnCode, Stat
-from .errors import ConcurrentStepError, ControllerArgumentError, short_repr
+from .errors import ControllerArgumentError, short_repr
 from .model import FEATURE_DIM, REFERENCE_DIM, StateLayout, c_beta_weight_levels
 from .ocp import ParameterLayout, input_box, input_scale, node_cost_weights, slack_weights
 from .options import (
@@ -99,51 +96,6 @@ _RC_X0_NOT_FINITE, _RC_X0_OUT_OF_RANGE, _RC_PARAMS_NOT_FINITE = (
 )
 # Module-level names for the per-step path: a global is cheaper to reach than an Enum member.
 _SUCCESS, _MAX_ITERATIONS, _NO_FAILURE = SolverStatus.SUCCESS, SolverStatus.MAX_ITERATIONS, Failure.NONE
-
-
-def _exclusive(method):
-    """``method``, run holding the controller's token: a call from a second thread meanwhile raises.
-
-    The C step runs with the GIL released on the controller's one buffer (and
-    ``reset`` inside acados's memory), so two threads inside one controller
-    would crash the process.  The guard takes the one token of
-    ``self._idle``, a deque (its pops and appends are atomic), and gives it
-    back on return.  Measured on ``step()`` (quad_x, N = 20, P = 1; guarded
-    and unguarded calls interleaved, 4000-10000 steps of ~200 us a run):
-    +0.02-0.55 us at the median (the larger with the other core busy).  A
-    non-blocking ``threading.Lock`` costs +0.7-1.4 us there (its ``acquire``
-    parses its arguments, on cold caches after the C step), a ``*args,
-    **kwargs`` wrapper +0.4-1.7 us: the wrapper is generated with the
-    method's own parameters.
-    """
-    params = list(inspect.signature(method).parameters.values())[1:]
-    plain = all(p.kind is p.POSITIONAL_OR_KEYWORD for p in params)
-    args = "".join(f", {p.name}" for p in params) if plain else ", *args, **kwargs"
-    source = (
-        f"def guarded(self{args}):\n"
-        "    _idle = self._idle\n"
-        "    try:\n"
-        "        _idle.pop()\n"
-        "    except IndexError:\n"
-        "        raise _concurrent_call(_method.__name__) from None\n"
-        "    try:\n"
-        f"        return _method(self{args})\n"
-        "    finally:\n"
-        "        _idle.append(True)\n"
-    )
-    scope = {"_method": method, "_concurrent_call": _concurrent_call}
-    exec(source, scope)  # noqa: S102 - a fixed template over the method's own parameter names
-    guarded: Any = functools.wraps(method)(scope["guarded"])
-    guarded.__defaults__ = method.__defaults__
-    return guarded
-
-
-def _concurrent_call(name: str) -> ConcurrentStepError:
-    return ConcurrentStepError(
-        f"NMPC.{name}() was called while another thread is inside the same controller "
-        "(step, prepare, feedback or reset); a controller is not thread-safe: use one per thread "
-        "or serialise the calls"
-    )
 
 
 class NMPC:
@@ -253,7 +205,7 @@ class NMPC:
             self._shift_nodes, self.options.max_consecutive_failures,
         )  # fmt: skip
         self.failure_counts = self._fallback_policy.failure_counts
-        self._idle = collections.deque((True,))  # one token, taken by step/prepare/feedback/reset (_exclusive)
+        self._idle = new_token()  # taken by step/prepare/feedback/reset (exclusive)
         self._needs_init = True
         self._prepared = False
         self._pending: tuple[np.ndarray, np.ndarray] | None = None
@@ -386,7 +338,7 @@ class NMPC:
         raise ControllerArgumentError(f"{bad} must be finite (found NaN or inf)")
 
     # ------------------------------------------------------------------ public loop
-    @_exclusive
+    @exclusive
     def reset(self) -> None:
         """Forget the warm start and the failure history."""
         self._reset_fn(self._capsule, 1)
@@ -394,7 +346,7 @@ class NMPC:
         self._needs_init = True
         self._prepared = False
 
-    @_exclusive
+    @exclusive
     def prepare(self, reference, features) -> None:
         """RTI preparation phase: upload the horizon data and linearise.
 
@@ -432,7 +384,7 @@ class NMPC:
         self._pending = None
         self._prepared = True
 
-    @_exclusive
+    @exclusive
     def feedback(self, x) -> StepResult:
         """RTI feedback phase: the QP with the new ``x0``; returns the step result.
 
@@ -452,7 +404,7 @@ class NMPC:
             return self._outcome(self._invoke(x, ref, feats, self._solve_command()), x, t0, 0.0)
         return self._outcome(self._invoke(x, None, None, _CMD_FEEDBACK | self._lean_flag), x, t0, self._prepare_time_ms)
 
-    @_exclusive
+    @exclusive
     def step(self, x, reference, features) -> StepResult:
         """One control step (RTI: preparation and feedback in one call).
 
