@@ -4,7 +4,10 @@
   public methods) names each of its parameters in its numpydoc ``Parameters``
   section, and names no parameter it does not have.
 * Each key the scenario parser accepts has a row in its section's table of
-  docs/formats.md, and each row names a key the parser accepts.
+  docs/formats.md, and each row names a key the parser accepts; where a row
+  gives its default as a value (not in words), it is the code's default.
+* The platform file's keys, the campaign file's keys and the campaign
+  table's columns are documented likewise.
 """
 
 from __future__ import annotations
@@ -213,3 +216,76 @@ def test_every_campaign_key_and_table_column_is_in_campaigns_md():
         assert name in columns, f"docs/campaigns.md, 'The table': no row names the column {name!r}"
     for name in PERTURBATIONS:
         assert f"`{name}`" in text, f"docs/campaigns.md does not describe perturbations.{name}"
+
+
+def _documented_default(cell: str):
+    """The value a docs/formats.md default cell starts with (a number, a bool, a backticked word, a list), or None."""
+    cell = cell.strip()
+    if match := re.match(r"^\[([-\d., e]+)\]", cell):
+        return tuple(float(v) for v in match[1].split(","))
+    if match := re.match(r"^(-?\d[\d.]*(?:e-?\d+)?)(?=$|[ :(,])", cell):
+        return float(match[1])
+    if match := re.match(r"^(true|false)\b", cell):
+        return match[1] == "true"
+    if match := re.match(r"^`([a-z_]+)`", cell):
+        return match[1]
+    return None  # prose ("the NMPC's ...", "level, with the reference's yaw")
+
+
+def _default_rows():
+    from pnmpc.options import CBetaWeightLaw
+    from pnmpc.sim.scenario_records import CameraConfig, ControllerConfig, InitialState, PlantConfig, PredictorConfig
+
+    text = FORMATS.read_text(encoding="utf-8")
+    records = {
+        "camera": CameraConfig(),
+        "controller": ControllerConfig(),
+        "initial": InitialState(),
+        "predictor": PredictorConfig(),
+        "plant": PlantConfig(),
+        "`controller.weights`": ControllerConfig().weights,  # a scenario's weights
+        "`controller.c_beta_weight`": CBetaWeightLaw(),
+    }
+    heading, intro, in_paragraph = "", "", False
+    for line in text.splitlines():
+        if line.startswith("#"):
+            heading, intro = line.lstrip("#").strip(), ""
+        elif line.startswith("|"):
+            cells = [c.strip() for c in line.strip().strip("|").split("|")]
+            names = re.findall(r"`([^`]+)`", cells[0])
+            sub = intro.split(" ")[0] if intro.startswith("`controller.") else None  # a sub-table of controller
+            record = records.get(sub) if sub else records.get(heading)
+            if record is not None and len(names) == 1 and hasattr(record, names[0]):
+                yield f"{sub or heading}: {names[0]}", getattr(record, names[0]), cells[-1]
+        else:
+            if line.strip() and not in_paragraph:
+                intro = line
+            in_paragraph = bool(line.strip())
+
+
+DEFAULT_ROWS = list(_default_rows())
+
+
+def test_the_default_rows_cover_the_sections():
+    assert {where.split(":")[0] for where, _, _ in DEFAULT_ROWS} == {
+        "camera",
+        "controller",
+        "initial",
+        "predictor",
+        "plant",
+        "`controller.weights`",
+        "`controller.c_beta_weight`",
+    }
+    assert len(DEFAULT_ROWS) > 40
+
+
+@pytest.mark.parametrize(("where", "value", "cell"), DEFAULT_ROWS, ids=[w for w, _, _ in DEFAULT_ROWS])
+def test_a_default_in_formats_md_is_the_code_default(where, value, cell):
+    documented = _documented_default(cell)
+    if documented is None:
+        return  # the cell describes the default in words
+    if isinstance(value, enum.Enum):
+        value = value.value
+    if isinstance(value, tuple):
+        value = tuple(float(v) for v in value)
+    assert documented == value, f"docs/formats.md, {where}: the default {documented!r}, the code's {value!r}"
