@@ -5,7 +5,8 @@
   section, and names no parameter it does not have.
 * Each key the scenario parser accepts has a row in its section's table of
   docs/formats.md, and each row names a key the parser accepts; where a row
-  gives its default as a value (not in words), it is the code's default.
+  gives its default as a value (not in words), it is the code's default, and
+  its range is the code's (``pnmpc._bounds.BOUNDS``, ends and openness).
 * The platform file's keys, the campaign file's keys and the campaign
   table's columns are documented likewise.
 """
@@ -16,6 +17,7 @@ import dataclasses
 import enum
 import importlib
 import inspect
+import math
 import re
 from pathlib import Path
 
@@ -289,3 +291,140 @@ def test_a_default_in_formats_md_is_the_code_default(where, value, cell):
     if isinstance(value, tuple):
         value = tuple(float(v) for v in value)
     assert documented == value, f"docs/formats.md, {where}: the default {documented!r}, the code's {value!r}"
+
+
+def _documented_interval(cell: str):
+    """``(lo, hi, lo_open, hi_open)`` of the first interval in a range cell ("each in [0, 1e9]", "(0, 60]"), or None."""
+    number = r"-?[\d.]+(?:e-?\d+)?(?: pi)?"  # "2 pi" for 2 * math.pi
+    cell = cell.replace("2^63 - 1", str(2**63 - 1))
+    match = re.search(rf"([\[(])\s*({number})\s*,\s*({number})\s*([\])])", cell)
+    if match is None:
+        return None
+
+    def value(text: str) -> float:
+        if re.fullmatch(r"-?\d+", text):
+            return int(text)  # exact, as large as the seed's 2^63 - 1
+        return float(text.removesuffix(" pi")) * (math.pi if text.endswith(" pi") else 1.0)
+
+    return value(match[2]), value(match[3]), match[1] == "(", match[4] == ")"
+
+
+def _ranges():
+    from pnmpc._bounds import field_specs
+    from pnmpc.options import CBetaWeightLaw
+    from pnmpc.sim.scenario_records import CameraConfig, ControllerConfig, InitialState, PlantConfig, PredictorConfig
+
+    classes = {
+        "camera": CameraConfig,
+        "controller": ControllerConfig,
+        "initial": InitialState,
+        "predictor": PredictorConfig,
+        "plant": PlantConfig,
+        "`controller.weights`": type(ControllerConfig().weights),
+        "`controller.c_beta_weight`": CBetaWeightLaw,
+    }
+    text = FORMATS.read_text(encoding="utf-8")
+    heading, intro, in_paragraph = "", "", False
+    for line in text.splitlines():
+        if line.startswith("#"):
+            heading, intro = line.lstrip("#").strip(), ""
+        elif line.startswith("|"):
+            cells = [c.strip() for c in line.strip().strip("|").split("|")]
+            names = re.findall(r"`([^`]+)`", cells[0])
+            sub = intro.split(" ")[0] if intro.startswith("`controller.") else None
+            cls = classes.get(sub) if sub else classes.get(heading)
+            if cls is None or len(cells) < 3:
+                continue
+            specs = field_specs(cls)
+            for name in names:
+                spec = specs.get(name)
+                if spec is not None and spec.bound is not None:
+                    yield f"{sub or heading}: {name}", spec.bound, cells[2]
+        elif line.strip() and not in_paragraph:
+            intro = line
+        in_paragraph = bool(line.strip()) and not line.startswith("|")
+
+
+RANGE_ROWS = list(_ranges())
+
+
+def test_the_range_rows_are_many():
+    assert len(RANGE_ROWS) > 30
+
+
+@pytest.mark.parametrize(("where", "bound", "cell"), RANGE_ROWS, ids=[w for w, _, _ in RANGE_ROWS])
+def test_a_range_in_formats_md_is_the_code_range(where, bound, cell):
+    documented = _documented_interval(cell)
+    assert documented is not None, f"docs/formats.md, {where}: no interval in the range {cell!r}"
+    code = (bound.lo, bound.hi, bound.lo_open, bound.hi_open)
+    assert documented == code, f"docs/formats.md, {where}: the range {documented}, the code's {code}"
+
+
+# The platform file's rows and their BOUNDS keys (the parser names them differently).
+_PLATFORM_BOUNDS = {
+    "mass": "mass",
+    "gravity": "gravity",
+    "propeller.thrust_coefficient": "thrust_coefficient",
+    "propeller.drag_coefficient": "drag_coefficient",
+    "propeller.rotor_inertia": "rotor_inertia",
+    "propeller.speed_min": "speed_min",
+    "propeller.speed_max": "speed_max",
+    "propeller.torque_min": "torque_min",
+    "propeller.torque_max": "torque_max",
+    "rotors[i].position": "rotor_position",
+    "rotors[i].axis": "rotor_axis",
+    "sensor.position": "sensor_position",
+    "sensor.rotation_rpy_deg": "sensor_rotation_deg",
+    "sensor.fov_half_angle_deg": "fov_half_angle_deg",
+    "sensor.intrinsics.width": "image_size",
+    "sensor.intrinsics.fx": "focal_length",
+    "sensor.intrinsics.cx": "principal_point",
+}
+
+
+def _keyed_ranges():
+    """``(where, Bound, range cell)`` of the rows whose keys the parsers check against ``BOUNDS`` by name."""
+    from pnmpc._bounds import BOUNDS
+
+    # section -> (prefix of the BOUNDS key, index of the range column, table index within the section)
+    sections = {
+        "Top level": ("", 3, 0),
+        "features": ("features.", 2, 1),
+        "plant": ("plant.", 2, 0),
+        "initial": ("initial.", 2, 0),
+        "Platform file": (None, 3, 0),
+    }
+    heading, table, in_table = "", -1, False
+    for line in FORMATS.read_text(encoding="utf-8").splitlines():
+        if line.startswith("#"):
+            heading, table, in_table = line.lstrip("#").strip(), -1, False
+            continue
+        if not line.startswith("|"):
+            in_table = False
+            continue
+        if not in_table:
+            table, in_table = table + 1, True
+        if heading not in sections or not line.startswith("| `"):
+            continue
+        prefix, column, wanted = sections[heading]
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if table != wanted or len(cells) <= column:
+            continue
+        for name in re.findall(r"`([^`]+)`", cells[0]):
+            key = _PLATFORM_BOUNDS.get(name) if prefix is None else prefix + name
+            if key in BOUNDS:
+                yield f"{heading}: {name}", BOUNDS[key], cells[column]
+
+
+KEYED_RANGE_ROWS = list(_keyed_ranges())
+
+
+def test_the_keyed_range_rows_are_many():
+    covered = {where.split(":")[0] for where, _, _ in KEYED_RANGE_ROWS}
+    assert covered == {"Top level", "features", "plant", "initial", "Platform file"}
+    assert len(KEYED_RANGE_ROWS) > 40
+
+
+@pytest.mark.parametrize(("where", "bound", "cell"), KEYED_RANGE_ROWS, ids=[w for w, _, _ in KEYED_RANGE_ROWS])
+def test_a_file_key_range_in_formats_md_is_the_code_range(where, bound, cell):
+    test_a_range_in_formats_md_is_the_code_range(where, bound, cell)
