@@ -430,13 +430,27 @@ def test_multi_threaded_workers_are_refused(tmp_path):
     assert not (tmp_path / "runs").exists()  # nothing ran
 
 
-@pytest.mark.parametrize("workers", [-1, 1.5, True])
-def test_a_bad_worker_count_is_refused_before_a_cluster_starts(workers):
-    from pnmpc.campaign import local_client
+@pytest.mark.parametrize("workers", [-1, 1.5, True, "2"])
+def test_a_bad_worker_count_is_refused_before_anything_starts_or_is_written(workers, tmp_path):
+    from pnmpc.campaign import local_client, run_campaign
 
-    with pytest.raises(CampaignError, match=r"workers must be an integer >= 0 \(0 or None: one per core\)"):
+    refused = r"workers must be an integer >= 0 \(0 or None: one per core\)"
+    with pytest.raises(CampaignError, match=refused):
         with local_client(workers):
             pass
+    spec = parse_campaign(BASE, source="c.yaml")
+    with pytest.raises(CampaignError, match=refused):
+        run_campaign(spec, tmp_path / "out", workers=workers, progress=False, echo=lambda m: None)
+    assert not (tmp_path / "out").exists()  # a retry with a good count needs no --resume
+
+
+def test_a_numpy_integer_is_a_worker_count():
+    import numpy as np
+
+    from pnmpc.campaign.runner import _checked_workers
+
+    assert _checked_workers(np.int64(2)) == 2 and type(_checked_workers(np.int64(2))) is int
+    assert _checked_workers(None) is None and _checked_workers(0) == 0
 
 
 @DASK

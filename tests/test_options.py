@@ -133,6 +133,7 @@ def test_cache_key_sources_are_found_from_the_imports():
     for name in (
         "platform.py",
         "model.py",
+        "motor_model.py",
         "ocp.py",
         "options.py",
         "_step_abi.py",

@@ -363,8 +363,8 @@ class NMPC:
         Raises
         ------
         ControllerArgumentError
-            Another NLP solver than ``SQP_RTI``, or a wrong shape; non-finite values raise here
-            (before the first step: in :meth:`feedback`).
+            Another NLP solver than ``SQP_RTI``, or a wrong shape; non-finite values raise here,
+            except on the first step and the first after :meth:`reset` or a fallback: in :meth:`feedback`.
         """
         if self.options.nlp_solver is not NLPSolver.SQP_RTI:
             raise ControllerArgumentError("prepare()/feedback() split needs nlp_solver=NLPSolver.SQP_RTI")

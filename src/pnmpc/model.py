@@ -32,6 +32,7 @@ import casadi as ca
 import numpy as np
 
 from .motor_model import (
+    SPEED_FLOOR_FRACTION,
     constant_thrust_rate_bounds,
     holding_torque,
     motor_command_function,
@@ -48,6 +49,7 @@ from .platform import Platform
 __all__ = [
     "FEATURE_DIM",
     "REFERENCE_DIM",
+    "SPEED_FLOOR_FRACTION",
     "InputVariable",
     "OutputLayout",
     "StateLayout",
@@ -82,7 +84,15 @@ def _block(start: int, size: int) -> slice:
 
 @dataclass(frozen=True)
 class StateLayout:
-    """Named index ranges of ``x = [p, v, eta, omega, gamma, c_beta]``."""
+    """Named index ranges of ``x = [p, v, eta, omega, gamma, c_beta]``.
+
+    Attributes
+    ----------
+    n_rotors : int
+        ``n``: the length of ``gamma`` and of ``u`` (``Platform.n_rotors``).
+    n_features : int
+        ``P``: the length of ``c_beta``, one per feature; 0 for a state without perception.
+    """
 
     n_rotors: int
     n_features: int

@@ -76,10 +76,36 @@ class CostWeights:
     (each field's range and unit: ``weights.<field>`` in
     :data:`pnmpc._bounds.BOUNDS`).  acados integrates each stage cost over its
     interval (it scales it by ``dt``), so stage weights are per second of
-    horizon; the terminal cost, ``terminal_scale * Q``, is not scaled.
+    horizon; the terminal cost, ``terminal_scale`` times the stage's output
+    weights (the ``c_beta`` and tilt terms' too, without the input term), is
+    not scaled.
 
     The 3-vector fields, in their order here, are the diagonal of
     :meth:`reference_diagonal`.
+
+    Attributes
+    ----------
+    position : tuple of 3 float
+        On ``p - p_ref`` in W, x y z, 1/m^2 (file key `controller.weights.position`, docs/formats.md).
+    velocity : tuple of 3 float
+        On ``v - v_ref`` in W, x y z, s^2/m^2 (file key `controller.weights.velocity`, docs/formats.md).
+    attitude : tuple of 3 float
+        On ``eta - eta_ref`` (not wrapped), roll pitch yaw, 1/rad^2 (file key `controller.weights.attitude`,
+        docs/formats.md).
+    angular_rate : tuple of 3 float
+        On ``omega - omega_ref`` in B, s^2/rad^2 (file key `controller.weights.angular_rate`, docs/formats.md).
+    acceleration : tuple of 3 float
+        On the model's ``v_dot - acc_ref`` in W, s^4/m^2 (file key `controller.weights.acceleration`,
+        docs/formats.md).
+    angular_acceleration : tuple of 3 float
+        On ``omega_dot - omega_dot_ref`` in B, s^4/rad^2 (file key `controller.weights.angular_acceleration`,
+        docs/formats.md).
+    input_rate : float
+        On each ``gamma_dot``, (s/N)^2, whatever the decision variable; stage nodes only
+        (file key `controller.weights.input_rate`, docs/formats.md).
+    terminal_scale : float
+        Node N's weights are this times the stage's, ``c_beta`` and tilt terms included, without the input term
+        (file key `controller.weights.terminal_scale`, docs/formats.md).
     """
 
     position: tuple[float, float, float] = quantity("weights.position", default=(60.0, 60.0, 80.0), length=3)
@@ -124,6 +150,21 @@ class CBetaWeightLaw:
     ``low`` for ``c_beta >= c_low`` (near the centre) and linear in between.
     The breakpoints are given as fractions of ``[cos(alpha), 1]``:
     ``c = cos(alpha) + fraction * (1 - cos(alpha))``.
+
+    Attributes
+    ----------
+    low : float
+        The weight for ``c_beta >= c_low``, near the FoV's centre; at most ``high``
+        (file key `controller.c_beta_weight.low`, docs/formats.md).
+    high : float
+        The weight for ``c_beta <= c_high``, near the FoV's border (file key `controller.c_beta_weight.high`,
+        docs/formats.md).
+    high_until_fraction : float
+        ``c_high``'s place in ``[cos(alpha), 1]``; below ``low_from_fraction``
+        (file key `controller.c_beta_weight.high_until_fraction`, docs/formats.md).
+    low_from_fraction : float
+        ``c_low``'s place in ``[cos(alpha), 1]`` (file key `controller.c_beta_weight.low_from_fraction`,
+        docs/formats.md).
     """
 
     low: float = quantity("c_beta_weight.low", default=2.0)  # weight near the centre of the FoV

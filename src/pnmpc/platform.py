@@ -55,6 +55,25 @@ class Platform:
 
     Build it with :meth:`from_yaml`, :meth:`preset` or :meth:`from_dict`; the
     constructor itself does not validate.
+
+    Attributes
+    ----------
+    name : str
+        The platform's identifier (file key `name`, docs/formats.md); the ``platform`` of ``summary.json``.
+    mass : float
+        Total mass ``m``, kg (file key `mass`, docs/formats.md).
+    inertia : ndarray, shape (3, 3)
+        Inertia ``J`` about the centre of mass, in B, kg m^2; symmetric positive definite, read-only
+        (file key `inertia`, docs/formats.md).
+    gravity : float
+        ``g``, m/s^2: gravity is ``-g z_W`` (file key `gravity`, docs/formats.md).
+    rotors : tuple of Rotor
+        The ``n`` rotors in file order: rotor ``i`` is column ``i`` of ``G`` and entry ``i`` of ``gamma`` and ``u``.
+    sensor : Sensor
+        The perception sensor, fixed in B (file key `sensor`, docs/formats.md).
+    source : str
+        Where it was read from (a file path, ``preset:<name>``, ``<string>`` or ``<dict>``), named in errors;
+        equality, the hash and :meth:`fingerprint` ignore it.
     """
 
     name: str

@@ -70,6 +70,27 @@ class Propeller:
 
     Propeller model: thrust ``f = c_f w^2``, drag torque ``c_tau w^2``.
     Motor model: ``J_r w_dot = tau_m - c_tau w^2``.
+
+    Attributes
+    ----------
+    thrust_coefficient : float
+        ``c_f``, N/(rad/s)^2: thrust ``f = c_f w^2`` (file key `propeller.thrust_coefficient`, docs/formats.md).
+    drag_coefficient : float
+        ``c_tau``, N m/(rad/s)^2: drag torque ``c_tau w^2`` (file key `propeller.drag_coefficient`, docs/formats.md).
+    rotor_inertia : float
+        ``J_r``, kg m^2, of rotor and propeller (file key `propeller.rotor_inertia`, docs/formats.md).
+    speed_min : float
+        ``w_min``, rad/s: the lowest speed, so ``thrust_min = c_f w_min^2`` (file key `propeller.speed_min`,
+        docs/formats.md).
+    speed_max : float
+        ``w_max``, rad/s: the highest speed; :attr:`speed_upper` may be lower (file key `propeller.speed_max`,
+        docs/formats.md).
+    torque_min : float
+        ``tau_min``, N m: the lowest motor torque, the lower end of eq. 9 (file key `propeller.torque_min`,
+        docs/formats.md).
+    torque_max : float
+        ``tau_max``, N m: the highest motor torque; it caps :attr:`speed_upper` at ``sqrt(tau_max / c_tau)``
+        (file key `propeller.torque_max`, docs/formats.md).
     """
 
     error: ClassVar[type[PlatformError]] = PlatformError
@@ -110,8 +131,9 @@ class Propeller:
             raise record_error(
                 self,
                 "speed_max",
-                f"the thrust range c_f [speed_min^2, speed_max^2] = [{self.thrust_min:.6g}, "
-                f"{self.thrust_max:.6g}] N is empty; widen the speed range",
+                f"the thrust range c_f [speed_min^2, speed_upper^2] = [{self.thrust_min:.6g}, "
+                f"{self.thrust_max:.6g}] N is empty (speed_upper = min(speed_max, sqrt(torque_max / c_tau)) = "
+                f"{self.speed_upper:.6g} rad/s); widen the speed range or raise torque_max",
             )
 
     @property
@@ -143,7 +165,20 @@ class Propeller:
 
 @dataclass(frozen=True, eq=False)
 class Rotor:
-    """One rotor: where it sits, where it pushes, which way it turns."""
+    """One rotor: where it sits, where it pushes, which way it turns.
+
+    Attributes
+    ----------
+    position : ndarray, shape (3,)
+        ``r_i``, m: the rotor's position in B (file key `rotors[i].position`, docs/formats.md).
+    axis : ndarray, shape (3,)
+        ``a_i``: the unit thrust direction in B, normalised by the loader (file key `rotors[i].axis`, docs/formats.md).
+    spin : int
+        ``s_i``: +1 turns counter-clockwise about ``+a_i``, -1 clockwise; the drag moment is ``-s_i kappa f_i a_i``
+        (file key `rotors[i].spin`, docs/formats.md).
+    propeller : Propeller
+        Its propeller and motor: the file's `propeller` defaults, overridden by this rotor's own keys.
+    """
 
     position: np.ndarray  # r_i in B, m, shape (3,)
     axis: np.ndarray  # a_i in B, unit vector, shape (3,)
@@ -227,7 +262,22 @@ class CameraIntrinsics:
 
 @dataclass(frozen=True, eq=False)
 class Sensor:
-    """Perception sensor rigidly mounted on the body."""
+    """Perception sensor rigidly mounted on the body.
+
+    Attributes
+    ----------
+    position : ndarray, shape (3,)
+        ``r_S``, m: the origin of S in B (file key `sensor.position`, docs/formats.md).
+    rotation : ndarray, shape (3, 3)
+        ``R_BS``: the axes of S in B, the third column the optical axis ``z_S``
+        (file key `sensor.rotation_rpy_deg`, in deg, docs/formats.md).
+    fov_half_angle : float
+        ``alpha``, rad: the half-angle of the conic field of view (file key `sensor.fov_half_angle_deg`, in deg,
+        docs/formats.md).
+    intrinsics : CameraIntrinsics or None
+        The camera's pinhole model (file key `sensor.intrinsics`, docs/formats.md); None: the simulation uses
+        ``CameraIntrinsics.from_fov(alpha)``.
+    """
 
     position: np.ndarray  # r_S in B, m, shape (3,)
     rotation: np.ndarray  # R_BS, shape (3, 3)

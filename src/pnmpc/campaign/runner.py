@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import operator
 import os
 import sys
 import time
@@ -92,6 +93,8 @@ class CampaignOutcome:
         The table.
     wall_s : float
         Wall time from the first submission to the last result, s (0 when nothing ran).
+    warm_s : float
+        Wall time of building or loading each problem's solver on the workers before the runs, s.
     dashboard : str or None
     """
 
@@ -157,6 +160,20 @@ def local_client(workers: int | None = None) -> Iterator[Any]:
         yield client
 
 
+def _checked_workers(workers) -> int | None:
+    """``workers`` as an int (any integer type), or None; a CampaignError for anything else or a negative count."""
+    if workers is None:
+        return None
+    try:
+        count = operator.index(workers) if not isinstance(workers, bool) else None
+    except TypeError:
+        count = None
+    if count is None or count < 0:
+        shown = count if count is not None else type(workers).__name__
+        raise CampaignError(f"workers must be an integer >= 0 (0 or None: one per core), got {shown}")
+    return count
+
+
 @contextlib.contextmanager
 def _client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
     distributed = require_dask()
@@ -172,10 +189,7 @@ def _client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
         finally:
             client.close()
         return
-    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 0):
-        shown = workers if isinstance(workers, int) else type(workers).__name__
-        raise CampaignError(f"workers must be an integer >= 0 (0 or None: one per core), got {shown}")
-    n = workers or os.cpu_count() or 1
+    n = _checked_workers(workers) or os.cpu_count() or 1
     import logging
 
     # A worker killed by its run is the campaign's data (the run's record says so), not a scheduler error.
@@ -303,12 +317,14 @@ def run_campaign(
     ------
     CampaignError
         A folder that holds a campaign without ``resume``, an unreachable
-        scheduler, a missing extra.
+        scheduler, a missing extra, a ``workers`` that is not an integer >= 0
+        (refused before anything is written).
     KeyboardInterrupt
         After the table of the finished runs has been written.
     """
     say = echo or (lambda m: print(m, file=sys.stderr))
     out = Path(out_dir)
+    _checked_workers(workers)  # before anything is written
     require_dask()
     _prepare_out(spec, out, resume)
     todo = [r for r in spec.runs if not (resume and is_finished(out, r.run_id))]

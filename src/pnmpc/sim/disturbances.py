@@ -83,8 +83,8 @@ class Gust:
         Parameters
         ----------
         t : float or ndarray, shape (K,)
-            Times, s; the force is ``force_n`` for ``start_s <= t < start_s + duration_s`` (1 ns
-            tolerance on both edges), zero elsewhere.
+            Times, s; the force is ``force_n`` for ``start_s <= t < start_s + duration_s`` (both
+            edges moved 1 ns earlier, below any sub-step's rounding), zero elsewhere.
         """
         t = np.atleast_1d(np.asarray(t, dtype=float))
         # Sub-step times are built as t0 + k h and land a few ulps off the

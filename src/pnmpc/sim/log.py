@@ -71,9 +71,16 @@ BODY_COLUMNS = ("px", "py", "pz", "vx", "vy", "vz", "roll", "pitch", "yaw", "wx"
 class LogColumns:
     """Column names of ``log.csv`` for ``n`` rotors and ``P`` features.
 
-    ``source`` names the feature source's own columns
-    (:attr:`pnmpc.sim.parts.FeatureSource.log_columns`, e.g. the rendered
-    camera's per-frame detection record), appended last.
+    Attributes
+    ----------
+    n_rotors : int
+        n: the number of ``f``, ``u``, ``tau``, ``speed`` and ``tau_cmd`` columns.
+    n_features : int
+        P: the number of ``cb``, ``feat``, ``est``, ``featv`` and ``meas_age`` columns (``feat``, ``est``,
+        ``featv``: three per feature and quantity).
+    source : tuple of str
+        The feature source's own columns (:attr:`pnmpc.sim.parts.FeatureSource.log_columns`, e.g. the
+        rendered camera's per-frame detection record), appended last; empty by default.
     """
 
     n_rotors: int

@@ -157,6 +157,50 @@ class ControllerConfig:
     weight default to the scenario values above.  ``weights`` and
     ``c_beta_weight`` are the option records (their own checks), and
     ``slack_l1``/``slack_l2`` and ``qp_mu0`` have the ranges of :class:`pnmpc.options.RuntimeOptions`.
+
+    Attributes
+    ----------
+    horizon_steps : int
+        Number N of shooting intervals (file key ``controller.horizon_steps``, docs/formats.md).
+    horizon_s : float
+        Horizon length T, s; :meth:`horizon_for` may lengthen it (file key ``controller.horizon_s``, docs/formats.md).
+    horizon_motor_factor : float
+        Least horizon, in time constants of the slowest rotor at hover (0: ``horizon_s`` as given; :meth:`horizon_for`)
+        (file key ``controller.horizon_motor_factor``, docs/formats.md).
+    perception : bool
+        False drops the FoV constraint and the ``c_beta`` cost, the ablation
+        (file key ``controller.perception``, docs/formats.md).
+    fov_margin_deg : float
+        How much the controller's cone is narrower than the sensor's, deg (:meth:`controller_platform`)
+        (file key ``controller.fov_margin_deg``, docs/formats.md).
+    input_bounds : InputBounds
+        ``MOTOR_TORQUE`` (eq. 9 at the current rotor speeds) or ``CONSTANT`` (eq. 14f, frozen at hover)
+        (file key ``controller.input_bounds``, docs/formats.md).
+    input_variable : InputVariable or None
+        The OCP's decision variable; None: the natural one for ``input_bounds``
+        (file key ``controller.input_variable``, docs/formats.md).
+    fov_constraint : FovConstraint
+        ``SOFT`` (exact L1 penalty on a slack) or ``HARD`` (eq. 14g as written)
+        (file key ``controller.fov_constraint``, docs/formats.md).
+    qp_solver : QPSolver or None
+        QP solver of each SQP iteration; None: the NMPC's (file key ``controller.qp_solver``, docs/formats.md).
+    nlp_solver : NLPSolver or None
+        ``SQP_RTI`` (one SQP iteration a step) or ``SQP`` (to convergence); None: the NMPC's
+        (file key ``controller.nlp_solver``, docs/formats.md).
+    slack_l1 : float or None
+        L1 penalty of the soft FoV constraint's slack (exact once above the constraint's multiplier); None: the NMPC's
+        (file key ``controller.slack_l1``, docs/formats.md).
+    slack_l2 : float or None
+        L2 penalty of the same slack; None: the NMPC's (file key ``controller.slack_l2``, docs/formats.md).
+    qp_mu0 : float or None
+        HPIPM's initial barrier parameter, set at run time (no rebuild); None: the NMPC's
+        (file key ``controller.qp_mu0``, docs/formats.md).
+    weights : CostWeights or None
+        Diagonal weights of the output error (eq. 14a); None: the NMPC's (file key ``controller.weights``,
+        docs/formats.md).
+    c_beta_weight : CBetaWeightLaw or None
+        Adaptive weight law of the ``c_beta`` cost (eq. 12); None: the NMPC's
+        (file key ``controller.c_beta_weight``, docs/formats.md).
     """
 
     horizon_steps: int = quantity("controller.horizon_steps", default=20)
@@ -327,6 +371,17 @@ class PlantConfig:
 
     The section's other keys are the fields of
     :class:`pnmpc.sim.plant.PlantDisturbances`.
+
+    Attributes
+    ----------
+    substep_s : float
+        Longest physics sub-step, s: each control period is split into equal sub-steps no longer than this
+        (file key ``plant.substep_s``, docs/formats.md).
+    disturbances : PlantDisturbances
+        Model mismatch, drag, gust and estimate noise of either engine, read from the section's other keys.
+    engine : PlantEngine
+        ``BUILTIN`` (the model's equations, RK4) or ``MUJOCO`` (the [mujoco] extra)
+        (file key ``plant.engine``, docs/formats.md).
     """
 
     substep_s: float = quantity("plant.substep_s", default=DEFAULT_SUBSTEP_S)  # <= 1 ms: >= 1 kHz

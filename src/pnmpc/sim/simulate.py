@@ -73,6 +73,9 @@ class SimulationResult:
         What ``summary.json`` holds.
     out_dir : Path or None
         Where the files went.
+    plots : list of Path
+        The PNG pages :func:`simulate` wrote into ``out_dir`` (``<kind>.png``, one per :class:`PlotKind`);
+        empty without ``out_dir`` or with ``plots=False``.
     """
 
     scenario: Scenario
