@@ -50,28 +50,32 @@ def numpydoc_parameters(doc: str | None, sections: tuple[str, ...] = ("Parameter
     return set(numpydoc_entries(doc, sections))
 
 
-def _public_callables():
+def _public_objects():
+    """``(where, object)`` of each name in the public packages' ``__all__``, each object once."""
     seen: set[int] = set()
     for package in PUBLIC_PACKAGES:
         module = importlib.import_module(package)
         for name in module.__all__:
             obj = getattr(module, name)
-            if id(obj) in seen:
-                continue
-            seen.add(id(obj))
-            where = f"{package}.{name}"
-            if inspect.isfunction(obj):
-                yield where, obj, obj.__doc__
-            elif inspect.isclass(obj) and not issubclass(obj, (enum.Enum, BaseException)):
-                if getattr(obj, "_is_protocol", False):
-                    continue  # an interface: its implementations document their methods
-                if not dataclasses.is_dataclass(obj) and "__init__" in vars(obj):
-                    yield where, obj.__init__, (obj.__doc__, obj.__init__.__doc__)
-                for attr, value in vars(obj).items():
-                    if isinstance(value, (staticmethod, classmethod)):
-                        value = value.__func__
-                    if not attr.startswith("_") and inspect.isfunction(value):
-                        yield f"{where}.{attr}", value, value.__doc__
+            if id(obj) not in seen:
+                seen.add(id(obj))
+                yield f"{package}.{name}", obj
+
+
+def _public_callables():
+    for where, obj in _public_objects():
+        if inspect.isfunction(obj):
+            yield where, obj, obj.__doc__
+        elif inspect.isclass(obj) and not issubclass(obj, (enum.Enum, BaseException)):
+            if getattr(obj, "_is_protocol", False):
+                continue  # an interface: its implementations document their methods
+            if not dataclasses.is_dataclass(obj) and "__init__" in vars(obj):
+                yield where, obj.__init__, (obj.__doc__, obj.__init__.__doc__)
+            for attr, value in vars(obj).items():
+                if isinstance(value, (staticmethod, classmethod)):
+                    value = value.__func__
+                if not attr.startswith("_") and inspect.isfunction(value):
+                    yield f"{where}.{attr}", value, value.__doc__
 
 
 PUBLIC_CALLABLES = sorted(_public_callables(), key=lambda item: item[0])
@@ -124,18 +128,10 @@ def test_every_public_parameter_is_documented(where, function, doc):
             assert float(stated[1]) == value, f"{where}: {name}'s entry says default {stated[1]}, the code's {value}"
 
 
-def _public_records():
-    seen: set[int] = set()
-    for package in PUBLIC_PACKAGES:
-        module = importlib.import_module(package)
-        for name in module.__all__:
-            obj = getattr(module, name)
-            if inspect.isclass(obj) and dataclasses.is_dataclass(obj) and id(obj) not in seen:
-                seen.add(id(obj))
-                yield f"{package}.{name}", obj
-
-
-PUBLIC_RECORDS = sorted(_public_records(), key=lambda item: item[0])
+PUBLIC_RECORDS = sorted(
+    ((where, obj) for where, obj in _public_objects() if inspect.isclass(obj) and dataclasses.is_dataclass(obj)),
+    key=lambda item: item[0],
+)
 
 
 def test_the_parser_reads_a_constructor_documented_in_init():

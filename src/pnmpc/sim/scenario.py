@@ -226,10 +226,8 @@ class Scenario:
         ----------
         data : mapping
             The parsed document (``docs/formats.md``, "Scenario file"); None is refused as empty.
-        source : str, optional
-            Name of the data in error messages and :attr:`source`.
-        base_dir : Path, optional
-            Folder of relative platform paths; None: the current directory.
+        source, base_dir : str and Path, optional
+            As in :meth:`from_yaml_text` (here ``source`` defaults to ``"<dict>"``).
 
         Raises
         ------
