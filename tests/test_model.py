@@ -469,8 +469,8 @@ def test_numeric_motor_model_broadcasts_and_inverts():
 
 def test_c_beta_weight_law_is_piecewise_linear():
     """Eq. 12 / Fig. 2: high up to c_high, low from c_low, the straight line between (one definition)."""
-    from pnmpc.model import c_beta_weight_values
     from pnmpc.options import CBetaWeightLaw
+    from pnmpc.weights import c_beta_weight_values
 
     law = CBetaWeightLaw(low=2.0, high=400.0, high_until_fraction=0.3, low_from_fraction=0.8)
     cos_alpha = 0.6

@@ -136,6 +136,7 @@ def test_cache_key_sources_are_found_from_the_imports():
         "motor_model.py",
         "ocp.py",
         "options.py",
+        "weights.py",
         "_step_abi.py",
         "_solver_cache.py",
         "csrc/pnmpc_rti.c",

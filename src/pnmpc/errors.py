@@ -75,7 +75,7 @@ class ControllerArgumentError(PnmpcError, ValueError):
     """An argument given to the NMPC at construction or at ``step()`` is invalid.
 
     ``field`` names the offending field of an options record (e.g.
-    ``"position"`` of :class:`pnmpc.options.CostWeights`), when there is one.
+    ``"position"`` of :class:`pnmpc.weights.CostWeights`), when there is one.
     """
 
 

@@ -43,8 +43,9 @@ from .motor_model import (
     thrust_rate_values,
     torque_from_thrust_rate,
 )
-from .options import CBetaWeightLaw, InputVariable
+from .options import InputVariable
 from .platform import Platform
+from .weights import c_beta_weight, c_beta_weight_levels, c_beta_weight_of_levels, c_beta_weight_values
 
 __all__ = [
     "FEATURE_DIM",
@@ -193,42 +194,6 @@ def perception_cosines(platform: Platform, p: ca.SX, R_WB: ca.SX, positions: lis
         d = M - origin
         out.append(ca.dot(axis_w, d) / ca.norm_2(d))
     return out
-
-
-def c_beta_weight_levels(law: CBetaWeightLaw, cos_alpha: float) -> np.ndarray:
-    """``[low, high, c_high, c_low]``: the numbers that define the weight law for a FoV of ``cos_alpha``."""
-    c_high, c_low = law.breakpoints(cos_alpha)
-    return np.array([law.low, law.high, c_high, c_low], dtype=float)
-
-
-def c_beta_weight_of_levels(levels, c_beta):
-    """The adaptive weight ``q(c_beta)`` of eq. 12 / Fig. 2 for ``levels = [low, high, c_high, c_low]``.
-
-    ``high`` up to the breakpoint ``c_high``, ``low`` from ``c_low`` on,
-    linear in between; elementwise in ``c_beta``.  ``levels`` may be symbols:
-    the C step compiles ``sqrt`` of it with the levels as an input, read
-    from the step buffer (see :func:`pnmpc.ocp.batched_step_sources`), so a
-    change of the law builds no new solver.
-    """
-    lo, hi, c_high, c_low = (levels[i] for i in range(4))
-    ramp = hi + (lo - hi) * (c_beta - c_high) / (c_low - c_high)
-    return ca.if_else(c_beta <= c_high, hi, ca.if_else(c_beta >= c_low, lo, ramp))
-
-
-def c_beta_weight(law: CBetaWeightLaw, cos_alpha: float, c_beta):
-    """:func:`c_beta_weight_of_levels` of ``law`` (SX/DM, elementwise)."""
-    return c_beta_weight_of_levels([float(v) for v in c_beta_weight_levels(law, cos_alpha)], c_beta)
-
-
-def c_beta_weight_values(law: CBetaWeightLaw, cos_alpha: float, c_beta) -> np.ndarray:
-    """:func:`c_beta_weight` on an array of cosines (any shape)."""
-    cb = np.asarray(c_beta, float)
-    flat = cb.reshape(-1)
-    if flat.size == 0:
-        return np.zeros(cb.shape)
-    sym = ca.SX.sym("c_beta")
-    f = ca.Function("q", [sym], [c_beta_weight(law, cos_alpha, sym)]).map(flat.size)
-    return np.asarray(f(flat[None, :])).reshape(cb.shape)
 
 
 # --------------------------------------------------------------------------- the model

@@ -434,7 +434,7 @@ def batched_step_sources(
 
     The helper recomputes x0's ``c_beta`` in C from the same symbolic
     expression as the model, evaluates the adaptive weight law
-    (:func:`pnmpc.model.c_beta_weight_of_levels`), and turns the
+    (:func:`pnmpc.weights.c_beta_weight_of_levels`), and turns the
     plan into motor commands with :func:`pnmpc.motor_model.motor_command_function`,
     so the hot path needs no Python arithmetic.
     """

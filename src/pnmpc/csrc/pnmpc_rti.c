@@ -109,7 +109,7 @@ static void recompute_c_beta(double *x0, const double *params0)
 #endif
 }
 
-/* sqrt(q(c_beta)) of eq. 12 / Fig. 2 (@MODEL@_sqrt_weight, from pnmpc.model.c_beta_weight_of_levels)
+/* sqrt(q(c_beta)) of eq. 12 / Fig. 2 (@MODEL@_sqrt_weight, from pnmpc.weights.c_beta_weight_of_levels)
  * at the iterate's c_beta of every node: the previous solution's prediction, after the shift.
  * `levels` = [low, high, c_high, c_low], from the buffer: the law is a run-time option. */
 static void adaptive_weights(@MODEL@_solver_capsule *c, double *params, const double *levels)
