@@ -153,6 +153,52 @@ def test_every_platform_file_key_has_a_row_in_formats_md():
     assert set(by_prefix) == {"", "propeller", "rotors[i]", "sensor", "sensor.intrinsics"}
 
 
+def test_each_motion_and_reference_row_lists_its_own_keys():
+    from pnmpc.sim._scenario_parser import _REFERENCE_KEYS
+    from pnmpc.sim.motions import _SPEC_KEYS
+
+    def required_and_optional(cell: str) -> tuple[set[str], set[str]]:
+        optional = set(re.findall(r"\*`([^`]+)`\*", cell))
+        return set(re.findall(r"`([^`]+)`", cell)) - optional, optional
+
+    keys_column = "keys (required; *optional*)"
+    for row in section("features", index=0):
+        required, optional = _SPEC_KEYS[next(k for k in _SPEC_KEYS if k.value == row.names[0])]
+        assert required_and_optional(row.cells[keys_column]) == (set(required), set(optional)), row.names[0]
+    rows = {row.names[0]: row for row in section("reference")}
+    assert set(rows) == {kind.value for kind in _REFERENCE_KEYS}
+    for kind, (record, required) in _REFERENCE_KEYS.items():
+        documented_required, documented_optional = required_and_optional(rows[kind.value].cells[keys_column])
+        assert documented_required == required, kind.value
+        assert documented_optional == (section_keys(record) - required) | {"yaw_deg"}, kind.value
+        defaults = dict(re.findall(r"\*`(\w+)`\* \(default (-?[\d.]+)\)", rows[kind.value].cells[keys_column]))
+        for name, value in defaults.items():
+            field = next(f for f in dataclasses.fields(record) if f.name == name)
+            assert float(value) == field.default, f"reference {kind.value}: {name}'s default"
+
+
+def test_each_choice_row_lists_the_enums_values():
+    from pnmpc.sim.scenario_records import CameraConfig, ControllerConfig, PlantConfig, PredictorConfig
+
+    checked = 0
+    for heading, record in (
+        ("camera", CameraConfig),
+        ("controller", ControllerConfig),
+        ("predictor", PredictorConfig),
+        ("plant", PlantConfig),
+    ):
+        specs = field_specs(record)
+        for row in section(heading):
+            for name in row.names:
+                spec = specs.get(name)
+                if spec is None or spec.choices is None:
+                    continue
+                values = set(re.findall(r"`([^`]+)`", row.cell("range / values", "range")))
+                assert values == {m.value for m in spec.choices}, f"docs/formats.md, {heading}: {name}'s values"
+                checked += 1
+    assert checked >= 8
+
+
 # ------------------------------------------------------------------ ranges, units, defaults
 
 

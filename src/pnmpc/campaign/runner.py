@@ -169,7 +169,7 @@ def _checked_workers(workers) -> int | None:
     except TypeError:
         count = None
     if count is None or count < 0:
-        shown = count if count is not None else type(workers).__name__
+        shown = count if count is not None else (workers if isinstance(workers, bool) else type(workers).__name__)
         raise CampaignError(f"workers must be an integer >= 0 (0 or None: one per core), got {shown}")
     return count
 
@@ -318,13 +318,14 @@ def run_campaign(
     CampaignError
         A folder that holds a campaign without ``resume``, an unreachable
         scheduler, a missing extra, a ``workers`` that is not an integer >= 0
-        (refused before anything is written).
+        when the campaign starts its own cluster (refused before anything is written).
     KeyboardInterrupt
         After the table of the finished runs has been written.
     """
     say = echo or (lambda m: print(m, file=sys.stderr))
     out = Path(out_dir)
-    _checked_workers(workers)  # before anything is written
+    if client is None and not scheduler:
+        _checked_workers(workers)  # before anything is written (a given cluster ignores it)
     require_dask()
     _prepare_out(spec, out, resume)
     todo = [r for r in spec.runs if not (resume and is_finished(out, r.run_id))]
