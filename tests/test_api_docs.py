@@ -18,7 +18,7 @@ import re
 
 import pytest
 
-PUBLIC_PACKAGES = ("pnmpc", "pnmpc.sim", "pnmpc.perception", "pnmpc.campaign")
+PUBLIC_PACKAGES = ("pnmpc", "pnmpc.options", "pnmpc.weights", "pnmpc.sim", "pnmpc.perception", "pnmpc.campaign")
 
 _SECTION = re.compile(r"^(?P<indent>[ ]*)(?P<title>[A-Z][A-Za-z ]+)\n(?P=indent)-{3,}\n", re.M)
 _ENTRY = re.compile(r"^(\*{0,2}[A-Za-z_]\w*(?:\s*,\s*\*{0,2}[A-Za-z_]\w*)*)\s*(?::.*)?$")

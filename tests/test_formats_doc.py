@@ -479,3 +479,29 @@ def test_every_campaign_key_and_table_column_is_in_campaigns_md():
     for name, perturbation in PERTURBATIONS.items():
         mapping = f"`{name}` →\n?\\s*`plant\\.{perturbation.plant_key}"
         assert re.search(mapping, text), f"docs/campaigns.md does not map perturbations.{name} to its plant key"
+
+
+def _documented_file_keys() -> set[str]:
+    """Every key docs/formats.md has a row for, by its full dotted name (``controller.weights.position``)."""
+    keys = {n for n in keys_of(section("Top level"))} | {n for n in keys_of(section("Platform file"))}
+    for heading in ("camera", "controller", "initial", "predictor", "plant"):
+        keys |= {f"{heading}.{n}" for n in keys_of(section(heading))}
+    for sub in ("controller.weights", "controller.c_beta_weight"):
+        keys |= {f"{sub}.{n}" for n in keys_of(section("controller", f"`{sub}`"))}
+    return keys
+
+
+def test_every_file_key_a_docstring_names_has_a_row():
+    import importlib
+    import inspect
+
+    documented = _documented_file_keys()
+    named = 0
+    for module_name in ("pnmpc.platform", "pnmpc.platform_parts", "pnmpc.weights", "pnmpc.options", "pnmpc.sim"):
+        module = importlib.import_module(module_name)
+        for obj in vars(module).values():
+            if inspect.isclass(obj) and obj.__module__.startswith("pnmpc"):
+                for key in re.findall(r"file key `+([^`]+)`+", inspect.getdoc(obj) or ""):
+                    assert key in documented, f"{obj.__name__}'s docstring names the file key {key!r}, no row has it"
+                    named += 1
+    assert named > 40

@@ -161,7 +161,13 @@ class FovConstraint(enum.Enum):
 
 
 def choice_text(member: enum.Enum) -> str:
-    """How ``member`` is spelled in files: its value when that is text (all lower case), else its lower-case name."""
+    """How ``member`` is spelled in files: its value when that is text (all lower case), else its lower-case name.
+
+    Parameters
+    ----------
+    member : Enum
+        A member of one of pnmpc's choices (:mod:`pnmpc._choices`).
+    """
     return member.value if isinstance(member.value, str) else member.name.lower()
 
 
@@ -171,6 +177,13 @@ def parse_choice(kind: type[E], text: Any) -> E:
     Reads the spelling of :func:`choice_text` (``constant``,
     ``partial_condensing_hpipm``) and the member names that earlier files
     used (``PARTIAL_CONDENSING_HPIPM``); a member passes through.
+
+    Parameters
+    ----------
+    kind : type of Enum
+        The choice, e.g. ``QPSolver``.
+    text : str or Enum
+        Its spelling in a file (any letter case), or a member of ``kind``.
 
     Raises
     ------

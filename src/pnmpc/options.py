@@ -103,6 +103,77 @@ class FormulationOptions:
     ``compile_flags`` (the generated code's compiler options) defaults to
     ``-O2``, or to ``$PNMPC_COMPILE_FLAGS`` (:data:`COMPILE_FLAGS_ENV`) when
     that is set; an invalid value of the variable is refused, naming it.
+
+    Attributes
+    ----------
+    perception : bool
+        The FoV constraint and the ``c_beta`` cost term are in the OCP (default True); False drops both
+        (the ablation), and the C step then writes no adaptive ``c_beta`` weights.
+    input_bounds : InputBounds
+        What bounds the thrust rates (default ``InputBounds.MOTOR_TORQUE``: the motor's torque range, eq. 9);
+        ``CONSTANT`` (eq. 14f, eq. 9 frozen at hover) needs the decision variable ``THRUST_RATE``.
+    input_variable : InputVariable or None
+        The OCP's decision variable ``u`` (default None: ``MOTOR_TORQUE`` with ``InputBounds.MOTOR_TORQUE``,
+        ``THRUST_RATE`` with ``CONSTANT``; :attr:`decision_variable` resolves it).
+    fov_constraint : FovConstraint
+        How the FoV constraint (eq. 11 / 14g) enters, with ``perception`` and P > 0 (default ``FovConstraint.SOFT``:
+        slacks penalised by ``slack_l1`` and ``slack_l2``; ``HARD``: an infeasible QP is a QP failure).
+    tilt_limit_rad : float
+        Tilt of the body's z axis beyond which the cost penalises it, rad (default 1.0, 57 deg); in [0.1, 1.55) rad
+        and below ``max_abs_attitude_rad``.
+    tilt_weight : float
+        Weight of the squared excess ``max(0, cos(tilt_limit_rad) - cos(roll) cos(pitch))`` in the cost,
+        1/(unit of cosine)^2/s (default 1e5); in (0, 1e9].
+    nlp_solver : NLPSolver
+        The outer NLP method (default ``NLPSolver.SQP_RTI``: one SQP iteration a step); ``SQP`` iterates to
+        convergence (``sqp_max_iter``, ``sqp_tol``), without the prepare()/feedback() split or ``RTIDriver.LEAN``.
+    qp_solver : QPSolver
+        The QP solver of each SQP iteration (default ``QPSolver.PARTIAL_CONDENSING_HPIPM``);
+        ``FULL_CONDENSING_QPOASES`` (the paper's set-up) takes no ``qp_mu0`` and no ``QPWarmStart.PRIMAL_DUAL``.
+    integrator : Integrator
+        The discretisation of a shooting interval (default ``Integrator.DISCRETE_RK4``: pnmpc's RK4 as DISCRETE
+        dynamics); ``ERK``: acados's 4-stage ERK, the features held at their node position.
+    cost_module : CostModule
+        How the least-squares cost reaches acados (default ``CostModule.EXTERNAL_GAUSS_NEWTON``: the weights are
+        parameters); ``NONLINEAR_LS``: acados forms ``J^T W J``, ``W`` set on the loaded solver.
+    qp_solver_cond_n : int or None
+        Partial-condensing horizon, blocks, with ``PARTIAL_CONDENSING_HPIPM`` only (default None: ``N / 4``
+        rounded, at least 1); an integer in [1, 500], clipped to N.
+    qp_solver_iter_max : int
+        The QP solver's iteration limit (default 50); an integer in [1, 1000].  With ``SQP_RTI`` a QP that
+        reaches it is a failure (``Failure.QP_ITERATION_LIMIT``): the step falls back.
+    hpipm_mode : HPIPMMode
+        HPIPM's preset (default ``HPIPMMode.SPEED_ABS``: it exits on the duality measure alone);
+        ``QPWarmStart.PRIMAL_DUAL`` needs ``SPEED``, ``BALANCE`` or ``ROBUST``.
+    qp_tol : float
+        The QP solver's tolerance, acados ``qp_tol`` (default 1e-4); in (0, 1].  With ``NLPSolver.SQP`` the QPs
+        take ``min(qp_tol, 1e-2 * sqp_tol)``.
+    qp_warm_start : QPWarmStart
+        What the QP's iterations start from (default ``QPWarmStart.PRIMAL``: the previous QP's primal solution);
+        ``PRIMAL_DUAL`` is refused with ``HPIPMMode.SPEED_ABS`` and with ``FULL_CONDENSING_QPOASES``.
+    compile_flags : str
+        Compiler options of the generated solver's C code (acados ``ext_fun_compile_flags``): dash-prefixed words
+        such as ``-O2 -march=native`` (default ``-O2``, or ``$PNMPC_COMPILE_FLAGS`` when that is set).
+    qp_ric_alg : RiccatiAlgorithm
+        HPIPM's Riccati recursion, the partial condensing's too (default ``RiccatiAlgorithm.SQUARE_ROOT``: needs
+        the positive-definite Hessian that Gauss-Newton gives); ``CLASSICAL``.
+    sqp_max_iter : int
+        SQP iterations a step, with ``NLPSolver.SQP`` only (default 100); an integer in [1, 1000].
+    sqp_tol : float
+        SQP's tolerance (acados ``tol``), with ``NLPSolver.SQP`` only (default 1e-8); in (0, 1].
+    levenberg_marquardt : float
+        ``mu`` of the Hessian regularisation ``mu I`` (default 0.0: the Gauss-Newton Hessian is already positive
+        definite); in [0, 1e6].
+    control_period_s : float or None
+        The control period, s: the time step of the motor commands' ``gamma_next`` (compiled), the warm-start shift
+        and the fallback plan's shift (default None: one shooting interval ``T / N``); in (1e-4, 1] s.
+    max_abs_attitude_rad : float
+        A measured ``|roll|`` or ``|pitch|`` at or beyond this is out of range (Euler singularity): the step falls
+        back instead of solving, rad (default 1.45); in (0, 1.55] rad.
+    max_speed_mps : float
+        The same guard on each component of the measured velocity, m/s (default 50.0); in (0, 1000] m/s.
+    max_rate_radps : float
+        The same guard on each component of the measured angular rate, rad/s (default 60.0); in (0, 1000] rad/s.
     """
 
     as_option: ClassVar[bool] = True  # errors name the keyword argument (pnmpc._bounds.check_fields)
@@ -185,6 +256,36 @@ class RuntimeOptions:
     solver): a sweep over them builds one solver.  The warm-start policy,
     HPIPM's initial barrier (set on the loaded solver), the fallback's
     patience and how the step reaches the C code.
+
+    Attributes
+    ----------
+    weights : CostWeights
+        The output weights of eq. 14a (default ``CostWeights()``, :class:`pnmpc.weights.CostWeights`): the
+        per-node parameters (with ``CostModule.NONLINEAR_LS``, ``W`` set on the loaded solver).
+    c_beta_weight : CBetaWeightLaw
+        The adaptive ``c_beta`` weight law of eq. 12 (default ``CBetaWeightLaw()``,
+        :class:`pnmpc.weights.CBetaWeightLaw`): its levels are in the step buffer, read by the C step.
+    slack_l1 : float
+        Exact (L1) penalty of each FoV slack, set on nodes 1..N of the loaded solver (default 200.0); in (0, 1e9].
+        Above the constraint's multiplier, the constraint holds whenever it can.
+    slack_l2 : float
+        The FoV slacks' quadratic (L2) penalty (default 10.0); in (0, 1e9].  Both slack weights apply only with
+        ``FovConstraint.SOFT``, ``perception`` and P > 0.
+    qp_mu0 : float
+        HPIPM's initial barrier parameter, set on the loaded solver (default 1e2); in (0, 1e6].  Not set with
+        ``QPSolver.FULL_CONDENSING_QPOASES``.
+    warm_start : WarmStart
+        Each step's initial guess (default ``WarmStart.SHIFT``: the previous solution moved forward by one control
+        period); ``PREVIOUS``: as it is, no shift (the fallback's plan is not shifted either).
+    max_consecutive_failures : int
+        ``K``, steps: up to this many failed steps in a row apply the shifted previous plan (while it lasts), later
+        ones a safe hover command (default 5); an integer in [1, 1000].
+    step_binding : StepBinding
+        How :meth:`pnmpc.NMPC.step` calls the C step, no effect on the numbers (default ``StepBinding.AUTO``:
+        ``EXTENSION``, or ``CTYPES`` with a warning where the extension cannot be built; ``EXTENSION``: an error).
+    rti_driver : RTIDriver
+        What runs the RTI phases, no effect on the numbers (default ``RTIDriver.AUTO``: ``LEAN`` with ``SQP_RTI``
+        on a checked libacados, else ``ACADOS``); ``LEAN`` needs ``NLPSolver.SQP_RTI`` and a checked libacados.
     """
 
     as_option: ClassVar[bool] = True  # errors name the keyword argument (pnmpc._bounds.check_fields)
@@ -235,7 +336,9 @@ class NMPCOptions:
     Attributes
     ----------
     formulation : FormulationOptions
+        What shapes the generated solver, the cache key's part (default ``FormulationOptions()``).
     runtime : RuntimeOptions
+        What is read at run time, no rebuild (default ``RuntimeOptions()``).
     """
 
     formulation: FormulationOptions = field(default_factory=FormulationOptions)

@@ -168,7 +168,18 @@ class CBetaWeightLaw:
 
 
 def c_beta_weight_levels(law: CBetaWeightLaw, cos_alpha: float) -> np.ndarray:
-    """``[low, high, c_high, c_low]``: the numbers that define the weight law for a FoV of ``cos_alpha``."""
+    """``[low, high, c_high, c_low]``: the numbers that define the weight law for a FoV of ``cos_alpha``.
+
+    Parameters
+    ----------
+    law : CBetaWeightLaw
+    cos_alpha : float
+        Cosine of the FoV half-angle.
+
+    Returns
+    -------
+    ndarray, shape (4,)
+    """
     c_high, c_low = law.breakpoints(cos_alpha)
     return np.array([law.low, law.high, c_high, c_low], dtype=float)
 
@@ -181,6 +192,13 @@ def c_beta_weight_of_levels(levels, c_beta):
     the C step compiles ``sqrt`` of it with the levels as an input, read
     from the step buffer (see :func:`pnmpc.ocp.batched_step_sources`), so a
     change of the law builds no new solver.
+
+    Parameters
+    ----------
+    levels : sequence of 4 numbers or SX
+        ``[low, high, c_high, c_low]`` (:func:`c_beta_weight_levels`).
+    c_beta : SX, DM or float
+        Cosines of the angle between the optical axis and the feature.
     """
     lo, hi, c_high, c_low = (levels[i] for i in range(4))
     ramp = hi + (lo - hi) * (c_beta - c_high) / (c_low - c_high)
@@ -188,12 +206,30 @@ def c_beta_weight_of_levels(levels, c_beta):
 
 
 def c_beta_weight(law: CBetaWeightLaw, cos_alpha: float, c_beta):
-    """:func:`c_beta_weight_of_levels` of ``law`` (SX/DM, elementwise)."""
+    """:func:`c_beta_weight_of_levels` of ``law`` (SX/DM, elementwise).
+
+    Parameters
+    ----------
+    law : CBetaWeightLaw
+    cos_alpha : float
+        Cosine of the FoV half-angle.
+    c_beta : SX, DM or float
+        Cosines of the angle between the optical axis and the feature.
+    """
     return c_beta_weight_of_levels([float(v) for v in c_beta_weight_levels(law, cos_alpha)], c_beta)
 
 
 def c_beta_weight_values(law: CBetaWeightLaw, cos_alpha: float, c_beta) -> np.ndarray:
-    """:func:`c_beta_weight` on an array of cosines (any shape)."""
+    """:func:`c_beta_weight` on an array of cosines (any shape).
+
+    Parameters
+    ----------
+    law : CBetaWeightLaw
+    cos_alpha : float
+        Cosine of the FoV half-angle.
+    c_beta : array_like
+        Cosines, any shape; the result has the same shape.
+    """
     cb = np.asarray(c_beta, float)
     flat = cb.reshape(-1)
     if flat.size == 0:
