@@ -63,3 +63,36 @@ def test_covariance_check_accepts_and_rejects_as_the_eigenvalue_test():
     with pytest.raises(PredictorConfigError, match="semi-definite"):
         pred.update(0.0, np.zeros(3), q @ np.diag([1.0, 1e-9, -1e-9]) @ q.T)
     assert pred.update(0.0, np.zeros(3), np.diag([1e-4, 1e-4, 0.0]))  # singular but PSD: accepted
+
+
+def test_the_alternation_tool_measures_two_trees_and_removes_its_worktree():
+    """``tools/loop_speed.py against HEAD``: both trees are the same code, so both run; the worktree goes."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    if not (root / ".git").exists():
+        pytest.skip("needs a git checkout")
+    before = subprocess.run(["git", "-C", str(root), "worktree", "list"], capture_output=True, text=True).stdout
+    out = subprocess.run(
+        [
+            sys.executable,
+            str(root / "tools" / "loop_speed.py"),
+            "against",
+            "HEAD",
+            "--duration",
+            "0.3",
+            "--repeat",
+            "2",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    lines = out.stdout.strip().splitlines()
+    assert [line.split(":")[0] for line in lines[-3:-1]] == ["pair 1", "pair 2"]
+    assert "speed-up" in lines[-1] and "2 pairs" in lines[-1]
+    after = subprocess.run(["git", "-C", str(root), "worktree", "list"], capture_output=True, text=True).stdout
+    assert after == before  # the temporary worktree is gone
