@@ -460,6 +460,63 @@ def test_the_motions_optional_defaults_are_the_codes():
     assert circle.phase0 == math.radians(float(defaults["circle"]["phase_deg"]))
 
 
+def test_the_plant_mismatch_and_noise_defaults_are_the_codes():
+    from pnmpc.sim.plant import PlantDisturbances
+
+    nominal = PlantDisturbances()
+    compared = 0
+    for row in section("plant"):
+        cell = row.cell("default")
+        for name in row.names:
+            first, _, rest = name.partition(".")
+            holder = nominal.estimate_noise if first == "estimate_noise" else nominal
+            field = rest if first == "estimate_noise" else first
+            if not hasattr(holder, field) or field in ("gust", "estimate_noise"):
+                continue
+            documented, code = _documented_default(cell), getattr(holder, field)
+            if documented is None:
+                continue
+            # "1" for a vector means the number three times (scalar_ok keys)
+            values = set(code) if isinstance(code, tuple) else {code}
+            assert values == {documented}, (
+                f"docs/formats.md, plant: {name}'s default {documented!r}, the code's {code!r}"
+            )
+            compared += 1
+    assert compared >= 12
+
+
+@pytest.mark.parametrize("file", ["scenario", "platform"])
+def test_the_name_and_description_limits_are_the_documented_ones(file):
+    from pnmpc import Platform
+    from pnmpc.errors import PlatformError, ScenarioError
+    from pnmpc.sim.scenario import Scenario
+
+    heading = "Top level" if file == "scenario" else "Platform file"
+    rows = {n: row for row in section(heading) for n in row.names}
+    limits = re.match(r"^(\d+)–(\d+) of `A-Za-z0-9_-`", rows["name"].cell("range"))
+    low, high = int(limits[1]), int(limits[2])
+    name = "scenarios/increasing-speed.yaml" if file == "scenario" else "presets/quad_x.yaml"
+    text = (resources.files("pnmpc") / name).read_text()
+    current = re.search(r"^name: (\S+)", text, re.M)[1]
+
+    def load(**changes):
+        changed = text.replace(f"name: {current}", f"name: {changes.get('name', current)}", 1)
+        if "description" in changes:
+            changed = re.sub(r"^description: .*$", f'description: "{changes["description"]}"', changed, flags=re.M)
+        return Scenario.from_yaml_text(changed) if file == "scenario" else Platform.from_yaml_text(changed)
+
+    error = ScenarioError if file == "scenario" else PlatformError
+    assert low == 1
+    load(name="n" * high)
+    with pytest.raises(error, match="key 'name'"):
+        load(name="n" * (high + 1))
+    if file == "scenario":
+        limit = int(re.search(r"at most (\d+) characters", rows["description"].cell("range"))[1])
+        load(description="d" * limit)
+        with pytest.raises(error, match="key 'description'"):
+            load(description="d" * (limit + 1))
+
+
 # ------------------------------------------------------------------ docs/campaigns.md
 
 

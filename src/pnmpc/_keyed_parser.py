@@ -7,6 +7,7 @@ every physical number is checked against its range in :mod:`pnmpc._bounds`.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping, Set
 from typing import Any
 
@@ -22,6 +23,26 @@ from ._bounds import (
     vector3,
 )
 from .errors import PnmpcError, short_repr
+
+#: The longest ``name`` of a scenario, platform or campaign file (letters, digits, '_' and '-': a folder name too).
+MAX_NAME_LENGTH = 64
+#: The longest ``description`` of a scenario or campaign file, characters.
+MAX_DESCRIPTION_LENGTH = 500
+_NAME = re.compile(r"^[A-Za-z0-9_-]+$")
+
+
+def name_problem(value: Any) -> str | None:
+    """Why ``value`` cannot be a file's ``name``, or None when it can."""
+    if isinstance(value, str) and _NAME.match(value) and len(value) <= MAX_NAME_LENGTH:
+        return None
+    return f"must be 1 to {MAX_NAME_LENGTH} letters, digits, '_' and '-' only, got {short_repr(value)}"
+
+
+def description_problem(value: Any) -> str | None:
+    """Why ``value`` cannot be a file's ``description``, or None when it can."""
+    if isinstance(value, str) and len(value) <= MAX_DESCRIPTION_LENGTH:
+        return None
+    return f"must be a string of at most {MAX_DESCRIPTION_LENGTH} characters, got {short_repr(value)}"
 
 
 def key_text(key: Any) -> str:

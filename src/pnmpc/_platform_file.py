@@ -9,7 +9,6 @@ reports their errors at the file's key.
 from __future__ import annotations
 
 import math
-import re
 from collections.abc import Mapping, Sequence
 from dataclasses import fields
 from pathlib import Path
@@ -18,7 +17,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ._bounds import bound as _bound
-from ._keyed_parser import KeyedParser
+from ._keyed_parser import KeyedParser, name_problem
 from .errors import PlatformError, PnmpcError, short_repr
 from .platform_parts import (
     CameraIntrinsics,
@@ -46,7 +45,6 @@ def _path_text(text: str) -> str:
     return text if len(text) <= 200 else text[:100] + "..." + text[-60:]
 
 
-_NAME_RE = re.compile(r"^[A-Za-z0-9_-]+$")
 _TOP_KEYS = {"name", "mass", "inertia", "gravity", "propeller", "rotors", "sensor"}
 _REQUIRED_TOP = {"name", "mass", "inertia", "propeller", "rotors", "sensor"}
 _PROPELLER_KEYS = {f.name for f in fields(Propeller)}
@@ -70,8 +68,8 @@ class PlatformParser(KeyedParser):
             raise self.fail("name", "the platform file is empty")
         top = self.mapping(data, "", _TOP_KEYS, _REQUIRED_TOP)
         name = top["name"]
-        if not isinstance(name, str) or not _NAME_RE.match(name) or len(name) > 64:
-            raise self.fail("name", f"must be 1 to 64 letters, digits, '_' and '-' only, got {short_repr(name)}")
+        if problem := name_problem(name):
+            raise self.fail("name", problem)
         mass = self.quantity(top["mass"], "mass")
         inertia = self.inertia(top["inertia"])
         gravity = self.quantity(top.get("gravity", DEFAULT_GRAVITY), "gravity")

@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from .._keyed_parser import description_problem, name_problem
 from .._yaml_io import is_file, parse_yaml, read_text_file
 from ..errors import CampaignError, PnmpcError, short_repr
 from ..sim.scenario import Scenario, builtin_scenarios
@@ -21,7 +22,6 @@ from .overrides import parse_scenario as _parse_scenario
 from .overrides import scenario_reason as _scenario_reason
 from .overrides import set_dotted
 from .spec import (
-    _NAME_RE,
     _RANDOM_KEYS,
     _TEST_FAULTS_KEY,
     _TOP_KEYS,
@@ -61,11 +61,11 @@ class CampaignParser:
             if req not in data:
                 raise self.fail(req, "missing required key")
         name = data["name"]
-        if not isinstance(name, str) or not _NAME_RE.match(name) or len(name) > 64:
-            raise self.fail("name", f"must be 1 to 64 letters, digits, '_' and '-' only, got {short_repr(name)}")
+        if problem := name_problem(name):
+            raise self.fail("name", problem)
         description = data.get("description", "")
-        if not isinstance(description, str) or len(description) > 500:
-            raise self.fail("description", "must be a string of at most 500 characters")
+        if problem := description_problem(description):
+            raise self.fail("description", problem)
         base, scenario_source, scenario_base = self.base_scenario(data["scenario"])
         if "duration_s" in data:
             base["duration_s"] = data["duration_s"]

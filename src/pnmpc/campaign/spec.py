@@ -50,7 +50,6 @@ SIGSEGV.  The fault is part of the run's identity.
 from __future__ import annotations
 
 import enum
-import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from importlib import resources
@@ -72,7 +71,6 @@ __all__ = [
     "load_campaign",
 ]
 
-_NAME_RE = re.compile(r"^[A-Za-z0-9_-]+$")
 _TOP_KEYS = {"name", "description", "scenario", "duration_s", "grid", "random", "seeds", "logs", "plots"}
 #: The test-only key, accepted only when :data:`TEST_FAULTS_ENV` is ``1``.
 _TEST_FAULTS_KEY = "test_faults"

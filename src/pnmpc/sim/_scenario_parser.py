@@ -16,7 +16,7 @@ from types import MappingProxyType
 from typing import Any, cast
 
 from .._bounds import BOUNDS, FieldValueError, section_keys, vector3
-from .._keyed_parser import KeyedParser
+from .._keyed_parser import KeyedParser, description_problem, name_problem
 from .._yaml_io import is_file
 from ..errors import ScenarioError, short_repr
 from ..options import CBetaWeightLaw, CostWeights
@@ -30,7 +30,7 @@ from .reference import (
     HoverReference,
     ReferenceType,
 )
-from .scenario import NAME_RE, Scenario, check_features_visible, check_fov_margin, steps_problem
+from .scenario import Scenario, check_features_visible, check_fov_margin, steps_problem
 from .scenario_records import (
     SCENARIO_TERMINAL_SCALE,
     CameraConfig,
@@ -93,11 +93,11 @@ class ScenarioParser(KeyedParser):
             hint = " (a preset such as quad_x, or a platform file)" if missing[0] == "platform" else ""
             raise self.fail(missing[0], f"missing required key{hint}")
         name = top["name"]
-        if not isinstance(name, str) or not NAME_RE.match(name) or len(name) > 64:
-            raise self.fail("name", f"must be 1 to 64 letters, digits, '_' and '-' only, got {short_repr(name)}")
+        if problem := name_problem(name):
+            raise self.fail("name", problem)
         description = top.get("description", "")
-        if not isinstance(description, str) or len(description) > 500:
-            raise self.fail("description", f"must be a string of at most 500 characters, got {short_repr(description)}")
+        if problem := description_problem(description):
+            raise self.fail("description", problem)
         if top["platform"] is None:
             raise self.fail("platform", "missing value (a preset such as quad_x, or a platform file)")
         platform = _resolve_platform(top["platform"], "platform", self.base_dir, self.source)

@@ -56,7 +56,6 @@ Keys (optional ones with their defaults)::
 
 from __future__ import annotations
 
-import re
 from collections.abc import Mapping
 from dataclasses import replace
 from importlib import resources
@@ -106,8 +105,6 @@ __all__ = [
     "Scenario",
     "builtin_scenarios",
 ]
-
-NAME_RE = re.compile(r"^[A-Za-z0-9_-]+$")
 
 
 # --------------------------------------------------------------------------- scenario
