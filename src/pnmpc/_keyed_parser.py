@@ -45,6 +45,17 @@ def description_problem(value: Any) -> str | None:
     return f"must be a string of at most {MAX_DESCRIPTION_LENGTH} characters, got {short_repr(value)}"
 
 
+def name_and_description(data: Mapping, fail) -> tuple[str, str]:
+    """A file's ``name`` and ``description`` (default ``""``), or ``fail(key, reason)`` raised."""
+    for key, value, problem in (
+        ("name", data["name"], name_problem),
+        ("description", data.get("description", ""), description_problem),
+    ):
+        if reason := problem(value):
+            raise fail(key, reason)
+    return data["name"], data.get("description", "")
+
+
 def key_text(key: Any) -> str:
     """A key written by the user, as shown in a message (bounded)."""
     if isinstance(key, str) and key.isprintable():

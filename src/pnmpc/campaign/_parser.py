@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from .._keyed_parser import description_problem, name_problem
+from .._keyed_parser import name_and_description
 from .._yaml_io import is_file, parse_yaml, read_text_file
 from ..errors import CampaignError, PnmpcError, short_repr
 from ..sim.scenario import Scenario, builtin_scenarios
@@ -60,12 +60,7 @@ class CampaignParser:
         for req in ("name", "scenario"):
             if req not in data:
                 raise self.fail(req, "missing required key")
-        name = data["name"]
-        if problem := name_problem(name):
-            raise self.fail("name", problem)
-        description = data.get("description", "")
-        if problem := description_problem(description):
-            raise self.fail("description", problem)
+        name, description = name_and_description(data, self.fail)
         base, scenario_source, scenario_base = self.base_scenario(data["scenario"])
         if "duration_s" in data:
             base["duration_s"] = data["duration_s"]

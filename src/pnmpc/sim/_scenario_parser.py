@@ -16,7 +16,7 @@ from types import MappingProxyType
 from typing import Any, cast
 
 from .._bounds import BOUNDS, FieldValueError, section_keys, vector3
-from .._keyed_parser import KeyedParser, description_problem, name_problem
+from .._keyed_parser import KeyedParser, name_and_description
 from .._yaml_io import is_file
 from ..errors import ScenarioError, short_repr
 from ..options import CBetaWeightLaw, CostWeights
@@ -92,12 +92,7 @@ class ScenarioParser(KeyedParser):
         if missing:
             hint = " (a preset such as quad_x, or a platform file)" if missing[0] == "platform" else ""
             raise self.fail(missing[0], f"missing required key{hint}")
-        name = top["name"]
-        if problem := name_problem(name):
-            raise self.fail("name", problem)
-        description = top.get("description", "")
-        if problem := description_problem(description):
-            raise self.fail("description", problem)
+        name, description = name_and_description(top, self.fail)
         if top["platform"] is None:
             raise self.fail("platform", "missing value (a preset such as quad_x, or a platform file)")
         platform = _resolve_platform(top["platform"], "platform", self.base_dir, self.source)
