@@ -164,14 +164,10 @@ def _checked_workers(workers) -> int | None:
     """``workers`` as an int (any integer type), or None; a CampaignError for anything else or a negative count."""
     if workers is None:
         return None
-    try:
-        count = operator.index(workers) if not isinstance(workers, bool) else None
-    except TypeError:
-        count = None
-    if count is None or count < 0:
-        shown = count if count is not None else (workers if isinstance(workers, bool) else type(workers).__name__)
+    if isinstance(workers, bool) or not hasattr(workers, "__index__") or operator.index(workers) < 0:
+        shown = workers if isinstance(workers, (bool, int)) else type(workers).__name__
         raise CampaignError(f"workers must be an integer >= 0 (0 or None: one per core), got {shown}")
-    return count
+    return operator.index(workers)
 
 
 @contextlib.contextmanager
