@@ -19,7 +19,11 @@
 # * a stiff slack penalty, so that the field-of-view constraint is effectively hard;
 # * input_rate 1e-3 rather than 1e-4: less thrust chatter from the 0.5 px camera
 #   noise (thrust std over the first 5 s 0.48 N against 0.58 N) and x RMS 0.21 m
-#   against 0.25 m, with the same minimum c_beta.
+#   against 0.25 m, with the same minimum c_beta;
+# * qp_mu0 300 rather than the NMPC's 100: the stiff slack makes HPIPM's FoV
+#   multipliers large, and a larger initial barrier reaches them in fewer IPM
+#   iterations (5.9 a step against 7.2, 11 % fewer instructions a step), with
+#   the same minimum c_beta (docs/design.md, "A stiff slack costs IPM iterations").
 name: increasing-speed
 description: "Fig. 5: quad_x 1.5 m above a marker going back and forth over 2 m, speed ramping 0.3 -> 3 m/s"
 platform: quad_x
@@ -35,6 +39,7 @@ controller:
   input_bounds: motor_torque   # eq. 9: the motor torque is the decision variable, its range a box
   slack_l1: 5000.0
   slack_l2: 100.0
+  qp_mu0: 300.0
   weights:
     position: [60, 60, 80]
     velocity: [3, 3, 3]
