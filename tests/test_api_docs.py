@@ -6,6 +6,8 @@
 * Each field of a public record (a dataclass) has an entry in its class
   docstring's ``Attributes`` or ``Parameters`` section, and no entry names a
   field it does not have.
+* A range an entry states ("in (0, 1e9]") is the field's bound in ``pnmpc._bounds``
+  (and NMPC's ``n_features``, ``horizon_steps``, ``horizon_s``: the scenario keys').
 """
 
 from __future__ import annotations
@@ -158,3 +160,57 @@ def test_every_field_of_a_public_record_is_documented(where, record):
     properties = {n for n, v in inspect.getmembers(record) if isinstance(v, property)}
     stale = sorted(documented - fields - properties)
     assert not stale, f"{where}: documented attributes it does not have: {stale}"
+
+
+# "in [0, 16]", "in (0, 1e9]": a range stated in an entry, as the convention writes it.
+_NUMBER = r"-?(?:\d[\d.]*(?:e[+-]?\d+)?|inf)"
+_INTERVAL = re.compile(rf"\bin ([\[(])\s*({_NUMBER})\s*,\s*({_NUMBER})\s*([\])])")
+
+
+def stated_ranges(text: str) -> list[tuple[bool, float, float, bool]]:
+    """``(lo_open, lo, hi, hi_open)`` of each "in [lo, hi]" in ``text``."""
+    return [(lo == "(", float(a), float(b), hi == ")") for lo, a, b, hi in _INTERVAL.findall(text)]
+
+
+def _as_range(bound) -> tuple[bool, float, float, bool]:
+    return (bound.lo_open, float(bound.lo), float(bound.hi), bound.hi_open)
+
+
+def test_stated_ranges_reads_the_conventions_spelling():
+    text = "Weight; in (0, 1e9].  Steps, in [2, 500] (default 20); T / N must be in [1e-3, 1] s; within (-80, 80) deg"
+    assert stated_ranges(text) == [(True, 0.0, 1e9, False), (False, 2.0, 500.0, False), (False, 1e-3, 1.0, False)]
+
+
+def _bounded_entries():
+    """``(where, entry text, the field's or argument's bound)`` of each documented bounded number."""
+    from pnmpc import _bounds
+
+    for where, record in PUBLIC_RECORDS:
+        entries = numpydoc_entries(record.__doc__, ("Attributes", "Parameters", "Other Parameters"))
+        for name, spec in _bounds.field_specs(record).items():
+            if spec.bound is not None and name in entries:
+                yield f"{where}.{name}", entries[name], spec.bound
+    # NMPC's plain arguments take the scenario keys' ranges (pnmpc.controller: check_argument)
+    import pnmpc
+
+    entries = numpydoc_entries(pnmpc.NMPC.__doc__) | numpydoc_entries(pnmpc.NMPC.__init__.__doc__)
+    for name in ("n_features", "horizon_steps", "horizon_s"):
+        yield f"pnmpc.NMPC({name})", entries[name], _bounds.BOUNDS[f"controller.{name}"]
+
+
+BOUNDED_ENTRIES = list(_bounded_entries())
+
+
+def test_ranges_are_stated_in_enough_entries_to_check():
+    stating = [where for where, text, _ in BOUNDED_ENTRIES if stated_ranges(text)]
+    assert len(stating) >= 20, stating  # a broken pattern would make the next test vacuous
+
+
+@pytest.mark.parametrize(("where", "text", "bound"), BOUNDED_ENTRIES, ids=[e[0] for e in BOUNDED_ENTRIES])
+def test_a_range_an_entry_states_is_the_codes(where, text, bound):
+    """The first "in [lo, hi]" of a bounded number's entry is its bound (a later one may be another rule's)."""
+    ranges = stated_ranges(text)
+    if ranges:
+        assert ranges[0] == _as_range(bound), (
+            f"{where}: the docstring says {ranges[0]}, the code's range is {bound.text()}"
+        )
