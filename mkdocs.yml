@@ -34,7 +34,7 @@ plugins:
           paths: [src]
           options:
             docstring_style: numpy
-            # The records are dataclasses declared with pnmpc._bounds.record, whose generated
+            # The records are dataclasses declared with pnmpc._fields.record, whose generated
             # __init__ griffe does not see: their "Parameters" are the fields.
             docstring_options:
               warn_unknown_params: false

@@ -183,11 +183,11 @@ def test_stated_ranges_reads_the_conventions_spelling():
 
 def _bounded_entries():
     """``(where, entry text, the field's or argument's bound)`` of each documented bounded number."""
-    from pnmpc import _bounds
+    from pnmpc import _bounds, _fields
 
     for where, record in PUBLIC_RECORDS:
         entries = numpydoc_entries(record.__doc__, ("Attributes", "Parameters", "Other Parameters"))
-        for name, spec in _bounds.field_specs(record).items():
+        for name, spec in _fields.field_specs(record).items():
             if spec.bound is not None and name in entries:
                 yield f"{where}.{name}", entries[name], spec.bound
     # NMPC's plain arguments take the scenario keys' ranges (pnmpc.controller: check_argument)

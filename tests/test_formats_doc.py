@@ -22,7 +22,8 @@ from pathlib import Path
 
 import pytest
 
-from pnmpc._bounds import BOUNDS, Bound, field_specs, section_keys
+from pnmpc._bounds import BOUNDS, Bound
+from pnmpc._fields import field_specs, section_keys
 
 DOCS = Path(__file__).resolve().parent.parent / "docs"
 

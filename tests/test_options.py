@@ -208,7 +208,7 @@ OPTION_RECORDS = (opts.FormulationOptions, opts.RuntimeOptions, opts.CostWeights
 def test_every_option_field_is_declared_with_a_check(kind):
     # a number, a flag or a vector is declared with its range (a new one cannot go
     # unchecked); an Enum default is checked by NMPCOptions.validate; the rest are named here
-    from pnmpc._bounds import field_specs
+    from pnmpc._fields import field_specs
 
     specs = field_specs(kind)
     for f in fields(kind):
@@ -227,7 +227,7 @@ def _outside(b):
 
 @pytest.mark.parametrize("kind", OPTION_RECORDS, ids=lambda k: k.__name__)
 def test_each_option_range_refuses_with_field_range_unit_and_value(kind):
-    from pnmpc._bounds import field_specs
+    from pnmpc._fields import field_specs
     from pnmpc.errors import short_repr
 
     for name, spec in field_specs(kind).items():

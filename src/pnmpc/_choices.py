@@ -3,7 +3,7 @@
 In files a choice is spelled by :func:`choice_text` (its lower-case value,
 e.g. ``qp_solver: partial_condensing_hpipm``); :func:`parse_choice` also
 reads the member names of earlier files (``PARTIAL_CONDENSING_HPIPM``).
-It is the one parser of a choice: the records' :func:`pnmpc._bounds.choice`
+It is the one parser of a choice: the records' :func:`pnmpc._fields.choice`
 fields are read through it, so a file's error lists the spellings a file uses.
 Re-exported by :mod:`pnmpc.options`.
 """

@@ -11,17 +11,8 @@ import re
 from collections.abc import Mapping, Set
 from typing import Any
 
-from ._bounds import (
-    BOUNDS,
-    Bound,
-    FieldValueError,
-    check_number,
-    check_value,
-    field_specs,
-    required_keys,
-    section_keys,
-    vector3,
-)
+from ._bounds import BOUNDS, Bound, FieldValueError, check_number, vector3
+from ._fields import check_value, field_specs, required_keys, section_keys
 from .errors import PnmpcError, short_repr
 
 #: The longest ``name`` of a scenario, platform or campaign file (letters, digits, '_' and '-': a folder name too).
@@ -98,7 +89,7 @@ class KeyedParser:
     ) -> Any:
         """Build the record ``cls`` from the section ``value`` at ``key``.
 
-        The section's keys are the record's fields (:func:`pnmpc._bounds.section_keys`)
+        The section's keys are the record's fields (:func:`pnmpc._fields.section_keys`)
         plus ``extra`` (keys the caller reads itself); the record checks the
         values, and its error is reported at the file's key.
 

@@ -20,7 +20,6 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field, fields, replace
 from typing import Any, ClassVar
 
-from ._bounds import check_fields, flag, quantity, record, record_error
 from ._choices import (
     CostModule,
     FovConstraint,
@@ -38,6 +37,7 @@ from ._choices import (
     choice_text,
     parse_choice,
 )
+from ._fields import check_fields, flag, quantity, record, record_error
 from .errors import ControllerArgumentError, short_repr
 from .weights import CBetaWeightLaw, CostWeights
 
@@ -176,7 +176,7 @@ class FormulationOptions:
         The same guard on each component of the measured angular rate, rad/s (default 60.0); in (0, 1000] rad/s.
     """
 
-    as_option: ClassVar[bool] = True  # errors name the keyword argument (pnmpc._bounds.check_fields)
+    as_option: ClassVar[bool] = True  # errors name the keyword argument (pnmpc._fields.check_fields)
 
     perception: bool = flag(default=True)  # False drops the FoV constraint and its cost term (ablation)
     input_bounds: InputBounds = InputBounds.MOTOR_TORQUE
@@ -218,7 +218,7 @@ class FormulationOptions:
     max_rate_radps: float = quantity("options.max_rate_radps", default=60.0)
 
     def __post_init__(self) -> None:
-        """Check the numbers against their ranges (:func:`pnmpc._bounds.check_fields`).
+        """Check the numbers against their ranges (:func:`pnmpc._fields.check_fields`).
 
         Raises
         ------
@@ -288,7 +288,7 @@ class RuntimeOptions:
         on a checked libacados, else ``ACADOS``); ``LEAN`` needs ``NLPSolver.SQP_RTI`` and a checked libacados.
     """
 
-    as_option: ClassVar[bool] = True  # errors name the keyword argument (pnmpc._bounds.check_fields)
+    as_option: ClassVar[bool] = True  # errors name the keyword argument (pnmpc._fields.check_fields)
 
     weights: CostWeights = field(default_factory=CostWeights)
     c_beta_weight: CBetaWeightLaw = field(default_factory=CBetaWeightLaw)
@@ -305,7 +305,7 @@ class RuntimeOptions:
     rti_driver: RTIDriver = RTIDriver.AUTO
 
     def __post_init__(self) -> None:
-        """Check the numbers against their ranges (:func:`pnmpc._bounds.check_fields`).
+        """Check the numbers against their ranges (:func:`pnmpc._fields.check_fields`).
 
         Raises
         ------
@@ -453,7 +453,7 @@ class NMPCOptions:
         """Check what the records' own checks cannot: the Enum types and the rules between fields.
 
         The numbers' ranges are checked when the records are built
-        (:func:`pnmpc._bounds.check_fields`).
+        (:func:`pnmpc._fields.check_fields`).
 
         Raises
         ------

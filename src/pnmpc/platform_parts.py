@@ -2,7 +2,7 @@
 
 Immutable records; the numbers of :class:`Propeller` and
 :class:`CameraIntrinsics` are declared with their ranges
-(:func:`pnmpc._bounds.quantity`) and checked when the record is built, from
+(:func:`pnmpc._fields.quantity`) and checked when the record is built, from
 Python or from a platform file alike.  All quantities are SI.
 """
 
@@ -15,7 +15,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ._bounds import check_fields, quantity, record, record_error
+from ._fields import check_fields, quantity, record, record_error
 from .errors import CameraConfigError, PlatformError, short_repr
 
 __all__ = [

@@ -12,7 +12,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from ._bounds import check_fields, field_specs, quantity, record, record_error
+from ._fields import check_fields, field_specs, quantity, record, record_error
 
 __all__ = [
     "CBetaWeightLaw",
@@ -82,7 +82,7 @@ class CostWeights:
     terminal_scale: float = quantity("weights.terminal_scale", default=2.0)  # terminal = terminal_scale * stage
 
     def __post_init__(self) -> None:
-        """Check every field against its range and normalise it to float (:func:`pnmpc._bounds.check_fields`).
+        """Check every field against its range and normalise it to float (:func:`pnmpc._fields.check_fields`).
 
         Raises
         ------

@@ -15,7 +15,8 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any, cast
 
-from .._bounds import BOUNDS, FieldValueError, section_keys, vector3
+from .._bounds import BOUNDS, FieldValueError, vector3
+from .._fields import section_keys
 from .._keyed_parser import KeyedParser, name_and_description
 from .._yaml_io import is_file
 from ..errors import ScenarioError, short_repr

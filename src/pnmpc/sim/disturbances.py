@@ -14,18 +14,8 @@ from typing import ClassVar
 
 import numpy as np
 
-from .._bounds import (
-    BOUNDS,
-    Bound,
-    FieldSpec,
-    FieldValueError,
-    check_fields,
-    check_value,
-    flag,
-    not_a_key,
-    quantity,
-    record,
-)
+from .._bounds import BOUNDS, Bound, FieldValueError
+from .._fields import FieldSpec, check_fields, check_value, flag, not_a_key, quantity, record
 from ..errors import ScenarioError
 from ..platform import Platform
 

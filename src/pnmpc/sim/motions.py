@@ -17,16 +17,8 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from pnmpc._bounds import (
-    BOUNDS,
-    FINITE,
-    FieldSpec,
-    FieldValueError,
-    check_fields,
-    check_value,
-    quantity,
-    record,
-)
+from pnmpc._bounds import BOUNDS, FINITE, FieldValueError
+from pnmpc._fields import FieldSpec, check_fields, check_value, quantity, record
 from pnmpc.errors import MotionConfigError, ScenarioError, short_repr
 
 __all__ = [

@@ -13,7 +13,7 @@ from typing import Protocol
 
 import numpy as np
 
-from .._bounds import check_fields, quantity, record
+from .._fields import check_fields, quantity, record
 from ..errors import ScenarioError
 from ..model import FEATURE_DIM, REFERENCE_DIM
 

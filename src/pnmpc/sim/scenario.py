@@ -65,16 +65,8 @@ from typing import Any
 import numpy as np
 import yaml
 
-from .._bounds import (
-    MAX_RUN_STEPS,
-    FieldValueError,
-    check_fields,
-    check_value,
-    field_specs,
-    not_a_key,
-    quantity,
-    record,
-)
+from .._bounds import MAX_RUN_STEPS, FieldValueError
+from .._fields import check_fields, check_value, field_specs, not_a_key, quantity, record
 from .._yaml_io import is_file, parse_yaml, read_text_file
 from ..errors import ScenarioError
 from ..model import c_beta_from_pose

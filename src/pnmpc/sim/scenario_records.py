@@ -1,8 +1,8 @@
 """The sections of a scenario file as frozen records, each field declared with its range once.
 
-Every field of these records is declared with :func:`pnmpc._bounds.quantity`,
-:func:`~pnmpc._bounds.choice` or :func:`~pnmpc._bounds.flag`, and checked by
-:func:`pnmpc._bounds.check_fields` when the record is built, from Python or
+Every field of these records is declared with :func:`pnmpc._fields.quantity`,
+:func:`~pnmpc._fields.choice` or :func:`~pnmpc._fields.flag`, and checked by
+:func:`pnmpc._fields.check_fields` when the record is built, from Python or
 from a file: ``CameraConfig(rate_hz=0)`` and ``camera: {rate_hz: 0}`` are
 refused with the same range and unit.  A field is a key of its section in the
 file (:mod:`pnmpc.sim._scenario_parser` reads the keys from the records), so a
@@ -17,15 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from .._bounds import (
-    check_fields,
-    choice,
-    flag,
-    not_a_key,
-    quantity,
-    record,
-    record_error,
-)
+from .._fields import check_fields, choice, flag, not_a_key, quantity, record, record_error
 from ..errors import ControllerArgumentError, ScenarioError
 from ..options import (
     CBetaWeightLaw,
