@@ -6,7 +6,7 @@
   whole numbers) and so is its unit; where a row states its default as a
   value (not in words), it is the code's default.
 * The campaign file's keys and the campaign table's columns are in
-  docs/campaigns.md.
+  docs/campaigns.md, and the defaults its example's comments state are the parser's.
 """
 
 from __future__ import annotations
@@ -563,3 +563,23 @@ def test_every_file_key_a_docstring_names_has_a_row():
                     assert key in documented, f"{obj.__name__}'s docstring names the file key {key!r}, no row has it"
                     named += 1
     assert named > 40
+
+
+def test_the_campaign_examples_stated_defaults_are_the_parsers():
+    """Each "(default V)" in the example's comments, and the optional duration, against a file that leaves the key out."""
+    from pnmpc.campaign import parse_campaign
+    from pnmpc.sim import Scenario
+
+    text = (DOCS / "campaigns.md").read_text(encoding="utf-8")
+    example = text.split("## The campaign file", 1)[1].split("```yaml", 1)[1].split("```", 1)[0]
+    stated = dict(re.findall(r"^([a-z_]+):.*#.*\(default ([^)]+)\)", example, re.M))
+    assert stated == {"seeds": "[0]", "logs": "false", "plots": "false"}, stated
+    spec = parse_campaign("name: d\nscenario: flight\ngrid: {camera.latency_s: [0.0, 0.01]}\n", source="d.yaml")
+    read = {
+        "seeds": str(sorted({run.seed for run in spec.runs})),
+        "logs": str(spec.logs).lower(),
+        "plots": str(spec.plots).lower(),
+    }
+    assert read == stated
+    assert "duration_s: 10.0" in example and "optional: overrides the scenario's" in example
+    assert spec.runs[0].scenario().duration_s == Scenario.load("flight").duration_s
