@@ -583,3 +583,22 @@ def test_the_campaign_examples_stated_defaults_are_the_parsers():
     assert read == stated
     assert "duration_s: 10.0" in example and "optional: overrides the scenario's" in example
     assert spec.runs[0].scenario().duration_s == Scenario.load("flight").duration_s
+
+
+def test_the_initial_tilt_limit_is_stated_as_the_code_refuses_it():
+    """initial.attitude's second rule, "roll and pitch within (-80, 80) deg", in the row, the docstring and the code."""
+    import math
+
+    from pnmpc.errors import ScenarioError
+    from pnmpc.sim import InitialState
+    from pnmpc.sim.scenario_records import MAX_INITIAL_TILT_RAD
+
+    limit = math.degrees(MAX_INITIAL_TILT_RAD)
+    rule = f"within (-{limit:g}, {limit:g}) deg"
+    row = next(row for row in section("initial") if "attitude" in row.names)
+    assert rule in row.cell("range"), f"docs/formats.md, initial.attitude: {row.cell('range')!r} lacks {rule!r}"
+    assert rule in " ".join(InitialState.__doc__.split())
+    inside = math.radians(limit) * (1 - 1e-9)
+    InitialState(attitude=(inside, -inside, 0.0))
+    with pytest.raises(ScenarioError, match=re.escape(rule)):
+        InitialState(attitude=(0.0, -MAX_INITIAL_TILT_RAD, 0.0))

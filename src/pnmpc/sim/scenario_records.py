@@ -354,7 +354,9 @@ class InitialState:
     def __post_init__(self) -> None:
         check_fields(self, error=ScenarioError)
         if self.attitude is not None and max(abs(self.attitude[0]), abs(self.attitude[1])) >= MAX_INITIAL_TILT_RAD:
-            raise record_error(self, "attitude", "roll and pitch must be within (-80, 80) deg", error=ScenarioError)
+            limit = math.degrees(MAX_INITIAL_TILT_RAD)
+            reason = f"roll and pitch must be within (-{limit:g}, {limit:g}) deg"
+            raise record_error(self, "attitude", reason, error=ScenarioError)
 
 
 @record
