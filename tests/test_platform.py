@@ -715,3 +715,19 @@ def test_fingerprint_covers_every_field_of_the_records(quad):
     for path in paths:
         assert _edited(quad, path).fingerprint() != base, path
     assert quad.fingerprint() == Platform.preset("quad_x").fingerprint()  # and it is deterministic
+
+
+def test_exponents_without_a_dot_are_numbers_as_in_yaml_1_2():
+    """PyYAML (YAML 1.1) reads ``65e-7`` as a string; pnmpc's files read it as the number it is."""
+    text = (resources.files("pnmpc") / "presets" / "quad_x.yaml").read_text()
+    short = text.replace("6.5e-6", "65e-7").replace("1.1e-7", "11E-8").replace("1.5e-5", "15e-6")
+    assert short != text and yaml.safe_load("c: 65e-7") == {"c": "65e-7"}  # what plain PyYAML does
+    ours, preset = Platform.from_yaml_text(short, source="short.yaml"), Platform.from_yaml_text(text, source="p.yaml")
+    np.testing.assert_allclose(ours.thrust_coefficients, preset.thrust_coefficients, rtol=1e-15)
+    np.testing.assert_allclose(ours.drag_coefficients, preset.drag_coefficients, rtol=1e-15)
+    assert ours.thrust_coefficients[0] == 6.5e-6
+    from pnmpc._yaml_io import load_yaml
+
+    forms = load_yaml("a: 1e5\nb: -2.5E-3\nc: .5e2\nd: +1e3\ne: 1.0e5\nf: '1e5'\ng: e5\nh: 1e5x\ni: 12\n")
+    assert forms == {"a": 1e5, "b": -2.5e-3, "c": 50.0, "d": 1e3, "e": 1e5, "f": "1e5", "g": "e5", "h": "1e5x", "i": 12}
+    assert type(forms["i"]) is int

@@ -6,7 +6,8 @@ Every file a user names (platform, scenario, run log) is read through
 fixed number of bytes, decoded as strict UTF-8.  YAML goes through
 :func:`load_yaml`: ``yaml.SafeLoader`` plus limits on the nesting depth, on
 the size of the document once aliases are expanded ("billion laughs"), on
-recursive aliases, on integer literals, and on keys that are lists or mappings.
+recursive aliases, on integer literals, and on keys that are lists or mappings; and it
+reads ``8e-6`` as a number, as YAML 1.2 does (PyYAML's YAML 1.1 reads it as a string).
 Every failure is the caller's typed error (a :class:`pnmpc.PnmpcError`
 subclass) with a one-line message that names the file.
 """
@@ -14,6 +15,7 @@ subclass) with a one-line message that names the file.
 from __future__ import annotations
 
 import os
+import re
 import stat
 from pathlib import Path
 from typing import Any
@@ -228,6 +230,14 @@ def _construct_int(loader: _BoundedSafeLoader, node: yaml.ScalarNode):
 
 _BoundedSafeLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
 _BoundedSafeLoader.add_constructor("tag:yaml.org,2002:int", _construct_int)
+# PyYAML follows YAML 1.1, whose floats need a dot and a signed exponent: it reads ``8e-6``, ``1e5``
+# and ``1.0e5`` as strings.  YAML 1.2 (and every physicist's file) reads them as numbers; so does
+# pnmpc.  Added after 1.1's own resolvers, so everything they read stays as it was.
+_BoundedSafeLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
+    list("-+0123456789."),
+)
 
 
 def load_yaml(text: str) -> Any:
