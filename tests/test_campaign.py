@@ -590,3 +590,27 @@ def test_a_diverged_run_gets_its_metrics_from_a_second_pass_with_a_log(monkeypat
     assert got["record"]["first_loss_t_s"] == pytest.approx(0.01, abs=1e-15)
     assert got["record"]["first_loss_marker_peak_speed_mps"] == 2.5
     assert 0.0 < got["record"]["rerun_wall_s"] < 10.0  # the second pass was timed
+
+
+def test_resume_refuses_a_folder_of_another_campaign_and_the_report_points_to_resume(tmp_path):
+    """--resume continues the same campaign (a changed file of it too); another one's folder is refused untouched."""
+    from pnmpc.campaign import run_campaign
+    from pnmpc.campaign.report import write_report
+
+    out = tmp_path / "camp"
+    out.mkdir()
+    mark = out / "campaign.json"
+    mark.write_text('{"name": "first", "runs": 3}\n')
+    other = parse_campaign(BASE.replace("name: t", "name: other") + "grid: {camera.latency_s: [0.0]}\n", source="o.yaml")
+    with pytest.raises(CampaignError, match=r"holds campaign 'first', not 'other'.*another --out") as info:
+        run_campaign(other, out, workers=1, resume=True, progress=False, echo=lambda m: None)
+    assert "\n" not in str(info.value)
+    assert mark.read_text() == '{"name": "first", "runs": 3}\n' and sorted(p.name for p in out.iterdir()) == [
+        "campaign.json"
+    ]
+    mark.write_text("{not json")
+    with pytest.raises(CampaignError, match="campaign.json that cannot be read"):
+        run_campaign(other, out, workers=1, resume=True, progress=False, echo=lambda m: None)
+    # stopped before its table was written (e.g. killed): the report says how to finish it
+    with pytest.raises(CampaignError, match=r"no campaign.parquet yet; finish the campaign with .*--resume"):
+        write_report(out)

@@ -574,7 +574,7 @@ _CHILD = textwrap.dedent("""
 """)
 
 
-def _run_child(out: Path, gaps: list[float], swallow: bool = False) -> tuple[int, str]:
+def _run_child(out: Path, gaps: list[float], swallow: bool = False, sig: int = signal.SIGINT) -> tuple[int, str]:
     env = {**os.environ, "SWALLOW": "1" if swallow else "0"}
     proc = subprocess.Popen([sys.executable, "-c", _CHILD, str(out)], stderr=subprocess.PIPE, text=True, env=env)
     try:
@@ -583,7 +583,7 @@ def _run_child(out: Path, gaps: list[float], swallow: bool = False) -> tuple[int
             assert time.time() < deadline and proc.poll() is None, "the child did not start"
             time.sleep(0.02)
         for gap in gaps:
-            proc.send_signal(signal.SIGINT)
+            proc.send_signal(sig)
             time.sleep(gap)
         _, err = proc.communicate(timeout=30)
     finally:
@@ -599,6 +599,15 @@ def test_two_quick_sigints_exit_130_not_by_the_signal(tmp_path, gap_s):
     assert code == 130, (code, err)
     assert "Traceback" not in err and "the partial log is in" in err, err
     assert (out / "summary.json").is_file()  # the second Ctrl-C did not cut the cleanup short
+
+
+def test_sigterm_closes_the_run_like_ctrl_c(tmp_path):
+    """timeout, kill and a batch scheduler's time limit send SIGTERM: the log is closed and the summary written."""
+    out = tmp_path / "run"
+    code, err = _run_child(out, [0.0], sig=signal.SIGTERM)
+    assert code == 130, (code, err)
+    assert "Traceback" not in err and "the partial log is in" in err, err
+    assert (out / "summary.json").is_file()
 
 
 def test_a_swallowed_interrupt_is_repeated_by_a_later_sigint(tmp_path):

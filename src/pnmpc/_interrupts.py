@@ -1,6 +1,8 @@
-"""Ctrl-C for the ``pnmpc`` command: a run interrupted once still closes its log and summary.
+"""Ctrl-C (and SIGTERM) for the ``pnmpc`` command: a run interrupted once still closes its log and summary.
 
-:func:`interrupt_once` installs the SIGINT handler for one command;
+:func:`interrupt_once` installs the SIGINT handler for one command (and, for
+the ``pnmpc`` program itself, the same for SIGTERM, which ``timeout``, ``kill``
+and a batch scheduler's time limit send);
 :func:`interrupts_received` says how many came (an error that escapes after
 one is an interruption too).
 """
@@ -42,9 +44,10 @@ def interrupt_once(program: bool, exit_code: int):
     Parameters
     ----------
     program : bool
-        True when ``main`` runs as the program (the ``pnmpc`` command): after
-        an interrupt, SIGINT stays ignored on exit, so the exiting interpreter
-        is never killed by the signal.  Otherwise (``main([...])`` called from
+        True when ``main`` runs as the program (the ``pnmpc`` command): SIGTERM
+        is handled as SIGINT is (a campaign stopped by SLURM's time limit
+        still writes its table), and after an interrupt both stay ignored on
+        exit, so the exiting interpreter is never killed by the signal.  Otherwise (``main([...])`` called from
         Python, or no interrupt) the previous handler is restored.  Outside
         the main thread (where signals cannot be handled) nothing is installed.
     exit_code : int
@@ -90,6 +93,7 @@ def interrupt_once(program: bool, exit_code: int):
     except (ValueError, OSError):  # no signal handling here
         yield
         return
+    previous_term = signal.signal(signal.SIGTERM, handler) if program else None
     alarm_ok = hasattr(signal, "setitimer") and signal.getsignal(signal.SIGALRM) in (signal.SIG_DFL, None)
     previous_alarm = signal.signal(signal.SIGALRM, on_alarm) if alarm_ok else None
     try:
@@ -102,6 +106,8 @@ def interrupt_once(program: bool, exit_code: int):
         # would not do: the interpreter's finalisation resets it to SIG_DFL, and
         # a Ctrl-C then would kill the exiting process by the signal.)
         signal.signal(signal.SIGINT, signal.SIG_IGN if program and _sigints else previous)
+        if program:
+            signal.signal(signal.SIGTERM, signal.SIG_IGN if _sigints else previous_term)
 
 
 def _in_c_callback(frame, depth: int = 3) -> bool:
@@ -116,5 +122,5 @@ def _in_c_callback(frame, depth: int = 3) -> bool:
 
 
 def interrupts_received() -> int:
-    """SIGINTs received while the current command runs (reset by :func:`interrupt_once`)."""
+    """SIGINTs (and the program's SIGTERMs) received while the current command runs (reset by :func:`interrupt_once`)."""
     return _sigints

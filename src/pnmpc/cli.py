@@ -13,7 +13,8 @@
 
 User errors (a bad scenario or platform file, a missing file, a bad option)
 print one line, ``pnmpc: error: <message>``, on stderr and exit with 2; no
-traceback.  A run that diverges exits with 1, an interrupted one with 130; both
+traceback.  A run that diverges exits with 1, an interrupted one (Ctrl-C, or
+SIGTERM: ``timeout``, ``kill``, a batch scheduler's time limit) with 130; both
 leave their partial ``log.csv`` and ``summary.json``.  A second Ctrl-C within a
 second of the first is ignored while the run closes its log, and an interrupted
 command always exits with 130, never by the signal.

@@ -40,9 +40,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..errors import CampaignError
+from ..errors import CampaignError, short_repr
 from .spec import CampaignSpec, RunSpec
-from .table import is_finished, write_record, write_table
+from .table import CAMPAIGN_MARK, is_finished, write_record, write_table
 from .worker import RunStatus, execute_run, problem_key, warm_solver
 
 __all__ = ["CampaignOutcome", "local_client", "require_dask", "run_campaign"]
@@ -61,7 +61,6 @@ QUIET_LOCAL_CLUSTER = {
     "distributed.worker.memory.monitor-interval": "1s",  # the nannies' memory polls (default 100 ms)
     "distributed.admin.system-monitor.interval": "2s",  # CPU, memory and network samples (default 500 ms)
 }
-CAMPAIGN_MARK = "campaign.json"
 
 
 def require_dask():
@@ -118,6 +117,14 @@ def _prepare_out(spec: CampaignSpec, out_dir: Path, resume: bool) -> None:
     mark = out_dir / CAMPAIGN_MARK
     if mark.exists() and not resume:
         raise CampaignError(f"{out_dir}: holds a campaign already; pass --resume to continue it, or another --out")
+    if mark.exists():
+        held = _held_campaign_name(mark)
+        if held != spec.name:  # a changed file of the same campaign resumes; another campaign must not mix in
+            what = f"campaign {short_repr(held)}" if held is not None else f"a {CAMPAIGN_MARK} that cannot be read"
+            raise CampaignError(
+                f"{out_dir}: holds {what}, not {short_repr(spec.name)}; --resume continues the same campaign, "
+                "so give this one another --out"
+            )
     if out_dir.exists() and not out_dir.is_dir():
         raise CampaignError(f"{out_dir}: exists and is not a folder")
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -137,6 +144,15 @@ def _prepare_out(spec: CampaignSpec, out_dir: Path, resume: bool) -> None:
         )
         + "\n"
     )
+
+
+def _held_campaign_name(mark: Path) -> str | None:
+    """The ``name`` in an output folder's campaign.json, or None if it cannot be read."""
+    try:
+        name = json.loads(mark.read_text(encoding="utf-8")).get("name")
+    except (OSError, ValueError, AttributeError):
+        return None
+    return name if isinstance(name, str) else None
 
 
 @contextlib.contextmanager

@@ -23,7 +23,10 @@ from ..sim.summary import write_summary
 from .spec import CampaignSpec, RunSpec
 from .worker import RunStatus
 
-__all__ = ["METRIC_COLUMNS", "read_record", "read_table", "table_rows", "write_record", "write_table"]
+__all__ = ["CAMPAIGN_MARK", "METRIC_COLUMNS", "read_record", "read_table", "table_rows", "write_record", "write_table"]
+
+#: The file that marks a folder as a campaign's output (its name, source, axes; written at the start).
+CAMPAIGN_MARK = "campaign.json"
 
 #: Summary metrics of the table: column -> path in ``summary.json``.
 METRIC_COLUMNS: Mapping[str, tuple[str, ...]] = {
@@ -213,5 +216,10 @@ def read_table(out_dir: str | Path) -> list[dict[str, Any]]:
     if not path.is_file():
         from ..errors import CampaignError
 
+        if (Path(out_dir) / CAMPAIGN_MARK).exists():  # started, stopped before its table was written
+            raise CampaignError(
+                f"{out_dir}: no campaign.parquet yet; finish the campaign with "
+                f"`pnmpc campaign FILE --out {out_dir} --resume`"
+            )
         raise CampaignError(f"{out_dir}: no campaign.parquet (run `pnmpc campaign FILE --out {out_dir}` first)")
     return pq.read_table(path).to_pylist()
