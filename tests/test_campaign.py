@@ -601,7 +601,9 @@ def test_resume_refuses_a_folder_of_another_campaign_and_the_report_points_to_re
     out.mkdir()
     mark = out / "campaign.json"
     mark.write_text('{"name": "first", "runs": 3}\n')
-    other = parse_campaign(BASE.replace("name: t", "name: other") + "grid: {camera.latency_s: [0.0]}\n", source="o.yaml")
+    other = parse_campaign(
+        BASE.replace("name: t", "name: other") + "grid: {camera.latency_s: [0.0]}\n", source="o.yaml"
+    )
     with pytest.raises(CampaignError, match=r"holds campaign 'first', not 'other'.*another --out") as info:
         run_campaign(other, out, workers=1, resume=True, progress=False, echo=lambda m: None)
     assert "\n" not in str(info.value)
@@ -609,7 +611,7 @@ def test_resume_refuses_a_folder_of_another_campaign_and_the_report_points_to_re
         "campaign.json"
     ]
     mark.write_text("{not json")
-    with pytest.raises(CampaignError, match="campaign.json that cannot be read"):
+    with pytest.raises(CampaignError, match=r"campaign\.json that cannot be read"):
         run_campaign(other, out, workers=1, resume=True, progress=False, echo=lambda m: None)
     # stopped before its table was written (e.g. killed): the report says how to finish it
     with pytest.raises(CampaignError, match=r"no campaign.parquet yet; finish the campaign with .*--resume"):
