@@ -616,3 +616,21 @@ def test_resume_refuses_a_folder_of_another_campaign_and_the_report_points_to_re
     # stopped before its table was written (e.g. killed): the report says how to finish it
     with pytest.raises(CampaignError, match=r"no campaign.parquet yet; finish the campaign with .*--resume"):
         write_report(out)
+
+
+@pytest.mark.parametrize("address", ["nonsense", "tcp://host", "tcp://host:port", "foo://host:1", ""])
+def test_a_bad_scheduler_address_is_one_line_before_anything_is_written(address, tmp_path, capsys):
+    from pnmpc.campaign import run_campaign
+    from pnmpc.cli import main
+
+    spec = parse_campaign(BASE, source="c.yaml")
+    if address:  # "" means no --scheduler to run_campaign (a local cluster): the CLI's case below
+        with pytest.raises(CampaignError, match="not a scheduler address like tcp://host:8786") as info:
+            run_campaign(spec, tmp_path / "out", scheduler=address, progress=False, echo=lambda m: None)
+        assert "\n" not in str(info.value)
+        assert not (tmp_path / "out").exists()
+    path = _write(tmp_path, BASE + "grid: {camera.latency_s: [0.0]}\n")
+    assert main(["campaign", str(path), "--out", str(tmp_path / "cli"), "--scheduler", address or " "]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("pnmpc: error: --scheduler") and "\n" not in err and "Traceback" not in err, err
+    assert not (tmp_path / "cli").exists()

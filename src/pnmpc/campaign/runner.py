@@ -186,6 +186,18 @@ def _checked_workers(workers) -> int | None:
     return operator.index(workers)
 
 
+def _checked_scheduler(address: str) -> None:
+    """A CampaignError unless ``address`` is a Dask address with a host and port (``tcp://host:8786``)."""
+    from distributed.comm.addressing import get_address_host_port
+
+    try:
+        get_address_host_port(address)
+    except (ValueError, TypeError) as exc:
+        raise CampaignError(
+            f"--scheduler {short_repr(address)}: not a scheduler address like tcp://host:8786 ({str(exc)[:120]})"
+        ) from None
+
+
 @contextlib.contextmanager
 def _client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
     distributed = require_dask()
@@ -339,6 +351,8 @@ def run_campaign(
     if client is None and not scheduler:
         _checked_workers(workers)  # before anything is written (a given cluster ignores it)
     require_dask()
+    if client is None and scheduler:
+        _checked_scheduler(scheduler)
     _prepare_out(spec, out, resume)
     todo = [r for r in spec.runs if not (resume and is_finished(out, r.run_id))]
     outcome = CampaignOutcome(out_dir=out, total=len(spec.runs), skipped=len(spec.runs) - len(todo))
