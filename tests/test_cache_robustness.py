@@ -390,3 +390,16 @@ def test_a_build_that_does_not_produce_its_files_leaves_nothing(tmp_path):
     with pytest.raises(SolverBuildError, match=r"did not produce data.json"):
         _build_store.atomic_build(root, "k", lambda tmp, final: (tmp / "lib.so").write_text("x"), FILES)
     assert sorted(p.name for p in root.iterdir()) == ["k.lock"]
+
+
+def test_a_failed_compilation_names_the_compilers_first_error_on_the_first_line():
+    from pnmpc._solver_cache import first_error_line
+
+    output = (
+        "gcc -O3 -c a.c\nIn file included from a.c:1:\n"
+        "cc: error: unrecognized command-line option '-fx'\nmake: *** [a.o] Error 1\n"
+    )
+    assert first_error_line(output) == "cc: error: unrecognized command-line option '-fx'"
+    assert first_error_line("just a warning\n\nlast words\n") == "last words"
+    assert first_error_line("") == "no output"
+    assert len(first_error_line("error: " + "x" * 1000)) == 200

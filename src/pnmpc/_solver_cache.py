@@ -301,9 +301,10 @@ def _build_into(tmp: Path, final: Path, model_name: str, make_ocp: Callable[[], 
     make = subprocess.run(["make", "ocp_shared_lib"], cwd=tmp, capture_output=True, text=True)
     lib = tmp / f"libacados_ocp_solver_{model_name}.so"
     if make.returncode != 0 or not lib.exists():
+        output = make.stderr or make.stdout
         raise SolverBuildError(
-            f"compiling the generated solver failed (make ocp_shared_lib, exit {make.returncode}):\n"
-            + (make.stderr or make.stdout)[-3000:]
+            f"compiling the generated solver failed (make ocp_shared_lib, exit {make.returncode}): "
+            f"{first_error_line(output)}\n" + output[-3000:]
         )
     # The JSON names the export directory; point it at the final location.
     data = json.loads(json_file.read_text())
@@ -312,6 +313,13 @@ def _build_into(tmp: Path, final: Path, model_name: str, make_ocp: Callable[[], 
     # The generated makefile's object files are not needed to load the solver.
     for obj in tmp.rglob("*.o"):
         obj.unlink()
+
+
+def first_error_line(output: str, limit: int = 200) -> str:
+    """The compiler's first line that reports an error (else its last line), for a one-line message."""
+    lines = [line.strip() for line in output.splitlines() if line.strip()]
+    found = next((line for line in lines if "error" in line.lower()), lines[-1] if lines else "no output")
+    return found if len(found) <= limit else found[: limit - 3] + "..."
 
 
 # Taken now, beside the imports of the modules it hashes (see formulation_digest).
