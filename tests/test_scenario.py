@@ -408,3 +408,16 @@ def test_the_fov_margin_narrows_only_the_controllers_cone_and_is_bounded_by_it()
         dataclasses.replace(ok, controller=ControllerConfig(fov_margin_deg=36.0)).with_overrides(platform="quad_x")
     with pytest.raises(ScenarioError, match=r"must be in \[0, 35\] deg for platform 'quad_x'"):
         ControllerConfig(fov_margin_deg=36.0).controller_platform(sc.platform)  # the API refuses it too
+
+
+def test_a_bad_compile_flags_variable_is_not_blamed_on_a_scenario_key(monkeypatch):
+    """$PNMPC_COMPILE_FLAGS is checked where the solver is built, under its own name (not as controller.input_bounds)."""
+    from pnmpc import NMPC, Platform
+    from pnmpc.errors import ControllerArgumentError
+    from pnmpc.options import COMPILE_FLAGS_ENV
+
+    monkeypatch.setenv(COMPILE_FLAGS_ENV, "-O2 $(touch x)")
+    scenario = Scenario.load("increasing-speed")  # the file is fine
+    assert scenario.controller.input_bounds.value == "motor_torque"
+    with pytest.raises(ControllerArgumentError, match=f"^environment variable {COMPILE_FLAGS_ENV} must be"):
+        NMPC(Platform.preset("quad_x"))

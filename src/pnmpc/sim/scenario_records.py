@@ -20,8 +20,10 @@ import numpy as np
 from .._fields import check_fields, choice, flag, not_a_key, quantity, record, record_error
 from ..errors import ControllerArgumentError, ScenarioError
 from ..options import (
+    DEFAULT_COMPILE_FLAGS,
     CBetaWeightLaw,
     CostWeights,
+    FormulationOptions,
     FovConstraint,
     InputBounds,
     InputVariable,
@@ -231,8 +233,11 @@ class ControllerConfig:
                 )
 
     def _check_option(self, options: dict[str, Any], name: str) -> None:
+        # On base options with the compile flags given, so that $PNMPC_COMPILE_FLAGS is checked where
+        # the solver is built, under its own name, and never blamed on this key.
+        base = NMPCOptions(formulation=FormulationOptions(compile_flags=DEFAULT_COMPILE_FLAGS))
         try:
-            NMPCOptions.from_kwargs(options)
+            NMPCOptions.from_kwargs(options, base)
         except ControllerArgumentError as exc:
             reason = str(exc).removeprefix(f"option {name!r}").lstrip(": ")
             raise record_error(self, name, reason, error=ScenarioError) from None
