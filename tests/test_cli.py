@@ -138,3 +138,19 @@ def test_c_stdout_goes_to_the_run_file_and_comes_back(tmp_path, capfd):
         libc.printf(b"kept\n")
     libc.fflush(None)
     assert capfd.readouterr().out == "kept\n"
+
+
+@pytest.mark.parametrize(
+    "args, fragment",
+    [
+        (["--features", "0"], "--features: must be an integer in [1, 16], got 0"),
+        (["--steps", "0"], "--steps: must be an integer in [100, 1000000], got 0"),
+        (["--steps", "many"], "got 'many'"),
+        (["--horizon-steps", "1"], "horizon_steps must be an integer in [2, 500]"),
+        (["--input-bounds", "constant", "--input-variable", "motor_torque"], "needs input_variable"),
+        (["--platform", "no-such-platform.yaml"], "no-such-platform.yaml"),
+    ],
+)
+def test_bench_refuses_bad_arguments_in_one_line(capsys, args, fragment):
+    code, _, err = run(capsys, "bench", *args)
+    assert_one_line_error(code, err, "bench: ", fragment)

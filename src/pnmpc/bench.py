@@ -18,13 +18,16 @@ from __future__ import annotations
 import argparse
 import json
 import platform as host
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from ._bounds import MAX_FEATURES, MAX_RUN_STEPS
 from .controller import NMPC, InputBounds, InputVariable, RTIDriver, StepBinding
+from .errors import PnmpcError
 from .model import FEATURE_DIM, _numeric_functions
 from .ocp import guess_input_function, hover_state
 from .platform import Platform
@@ -42,6 +45,8 @@ def _percentiles(ms: np.ndarray) -> dict:
 
 # Targets for quad_x, N = 20, P = 1 on the project's 2-core machine (issue #3): >= 5x the paper's 400 Hz.
 TARGET_MEDIAN_MS, TARGET_P99_MS, TARGET_RATIO = 0.5, 1.0, 0.6
+#: Steps left out of the timing (the start-up transient), and the fewest the command runs.
+WARM_UP_STEPS, MIN_STEPS = 50, 100
 
 
 @dataclass
@@ -175,7 +180,7 @@ def run_benchmark(
         naive_ms.append(1e3 * (time.perf_counter() - t0))
         diffs.append(np.abs(u_naive - u).max())
 
-    warm = slice(min(50, steps // 10), None)  # leave out the start-up transient
+    warm = slice(min(WARM_UP_STEPS, steps // 10), None)  # leave out the start-up transient
     step_arr = np.asarray(step_ms)[warm]
     solve_arr = np.asarray(solve_ms)[warm]
     naive_arr = np.asarray(naive_ms)[warm]
@@ -274,12 +279,43 @@ class _NaiveLoop:
         return u
 
 
+class _UsageError(Exception):
+    pass
+
+
+class _OneLineParser(argparse.ArgumentParser):
+    """A usage error is one line on stderr and exit status 2, as the other ``pnmpc`` commands' are."""
+
+    def error(self, message: str):
+        raise _UsageError(message)
+
+
+def _whole_number_in(lo: int, hi: int):
+    """An argparse type: an integer in [lo, hi] (argparse's one-line usage error otherwise)."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be an integer in [{lo}, {hi}], got {text[:40]!r}") from None
+        if not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f"must be an integer in [{lo}, {hi}], got {value}")
+        return value
+
+    return parse
+
+
 def main(argv=None) -> int:
     """Entry point of ``pnmpc bench``."""
-    parser = argparse.ArgumentParser(prog="pnmpc bench", description=__doc__.splitlines()[0])
+    parser = _OneLineParser(prog="pnmpc bench", description=__doc__.splitlines()[0])
     parser.add_argument("--json", type=Path, help="also write the figures to this JSON file")
     parser.add_argument("--platform", default="quad_x", help="preset name or platform file (default quad_x)")
-    parser.add_argument("--steps", type=int, default=2000, help="closed-loop steps (default 2000)")
+    parser.add_argument(
+        "--steps",
+        type=_whole_number_in(MIN_STEPS, MAX_RUN_STEPS),
+        default=2000,
+        help=f"closed-loop steps, at least {MIN_STEPS} (the first {WARM_UP_STEPS} are not timed; default 2000)",
+    )
     parser.add_argument(
         "--step-binding",
         choices=[b.name.lower() for b in StepBinding],
@@ -293,7 +329,12 @@ def main(argv=None) -> int:
         help="what runs the RTI phases (default auto: pnmpc's lean driver where libacados is a checked build)",
     )
     parser.add_argument("--horizon-steps", type=int, default=20, help="shooting intervals N over 1 s (default 20)")
-    parser.add_argument("--features", type=int, default=1, help="features P (default 1)")
+    parser.add_argument(
+        "--features",
+        type=_whole_number_in(1, MAX_FEATURES),
+        default=1,
+        help="features P, at least 1: the reference follows them (default 1)",
+    )
     parser.add_argument(
         "--input-bounds",
         choices=[b.value for b in InputBounds],
@@ -305,16 +346,24 @@ def main(argv=None) -> int:
         choices=[v.value for v in InputVariable],
         help="the decision variable (default: motor_torque with motor-torque bounds, thrust_rate with constant ones)",
     )
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except _UsageError as exc:
+        print(f"pnmpc: error: bench: {exc}", file=sys.stderr)
+        return 2
     options = {
         "step_binding": StepBinding[args.step_binding.upper()],
         "rti_driver": RTIDriver[args.rti_driver.upper()],
         "input_bounds": InputBounds(args.input_bounds),
         "input_variable": InputVariable(args.input_variable) if args.input_variable else None,
     }
-    result = run_benchmark(
-        args.platform, steps=args.steps, options=options, horizon_steps=args.horizon_steps, n_features=args.features
-    )
+    try:
+        result = run_benchmark(
+            args.platform, steps=args.steps, options=options, horizon_steps=args.horizon_steps, n_features=args.features
+        )
+    except PnmpcError as exc:  # a bad platform file, horizon or option pair: one line, as the other commands
+        print(f"pnmpc: error: bench: {' '.join(str(exc).split())[:500]}", file=sys.stderr)
+        return 2
     print(result.report())
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
