@@ -421,3 +421,17 @@ def test_a_bad_compile_flags_variable_is_not_blamed_on_a_scenario_key(monkeypatc
     assert scenario.controller.input_bounds.value == "motor_torque"
     with pytest.raises(ControllerArgumentError, match=f"^environment variable {COMPILE_FLAGS_ENV} must be"):
         NMPC(Platform.preset("quad_x"))
+
+
+def test_a_run_of_fewer_than_two_control_steps_is_refused():
+    from pnmpc.sim.scenario import MIN_RUN_STEPS
+
+    base = Scenario.load("flight")
+    period = 1.0 / base.control_rate_hz
+    assert base.with_overrides(duration=MIN_RUN_STEPS * period).n_steps == MIN_RUN_STEPS
+    with pytest.raises(ScenarioError, match=r"control steps; at least 2 \(duration_s >= 0\.01 s at 200 Hz\)"):
+        base.with_overrides(duration=0.2 * period)
+    text = (resources.files("pnmpc") / "scenarios" / "flight.yaml").read_text()
+    text = text.replace("duration_s: 30.0", "duration_s: 0.001")
+    with pytest.raises(ScenarioError, match=r"key 'duration_s'.*at least 2"):
+        Scenario.from_yaml_text(text, source="short.yaml")

@@ -203,20 +203,26 @@ def problem_key(run: RunSpec) -> str:
 
 
 def warm_solver(run: RunSpec) -> dict[str, Any]:
-    """Build (or load) the solver of ``run``'s problem into the solver cache: one control step of the run.
+    """Build (or load) the solver of ``run``'s problem into the solver cache: the shortest run of it (two steps).
 
     Returns the wall time and the error (if any; the runs themselves report it).
     """
     from ..sim import simulate
+    from ..sim.scenario import MIN_RUN_STEPS
 
     t0 = time.perf_counter()
     try:
         rate = float(run.scenario_data["control_rate_hz"])
-        one_step = RunSpec(
-            run.run_id, run.axes, run.seed, {**run.scenario_data, "duration_s": 1.0 / rate}, run.source, run.base_dir
+        shortest = RunSpec(
+            run.run_id,
+            run.axes,
+            run.seed,
+            {**run.scenario_data, "duration_s": MIN_RUN_STEPS / rate},
+            run.source,
+            run.base_dir,
         )
         with c_stdout_to(os.devnull):
-            simulate(one_step.scenario(), None, seed=run.seed, progress=False, plots=False)
+            simulate(shortest.scenario(), None, seed=run.seed, progress=False, plots=False)
         error = ""
     except Exception as exc:  # noqa: BLE001 - the runs themselves will report it
         error = _error_text(exc)

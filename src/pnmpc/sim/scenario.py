@@ -354,9 +354,18 @@ def _exists(path: Path) -> bool:
         return False
 
 
+#: The fewest control steps of a run (one step has no sampled period: its summary could not say how long it ran).
+MIN_RUN_STEPS = 2
+
+
 def steps_problem(duration_s: float, rate_hz: float) -> str | None:
-    """Why ``duration_s`` at ``rate_hz`` is too long a run, or None."""
+    """Why ``duration_s`` at ``rate_hz`` is too long or too short a run, or None."""
     steps = duration_s * rate_hz
+    if round(steps) < MIN_RUN_STEPS:
+        return (
+            f"duration_s * control_rate_hz = {duration_s:g} s * {rate_hz:g} Hz = {steps:.4g} control steps; "
+            f"at least {MIN_RUN_STEPS} (duration_s >= {MIN_RUN_STEPS / rate_hz:g} s at {rate_hz:g} Hz)"
+        )
     if steps > MAX_RUN_STEPS:
         return (
             f"duration_s * control_rate_hz = {duration_s:g} s * {rate_hz:g} Hz = {steps:.4g} control steps; "
