@@ -214,3 +214,20 @@ def test_a_range_an_entry_states_is_the_codes(where, text, bound):
         assert ranges[0] == _as_range(bound), (
             f"{where}: the docstring says {ranges[0]}, the code's range is {bound.text()}"
         )
+
+
+def test_the_top_level_names_resolve_and_dir_lists_them():
+    import pnmpc
+
+    for name in pnmpc.__all__:
+        assert getattr(pnmpc, name) is not None, name
+    assert set(dir(pnmpc)) == set(pnmpc.__all__)
+    # the choices and option records the README spells at the top level
+    assert {
+        "InputBounds",
+        "InputVariable",
+        "FovConstraint",
+        "NMPCOptions",
+        "FormulationOptions",
+        "RuntimeOptions",
+    } <= set(pnmpc.__all__)

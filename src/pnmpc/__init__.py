@@ -37,6 +37,10 @@ _LAZY = {
     "StepBinding": "controller",
     "RTIDriver": "controller",
     "InputBounds": "controller",
+    "InputVariable": "options",
+    "FovConstraint": "options",
+    "FormulationOptions": "options",
+    "RuntimeOptions": "options",
     "WarmStart": "controller",
     "Failure": "controller",
     "CostWeights": "controller",
@@ -74,3 +78,7 @@ def __getattr__(name: str) -> Any:
         module = importlib.import_module(f".{_LAZY[name]}", __name__)
         return getattr(module, name)
     raise AttributeError(f"module 'pnmpc' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)
