@@ -731,3 +731,22 @@ def test_exponents_without_a_dot_are_numbers_as_in_yaml_1_2():
     forms = load_yaml("a: 1e5\nb: -2.5E-3\nc: .5e2\nd: +1e3\ne: 1.0e5\nf: '1e5'\ng: e5\nh: 1e5x\ni: 12\n")
     assert forms == {"a": 1e5, "b": -2.5e-3, "c": 50.0, "d": 1e3, "e": 1e5, "f": "1e5", "g": "e5", "h": "1e5x", "i": 12}
     assert type(forms["i"]) is int
+
+
+@pytest.mark.parametrize(
+    "written, hint",
+    [
+        ("1234", "YAML reads it as an integer: quote it"),
+        ("no", "as a boolean: quote it"),
+        ("1e5", "YAML reads it as a number: quote it"),
+        ("'bad name'", "got 'bad name'"),
+    ],
+)
+def test_a_name_yaml_did_not_read_as_text_says_to_quote_it(written, hint):
+    text = (
+        (resources.files("pnmpc") / "presets" / "quad_x.yaml").read_text().replace("name: quad_x", f"name: {written}")
+    )
+    with pytest.raises(PlatformError, match="key 'name'") as info:
+        Platform.from_yaml_text(text, source="p.yaml")
+    assert hint in str(info.value) and ("quote" in str(info.value)) == (written != "'bad name'")
+    Platform.from_yaml_text(text.replace(f"name: {written}", "name: '1234'"), source="p.yaml")  # quoted: fine

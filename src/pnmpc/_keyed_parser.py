@@ -26,7 +26,17 @@ def name_problem(value: Any) -> str | None:
     """Why ``value`` cannot be a file's ``name``, or None when it can."""
     if isinstance(value, str) and _NAME.match(value) and len(value) <= MAX_NAME_LENGTH:
         return None
-    return f"must be 1 to {MAX_NAME_LENGTH} letters, digits, '_' and '-' only, got {short_repr(value)}"
+    reason = f"must be 1 to {MAX_NAME_LENGTH} letters, digits, '_' and '-' only, got {short_repr(value)}"
+    return reason + _quote_hint(value)
+
+
+def _quote_hint(value: Any) -> str:
+    """What YAML made of an unquoted word that is not text (``1234``, ``no``, ``1e5``), and the cure."""
+    if isinstance(value, bool):
+        return " (YAML reads an unquoted yes/no/true/false/on/off as a boolean: quote it)"
+    if isinstance(value, (int, float)):
+        return f" (YAML reads it as {'a number' if isinstance(value, float) else 'an integer'}: quote it)"
+    return ""
 
 
 def description_problem(value: Any) -> str | None:
