@@ -75,6 +75,8 @@ class Bound:
 
 
 def _num(x: float) -> str:
+    if isinstance(x, int) and not isinstance(x, bool):  # exact: the seed's 2^63 - 1, not 9.22337e+18
+        return str(x)
     if math.isinf(x):
         return "-inf" if x < 0 else "inf"
     if float(x).is_integer() and abs(x) < 1e7:

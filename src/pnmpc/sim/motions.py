@@ -401,16 +401,18 @@ def motion_from_spec(spec: Mapping[str, Any], where: str, key: str | None = None
     required, optional = _SPEC_KEYS[kind]
     allowed_keys = ("motion", *required, *optional)
     unknown = [k for k in spec if k not in allowed_keys]
+
+    def at(name: Any) -> str:  # as every other key of the file is named: key 'features[0].radius'
+        shown = short_repr(name)
+        return f"{file_where}: key '{key}.{shown.strip(chr(39))}'" if key is not None else f"{where}: key {shown}"
+
     if unknown:
         raise ScenarioError(
-            f"{where}: unknown key {short_repr(unknown[0])} for motion '{kind.value}' "
-            f"(allowed: {', '.join(allowed_keys)})"
+            f"{at(unknown[0])}: unknown key for motion '{kind.value}' (allowed: {', '.join(allowed_keys)})"
         )
     missing = [k for k in required if k not in spec]
     if missing:
-        raise ScenarioError(
-            f"{where}: missing key {short_repr(missing[0])} for motion '{kind.value}' (required: {', '.join(required)})"
-        )
+        raise ScenarioError(f"{at(missing[0])}: missing for motion '{kind.value}' (required: {', '.join(required)})")
     try:
         return _build(kind, spec)
     except MotionConfigError as err:

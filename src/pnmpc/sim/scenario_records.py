@@ -286,7 +286,7 @@ class ControllerConfig:
         limit = alpha - MIN_CONTROLLER_FOV_DEG
         if self.fov_margin_deg > limit:
             raise ScenarioError(
-                f"key 'controller.fov_margin_deg' must be in [0, {limit:.4g}] deg for platform "
+                f"key 'controller.fov_margin_deg': must be in [0, {limit:.4g}] deg for platform "
                 f"'{platform.name}' (its half-angle {alpha:.4g} deg less {MIN_CONTROLLER_FOV_DEG:g}), "
                 f"got {self.fov_margin_deg:g}"
             )
