@@ -634,3 +634,24 @@ def test_a_bad_scheduler_address_is_one_line_before_anything_is_written(address,
     err = capsys.readouterr().err.strip()
     assert err.startswith("pnmpc: error: --scheduler") and "\n" not in err and "Traceback" not in err, err
     assert not (tmp_path / "cli").exists()
+
+
+def test_dry_run_counts_the_runs_and_those_done_without_running(tmp_path, capsys):
+    from pnmpc.cli import main
+
+    path = _write(tmp_path, BASE + "grid: {camera.latency_s: [0.0, 0.01, 0.02]}\nseeds: [0, 1]\n")
+    out = tmp_path / "out"
+    assert main(["campaign", str(path), "--out", str(out), "--dry-run"]) == 0
+    text = capsys.readouterr().out.strip()
+    assert text == (
+        f"campaign t: 6 runs: camera.latency_s (3 values); 2 seed(s); 0 of them finished in {out} (--resume skips those)"
+    )
+    assert not out.exists()  # nothing written
+
+
+@DASK
+def test_a_local_cluster_starts_no_more_workers_than_runs():
+    from pnmpc.campaign.runner import _client
+
+    with _client(None, 3, 1) as client:
+        assert len(client.scheduler_info()["workers"]) == 1

@@ -145,3 +145,17 @@ def describe_platform(platform) -> str:
         *Agility.from_platform(platform).lines(),
     ]
     return "\n".join(lines)
+
+
+def campaign_plan_text(spec, out) -> str:
+    """What ``pnmpc campaign FILE --dry-run`` prints: the runs the file makes, per axis, and those done in ``out``."""
+    from .campaign.table import is_finished
+
+    seeds = sorted({run.seed for run in spec.runs})
+    values = {key: len({repr(run.axes.get(key)) for run in spec.runs}) for key in spec.axis_keys}
+    axes = ", ".join(f"{key} ({n} values)" for key, n in values.items()) or "no axes"
+    done = sum(is_finished(out, run.run_id) for run in spec.runs) if out.is_dir() else 0
+    return (
+        f"campaign {spec.name}: {len(spec.runs)} runs: {axes}; {len(seeds)} seed(s); "
+        f"{done} of them finished in {out} (--resume skips those)"
+    )

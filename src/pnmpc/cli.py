@@ -30,7 +30,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from ._c_stdout import c_stdout_to
-from ._cli_text import describe_platform, format_number, summary_text, torque_command_warning
+from ._cli_text import campaign_plan_text, describe_platform, format_number, summary_text, torque_command_warning
 from ._interrupts import interrupt_once, interrupts_received
 from .errors import LogFormatError, PnmpcError, short_repr
 
@@ -119,6 +119,9 @@ def _build_parser() -> argparse.ArgumentParser:
     camp.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler, e.g. tcp://host:8786")
     camp.add_argument("--resume", action="store_true", help="continue the campaign in --out: skip finished runs")
     camp.add_argument("--quiet", action="store_true", help="no progress bar")
+    camp.add_argument(
+        "--dry-run", action="store_true", help="check the file and say how many runs it makes (and how many are done)"
+    )
 
     sub.add_parser("bench", help="performance benchmark (options: pnmpc bench --help)", add_help=False)
     return parser
@@ -334,6 +337,9 @@ def _cmd_campaign(args) -> int:
 
     spec = load_campaign(args.target[0])
     out = args.out if args.out is not None else Path("runs") / spec.name
+    if args.dry_run:
+        print(campaign_plan_text(spec, out))
+        return EXIT_OK
     try:
         outcome = run_campaign(
             spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume, progress=not args.quiet

@@ -199,7 +199,7 @@ def _checked_scheduler(address: str) -> None:
 
 
 @contextlib.contextmanager
-def _client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
+def _client(scheduler: str | None, workers: int | None, runs: int) -> Iterator[Any]:
     distributed = require_dask()
     import dask
 
@@ -213,7 +213,8 @@ def _client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
         finally:
             client.close()
         return
-    n = _checked_workers(workers) or os.cpu_count() or 1
+    # no more workers than runs to do: each idle one would only start a process and import pnmpc
+    n = min(_checked_workers(workers) or os.cpu_count() or 1, max(1, runs))
     import logging
 
     # A worker killed by its run is the campaign's data (the run's record says so), not a scheduler error.
@@ -359,7 +360,7 @@ def run_campaign(
     try:
         if todo:
             given = contextlib.nullcontext(client) if client is not None else None
-            with given or _client(scheduler, workers) as active:
+            with given or _client(scheduler, workers, len(todo)) as active:
                 check_single_threaded(
                     active, f"--scheduler {scheduler}" if scheduler and client is None else "the Dask cluster"
                 )
