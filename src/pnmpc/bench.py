@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from ._bounds import MAX_FEATURES, MAX_RUN_STEPS
-from .controller import NMPC, InputBounds, InputVariable, RTIDriver, StepBinding
+from .controller import NMPC, Failure, InputBounds, InputVariable, RTIDriver, StepBinding
 from .errors import PnmpcError
 from .model import FEATURE_DIM, _numeric_functions
 from .ocp import guess_input_function, hover_state
@@ -65,6 +65,7 @@ class BenchResult:
     ratio_median: float
     qp_iterations_median: float
     max_command_difference: float
+    fallback_steps: int  # steps whose plan was not sent (Failure other than NONE), timed steps and warm-up alike
     machine: str
     step_binding: str  # how step() called the C step (StepBinding)
     rti_driver: str  # what ran the RTI phases (RTIDriver)
@@ -87,7 +88,7 @@ class BenchResult:
                 f"  naive template loop median {n['median_ms']:.3f} ms  p99 {n['p99_ms']:.3f} ms  max {n['max_ms']:.3f} ms",
                 f"  step / naive (medians) = {self.ratio_median:.2f};  QP iterations median {self.qp_iterations_median:.0f};"
                 f"  max |u - u_naive| = {self.max_command_difference:.2e} (N m or N/s: the decision variable)",
-                f"  rate: {1e3 / s['median_ms']:.0f} Hz at the median step",
+                f"  rate: {1e3 / s['median_ms']:.0f} Hz at the median step;  fallback steps {self.fallback_steps}",
                 "  targets (2-core VM): "
                 + ", ".join(f"{name} {'met' if ok else 'MISSED'}" for name, ok in self.targets().items()),
             ]
@@ -147,6 +148,7 @@ def run_benchmark(
     x[2] = 1.5
     offset = np.array([0.0, 0.0, 1.5])
     records, step_ms, fb_ms, solve_ms, qp_it, commands = [], [], [], [], [], []
+    fallbacks = 0
     sub = 5
     h = period / sub
     for k in range(steps):
@@ -162,6 +164,7 @@ def run_benchmark(
         fb_ms.append(res.feedback_time_ms)
         solve_ms.append(res.solve_time_ms)
         qp_it.append(res.qp_iterations)
+        fallbacks += res.failure is not Failure.NONE
         applied = res.motor_torque if ctrl.input_variable is InputVariable.MOTOR_TORQUE else res.u
         commands.append(np.clip(res.predicted_input[0], *ctrl.u_bounds))
         fe = feats[0].ravel()
@@ -197,6 +200,7 @@ def run_benchmark(
         ratio_median=float(np.median(step_arr) / np.median(naive_arr)),
         qp_iterations_median=float(np.median(qp_it)),
         max_command_difference=float(np.max(diffs)),
+        fallback_steps=int(fallbacks),
         machine=f"{host.machine()}, {host.processor() or 'cpu'}, {_cpu_model()}",
         step_binding=ctrl.step_binding.name,
         rti_driver=ctrl.rti_driver.name,
