@@ -123,7 +123,7 @@ def test_c_stdout_goes_to_the_run_file_and_comes_back(tmp_path, capfd):
     """What C code prints on fd 1 (acados's QP messages) lands in the file, not on the terminal."""
     import ctypes
 
-    from pnmpc._c_stdout import c_stdout_to
+    from pnmpc import solver_messages_to as c_stdout_to  # the public name
 
     libc = ctypes.CDLL(None)
     path = tmp_path / "acados.log"

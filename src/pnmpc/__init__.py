@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from ._c_stdout import c_stdout_to as solver_messages_to
 from .errors import (
     ConcurrentStepError,
     ControllerArgumentError,
@@ -66,6 +67,7 @@ __all__ = [
     "build_model",
     "c_beta_from_pose",
     "output_map",
+    "solver_messages_to",
     "state_derivative",
     *_LAZY,
 ]

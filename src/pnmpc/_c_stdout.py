@@ -37,8 +37,20 @@ def _flush_c_stdio() -> None:
 def c_stdout_to(path: str | Path) -> Iterator[None]:
     """Send what C code prints on fd 1 to ``path`` (appended; ``os.devnull`` drops it).
 
-    One redirection at a time per process.  If ``path`` cannot be opened,
-    nothing is redirected (the run matters more than its messages).
+    Public as :func:`pnmpc.solver_messages_to`: acados prints a line for
+    each failed QP (``SQP_RTI: QP solver returned error status 3 ...``);
+    the step already reports it as its status and fallback.  ``simulate``
+    sends them to the run's ``acados.log``; a loop of your own can do the
+    same with ``with pnmpc.solver_messages_to("acados.log"): ...``.  The
+    file descriptor is the process's, so Python's own ``print`` inside the
+    block goes there too; one redirection at a time per process.  If
+    ``path`` cannot be opened, nothing is redirected (the run matters more
+    than its messages).
+
+    Parameters
+    ----------
+    path : str or Path
+        The file to append to (created if missing), or ``os.devnull``.
     """
     with _C_STDOUT_LOCK:
         _flush_c_stdio()
