@@ -994,3 +994,14 @@ def test_run_time_slack_weights_reach_the_solver(quad):
     assert plan_s[4] >= cos_alpha - 0.005
     assert plan_c[4] <= cos_alpha - 0.05
     assert np.all(plan_c[1:] < plan_s[1:])
+
+
+def test_hover_reference_holds_the_point_and_refuses_a_bad_one(ctrl):
+    ref = ctrl.hover_reference((0.5, -1.0, 2.0), yaw=0.3)
+    assert ref.shape == (ctrl.N + 1, 18)
+    np.testing.assert_array_equal(ref[:, 0:3], np.tile([0.5, -1.0, 2.0], (ctrl.N + 1, 1)))
+    np.testing.assert_array_equal(ref[:, 8], 0.3)
+    assert not ref[:, [3, 4, 5, 6, 7, 9, 10, 11, 12, 13, 14, 15, 16, 17]].any()
+    for position, yaw in (((0.0, 0.0), 0.0), ((0.0, 0.0, np.nan), 0.0), ((0, 0, 1), "north"), ((0, 0, 1), [0, 1])):
+        with pytest.raises(ControllerArgumentError, match="position must be|yaw must be"):
+            ctrl.hover_reference(position, yaw)

@@ -201,7 +201,7 @@ def run_benchmark(
         qp_iterations_median=float(np.median(qp_it)),
         max_command_difference=float(np.max(diffs)),
         fallback_steps=int(fallbacks),
-        machine=f"{host.machine()}, {host.processor() or 'cpu'}, {_cpu_model()}",
+        machine=", ".join(part for part in (host.machine(), host.processor(), _cpu_model()) if part),
         step_binding=ctrl.step_binding.name,
         rti_driver=ctrl.rti_driver.name,
     )

@@ -254,9 +254,14 @@ class NMPC:
         yaw : float, optional
             Yaw to hold, rad (default 0).
         """
+        p, psi = _as_float_array(position, "position"), _as_float_array(yaw, "yaw")
+        if p.shape != (3,) or psi.shape != () or not np.isfinite(p).all() or not np.isfinite(psi):
+            raise ControllerArgumentError(
+                f"position must be 3 finite numbers (m) and yaw one (rad), got {short_repr(position)}, {short_repr(yaw)}"
+            )
         ref = np.zeros((self.N + 1, REFERENCE_DIM))
-        ref[:, 0:3] = position
-        ref[:, 8] = yaw
+        ref[:, 0:3] = p
+        ref[:, 8] = psi
         return ref
 
     def _check_step_args(self, reference, features) -> tuple[np.ndarray, np.ndarray]:
