@@ -1003,5 +1003,5 @@ def test_hover_reference_holds_the_point_and_refuses_a_bad_one(ctrl):
     np.testing.assert_array_equal(ref[:, 8], 0.3)
     assert not ref[:, [3, 4, 5, 6, 7, 9, 10, 11, 12, 13, 14, 15, 16, 17]].any()
     for position, yaw in (((0.0, 0.0), 0.0), ((0.0, 0.0, np.nan), 0.0), ((0, 0, 1), "north"), ((0, 0, 1), [0, 1])):
-        with pytest.raises(ControllerArgumentError, match="position must be|yaw must be"):
+        with pytest.raises(ControllerArgumentError, match=r"position must be|yaw must be"):
             ctrl.hover_reference(position, yaw)
