@@ -136,7 +136,7 @@ def _page(rows: list[dict], axis: str, path: Path, title: str) -> list[str]:
     if cos_alpha is not None:
         axes[1].axhline(cos_alpha, color="k", ls="--", lw=1, label="cos(alpha): edge of the view")
     axes[0].set_ylim(-0.05, 1.05)
-    axes[0].set_ylabel("success rate (completed, always in view); dashed: diverged")
+    axes[0].set_ylabel("fraction of runs: completed and in view (solid),\ndiverged (dashed)")
     axes[1].set_ylabel("min c_beta (mean, range)")
     axes[2].set_ylabel("tracking RMS x, m (mean, range)")
     for ax in axes:
