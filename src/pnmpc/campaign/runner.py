@@ -199,7 +199,7 @@ def _checked_scheduler(address: str) -> None:
 
 
 @contextlib.contextmanager
-def _client(scheduler: str | None, workers: int | None, runs: int) -> Iterator[Any]:
+def _client(scheduler: str | None, workers: int | None, runs: int | None = None) -> Iterator[Any]:
     distributed = require_dask()
     import dask
 
@@ -214,7 +214,8 @@ def _client(scheduler: str | None, workers: int | None, runs: int) -> Iterator[A
             client.close()
         return
     # no more workers than runs to do: each idle one would only start a process and import pnmpc
-    n = min(_checked_workers(workers) or os.cpu_count() or 1, max(1, runs))
+    n = _checked_workers(workers) or os.cpu_count() or 1
+    n = n if runs is None else min(n, max(1, runs))
     import logging
 
     # A worker killed by its run is the campaign's data (the run's record says so), not a scheduler error.
