@@ -277,3 +277,17 @@ def test_reference_diagonal_is_the_vector_fields_in_order():
         angular_acceleration=(16, 17, 18),
     )
     assert w.reference_diagonal().tolist() == [float(i) for i in range(1, 19)]
+
+
+def test_a_choice_given_as_its_file_spelling_names_the_member_and_a_long_value_is_cut():
+    from pnmpc.errors import ControllerArgumentError
+    from pnmpc.options import InputBounds, NMPCOptions
+
+    with pytest.raises(
+        ControllerArgumentError, match=r"got 'constant' \(the files' 'constant' is InputBounds.CONSTANT\)"
+    ):
+        NMPCOptions.from_kwargs({"input_bounds": "constant"})
+    with pytest.raises(ControllerArgumentError) as info:
+        NMPCOptions.from_kwargs({"input_bounds": "x" * 5000})
+    assert len(str(info.value)) < 300 and "files'" not in str(info.value)
+    assert NMPCOptions.from_kwargs({"input_bounds": InputBounds.CONSTANT, "input_variable": None}).formulation

@@ -461,9 +461,18 @@ class NMPCOptions:
             Naming the option.
         """
         for name, kind in _CHOICE_FIELDS.items():
-            if not isinstance(getattr(self, name), kind):
+            value = getattr(self, name)
+            if not isinstance(value, kind):
                 allowed = ", ".join(f"{kind.__name__}.{m.name}" for m in kind)
-                raise ControllerArgumentError(f"option {name!r} must be one of {allowed}, got {getattr(self, name)!r}")
+                hint = ""
+                try:  # a file's spelling: say which member it names (the API takes the Enum itself)
+                    member = parse_choice(kind, value)
+                    hint = f" (the files' {short_repr(value)} is {kind.__name__}.{member.name})"
+                except ValueError:
+                    pass
+                raise ControllerArgumentError(
+                    f"option {name!r} must be one of {allowed}, got {short_repr(value)}{hint}"
+                )
         records: tuple[tuple[str, type], ...] = (("weights", CostWeights), ("c_beta_weight", CBetaWeightLaw))
         for name, record_cls in records:
             if not isinstance(getattr(self, name), record_cls):
