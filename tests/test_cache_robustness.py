@@ -401,5 +401,9 @@ def test_a_failed_compilation_names_the_compilers_first_error_on_the_first_line(
     )
     assert first_error_line(output) == "cc: error: unrecognized command-line option '-fx'"
     assert first_error_line("just a warning\n\nlast words\n") == "last words"
+    assert (
+        first_error_line("gcc -Werror=implicit -c a.c\na.c:3:5: error: x undeclared\n")
+        == "a.c:3:5: error: x undeclared"
+    )
     assert first_error_line("") == "no output"
     assert len(first_error_line("error: " + "x" * 1000)) == 200

@@ -47,8 +47,9 @@ def interrupt_once(program: bool, exit_code: int):
         True when ``main`` runs as the program (the ``pnmpc`` command): SIGTERM
         is handled as SIGINT is (a campaign stopped by SLURM's time limit
         still writes its table), and after an interrupt both stay ignored on
-        exit, so the exiting interpreter is never killed by the signal.  Otherwise (``main([...])`` called from
-        Python, or no interrupt) the previous handler is restored.  Outside
+        exit, so the exiting interpreter is never killed by the signal.
+        Otherwise (``main([...])`` called from Python, or no interrupt) the
+        previous handler is restored.  Outside
         the main thread (where signals cannot be handled) nothing is installed.
     exit_code : int
         The status of the quit at the :data:`INTERRUPTS_TO_QUIT`-th SIGINT.

@@ -22,6 +22,7 @@ import functools
 import hashlib
 import json
 import os
+import re
 import subprocess
 import tempfile
 from collections.abc import Callable, Iterator
@@ -318,7 +319,8 @@ def _build_into(tmp: Path, final: Path, model_name: str, make_ocp: Callable[[], 
 def first_error_line(output: str, limit: int = 200) -> str:
     """The compiler's first line that reports an error (else its last line), for a one-line message."""
     lines = [line.strip() for line in output.splitlines() if line.strip()]
-    found = next((line for line in lines if "error" in line.lower()), lines[-1] if lines else "no output")
+    # a word "error" ("cc: error: ...", "a.c:3:5: error: ..."), not a flag such as -Werror on an echoed command
+    found = next((line for line in lines if re.search(r"\berror\b", line, re.I)), lines[-1] if lines else "no output")
     return found if len(found) <= limit else found[: limit - 3] + "..."
 
 
