@@ -655,3 +655,42 @@ def test_a_local_cluster_starts_no_more_workers_than_runs():
 
     with _client(None, 3, 1) as client:
         assert len(client.scheduler_info()["workers"]) == 1
+
+
+@DASK
+def test_sigterm_to_the_whole_job_keeps_the_finished_runs_and_dry_run_counts_them(tmp_path, capsys):
+    """As SLURM's time limit: SIGTERM to every process of the job (client, nannies, workers)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from pnmpc.campaign import read_table
+    from pnmpc.cli import main
+
+    path = _write(tmp_path, BASE.replace("duration_s: 1.0", "duration_s: 2.0") + "seeds: [0, 1, 2, 3, 4, 5, 6, 7]\n")
+    out = tmp_path / "out"
+    command = [sys.executable, "-c", "import sys; from pnmpc.cli import main; sys.exit(main())"]
+    proc = subprocess.Popen(
+        [*command, "campaign", str(path), "--out", str(out), "--quiet", "--workers", "2"],
+        start_new_session=True,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        deadline = time.time() + 120
+        while not (out / "runs").is_dir() or len(list((out / "runs").iterdir())) < 2:
+            assert time.time() < deadline and proc.poll() is None, "the campaign did not start"
+            time.sleep(0.1)
+        os.killpg(proc.pid, signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "continue with --resume" in err, err
+    rows = read_table(out)
+    assert 1 <= len(rows) < 8 and all(r["status"] == "completed" for r in rows)  # no run blamed for the signal
+    assert main(["campaign", str(path), "--out", str(out), "--dry-run"]) == 0
+    assert f"8 runs: no axes; 8 seed(s); {len(rows)} of them finished" in capsys.readouterr().out

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from importlib import resources
 
 import numpy as np
 import pytest
@@ -267,3 +268,28 @@ def test_direct_construction_validates_with_typed_error():
 
 def test_motion_type_values():
     assert [m.value for m in MotionType] == ["static", "back_and_forth", "circle", "figure_eight"]
+
+
+@pytest.mark.parametrize(
+    "entry, message",
+    [
+        (
+            "{motion: circle, center: [0, 0, 0], radus: 1.0, speed_mps: 0.5}",
+            "key 'features[0].radus': unknown key for motion 'circle'",
+        ),
+        (
+            "{motion: circle, center: [0, 0, 0], speed_mps: 0.5}",
+            "key 'features[0].radius': missing for motion 'circle'",
+        ),
+        ("{center: [0, 0, 0]}", "key 'features[0].motion': missing (allowed: static,"),
+    ],
+)
+def test_a_motions_key_is_named_as_every_other_key_of_the_file(entry, message):
+    from pnmpc.errors import ScenarioError
+    from pnmpc.sim import Scenario
+
+    text = (resources.files("pnmpc") / "scenarios" / "flight.yaml").read_text()
+    lines = [ln if not ln.lstrip().startswith("- {motion:") else f"  - {entry}" for ln in text.splitlines()]
+    with pytest.raises(ScenarioError) as info:
+        Scenario.from_yaml_text("\n".join(lines), source="s.yaml")
+    assert str(info.value).startswith("s.yaml: " + message), str(info.value)

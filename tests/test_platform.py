@@ -731,6 +731,9 @@ def test_exponents_without_a_dot_are_numbers_as_in_yaml_1_2():
     forms = load_yaml("a: 1e5\nb: -2.5E-3\nc: .5e2\nd: +1e3\ne: 1.0e5\nf: '1e5'\ng: e5\nh: 1e5x\ni: 12\n")
     assert forms == {"a": 1e5, "b": -2.5e-3, "c": 50.0, "d": 1e3, "e": 1e5, "f": "1e5", "g": "e5", "h": "1e5x", "i": 12}
     assert type(forms["i"]) is int
+    # what YAML 1.1 reads otherwise stays as it was: sexagesimal, hex, infinities, a version, stray dots
+    kept = "a: 1:30\nb: 0x1e5\nc: .inf\nd: 1.2.3e4\ne: ._e5\nf: 1e5.0\ng: 2.5\n"
+    assert load_yaml(kept) == yaml.safe_load(kept)
 
 
 @pytest.mark.parametrize(

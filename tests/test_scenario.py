@@ -429,8 +429,9 @@ def test_a_run_of_fewer_than_two_control_steps_is_refused():
     base = Scenario.load("flight")
     period = 1.0 / base.control_rate_hz
     assert base.with_overrides(duration=MIN_RUN_STEPS * period).n_steps == MIN_RUN_STEPS
-    with pytest.raises(ScenarioError, match=r"control steps; at least 2 \(duration_s >= 0\.01 s at 200 Hz\)"):
-        base.with_overrides(duration=0.2 * period)
+    for short in (0.2 * period, period, 1.5 * period):  # a part of one, one step (the case fixed), and round(1.5) = 2
+        with pytest.raises(ScenarioError, match=r"control steps; at least 2 \(duration_s >= 0\.01 s at 200 Hz\)"):
+            base.with_overrides(duration=short)
     text = (resources.files("pnmpc") / "scenarios" / "flight.yaml").read_text()
     text = text.replace("duration_s: 30.0", "duration_s: 0.001")
     with pytest.raises(ScenarioError, match=r"key 'duration_s'.*at least 2"):

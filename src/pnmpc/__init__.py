@@ -83,4 +83,5 @@ def __getattr__(name: str) -> Any:
 
 
 def __dir__() -> list[str]:
-    return sorted(__all__)
+    # the lazy names too (tab completion), besides what the module holds (__version__, its subpackages)
+    return sorted(set(globals()) | set(__all__))

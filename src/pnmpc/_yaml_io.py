@@ -235,7 +235,7 @@ _BoundedSafeLoader.add_constructor("tag:yaml.org,2002:int", _construct_int)
 # pnmpc.  Added after 1.1's own resolvers, so everything they read stays as it was.
 _BoundedSafeLoader.add_implicit_resolver(
     "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9][0-9_]*)[eE][-+]?[0-9]+$"),
     list("-+0123456789."),
 )
 

@@ -318,7 +318,7 @@ def main(argv=None) -> int:
         "--steps",
         type=_whole_number_in(MIN_STEPS, MAX_RUN_STEPS),
         default=2000,
-        help=f"closed-loop steps, at least {MIN_STEPS} (the first {WARM_UP_STEPS} are not timed; default 2000)",
+        help=f"closed-loop steps, at least {MIN_STEPS} (the first {WARM_UP_STEPS}, or a tenth, are not timed; default 2000)",
     )
     parser.add_argument(
         "--step-binding",

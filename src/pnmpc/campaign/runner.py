@@ -42,7 +42,7 @@ from typing import Any
 
 from ..errors import CampaignError, short_repr
 from .spec import CampaignSpec, RunSpec
-from .table import CAMPAIGN_MARK, is_finished, write_record, write_table
+from .table import CAMPAIGN_MARK, is_finished, write_json_atomically, write_record, write_table
 from .worker import RunStatus, execute_run, problem_key, warm_solver
 
 __all__ = ["CampaignOutcome", "local_client", "require_dask", "run_campaign"]
@@ -130,19 +130,17 @@ def _prepare_out(spec: CampaignSpec, out_dir: Path, resume: bool) -> None:
     out_dir.mkdir(parents=True, exist_ok=True)
     from .. import __version__
 
-    mark.write_text(
-        json.dumps(
-            {
-                "name": spec.name,
-                "source": spec.source,
-                "scenario": spec.scenario_source,
-                "axes": list(spec.axis_keys),
-                "runs": len(spec.runs),
-                "pnmpc": __version__,
-            },
-            indent=2,
-        )
-        + "\n"
+    # atomic: an interrupt while it is written must not leave a mark that a --resume cannot read
+    write_json_atomically(
+        mark,
+        {
+            "name": spec.name,
+            "source": spec.source,
+            "scenario": spec.scenario_source,
+            "axes": list(spec.axis_keys),
+            "runs": len(spec.runs),
+            "pnmpc": __version__,
+        },
     )
 
 
@@ -187,11 +185,16 @@ def _checked_workers(workers) -> int | None:
 
 
 def _checked_scheduler(address: str) -> None:
-    """A CampaignError unless ``address`` is a Dask address with a host and port (``tcp://host:8786``)."""
-    from distributed.comm.addressing import get_address_host_port
+    """A CampaignError unless ``address`` is a Dask address: a known scheme, and host and port where it has them."""
+    from distributed.comm.addressing import parse_address, parse_host_port
+    from distributed.comm.registry import backends
 
     try:
-        get_address_host_port(address)
+        scheme, location = parse_address(address)  # no scheme: tcp
+        if scheme not in backends:
+            raise ValueError(f"unknown scheme {scheme!r}; known: {', '.join(sorted(backends))}")
+        if scheme in ("tcp", "tls", "ws", "wss"):
+            parse_host_port(location)
     except (ValueError, TypeError) as exc:
         raise CampaignError(
             f"--scheduler {short_repr(address)}: not a scheduler address like tcp://host:8786 ({str(exc)[:120]})"

@@ -63,7 +63,8 @@ def run_folder(out_dir: Path, run_id: str) -> Path:
     return Path(out_dir) / "runs" / run_id
 
 
-def _atomic_json(path: Path, data: Mapping[str, Any]) -> None:
+def write_json_atomically(path: Path, data: Mapping[str, Any]) -> None:
+    """``data`` as JSON at ``path``, through a temporary file and a rename: never half written."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     write_summary(tmp, data)  # NaN as null, numpy scalars as numbers
     os.replace(tmp, path)
@@ -75,9 +76,9 @@ def write_record(out_dir: Path, run: RunSpec, record: Mapping[str, Any], summary
     folder.mkdir(parents=True, exist_ok=True)
     if summary is None:
         summary = {"status": record["status"], "error": record.get("error", ""), "seed": run.seed}
-    _atomic_json(folder / "summary.json", summary)
+    write_json_atomically(folder / "summary.json", summary)
     full = {**record, "axes": run.axes, "seed": run.seed, "scenario": run.scenario_data, "source": run.source}
-    _atomic_json(folder / "run.json", full)
+    write_json_atomically(folder / "run.json", full)
 
 
 def read_record(out_dir: Path, run_id: str) -> tuple[dict | None, dict | None]:

@@ -384,11 +384,16 @@ def motion_from_spec(spec: Mapping[str, Any], where: str, key: str | None = None
     file_where = where
     if key is not None:
         where = f"{where}: {key}"
+
+    def at(name: Any) -> str:  # as every other key of the file is named: key 'features[0].radius'
+        shown = short_repr(name)
+        return f"{file_where}: key '{key}.{shown.strip(chr(39))}'" if key is not None else f"{where}: key {shown}"
+
     allowed_types = ", ".join(m.value for m in MotionType)
     if not isinstance(spec, Mapping):
         raise ScenarioError(f"{where}: a feature motion must be a mapping with a 'motion' key, got {short_repr(spec)}")
     if "motion" not in spec:
-        raise ScenarioError(f"{where}: missing key 'motion' (allowed: {allowed_types})")
+        raise ScenarioError(f"{at('motion')}: missing (allowed: {allowed_types})")
     raw = spec["motion"]
     try:
         if not isinstance(raw, (MotionType, str)):  # Enum's own error would repr the whole value
@@ -401,10 +406,6 @@ def motion_from_spec(spec: Mapping[str, Any], where: str, key: str | None = None
     required, optional = _SPEC_KEYS[kind]
     allowed_keys = ("motion", *required, *optional)
     unknown = [k for k in spec if k not in allowed_keys]
-
-    def at(name: Any) -> str:  # as every other key of the file is named: key 'features[0].radius'
-        shown = short_repr(name)
-        return f"{file_where}: key '{key}.{shown.strip(chr(39))}'" if key is not None else f"{where}: key {shown}"
 
     if unknown:
         raise ScenarioError(

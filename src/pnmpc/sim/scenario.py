@@ -361,7 +361,7 @@ MIN_RUN_STEPS = 2
 def steps_problem(duration_s: float, rate_hz: float) -> str | None:
     """Why ``duration_s`` at ``rate_hz`` is too long or too short a run, or None."""
     steps = duration_s * rate_hz
-    if round(steps) < MIN_RUN_STEPS:
+    if steps < MIN_RUN_STEPS - 1e-9:  # as the hint says: duration_s >= MIN_RUN_STEPS / rate_hz
         return (
             f"duration_s * control_rate_hz = {duration_s:g} s * {rate_hz:g} Hz = {steps:.4g} control steps; "
             f"at least {MIN_RUN_STEPS} (duration_s >= {MIN_RUN_STEPS / rate_hz:g} s at {rate_hz:g} Hz)"
