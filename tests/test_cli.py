@@ -144,7 +144,7 @@ def test_c_stdout_goes_to_the_run_file_and_comes_back(tmp_path, capfd):
     "args, fragment",
     [
         (["--features", "0"], "--features: must be an integer in [1, 16], got 0"),
-        (["--steps", "0"], "--steps: must be an integer in [100, 1000000], got 0"),
+        (["--steps", "0"], "--steps: must be an integer in [100, 100000], got 0"),
         (["--steps", "many"], "got 'many'"),
         (["--horizon-steps", "1"], "horizon_steps must be an integer in [2, 500]"),
         (["--input-bounds", "constant", "--input-variable", "motor_torque"], "needs input_variable"),

@@ -424,7 +424,7 @@ def test_a_bad_compile_flags_variable_is_not_blamed_on_a_scenario_key(monkeypatc
 
 
 def test_a_run_of_fewer_than_two_control_steps_is_refused():
-    from pnmpc.sim.scenario import MIN_RUN_STEPS
+    from pnmpc._bounds import MIN_RUN_STEPS
 
     base = Scenario.load("flight")
     period = 1.0 / base.control_rate_hz

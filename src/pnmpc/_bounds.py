@@ -24,6 +24,7 @@ __all__ = [
     "BOUNDS",
     "MAX_FEATURES",
     "MAX_RUN_STEPS",
+    "MIN_RUN_STEPS",
     "Bound",
     "FieldValueError",
     "argument_reason",
@@ -93,6 +94,8 @@ POSITIVE = Bound(0.0, math.inf, lo_open=True)
 
 #: Most control steps of one run (``duration_s * control_rate_hz``): 5000 s at 200 Hz.
 MAX_RUN_STEPS = 1_000_000
+#: Fewest control steps of one run (one step has no sampled period: its summary could not say how long it ran).
+MIN_RUN_STEPS = 2
 #: Most features (markers) one NMPC is built for: the parameter vector and the C step's buffers grow with it.
 MAX_FEATURES = 16
 

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._bounds import MAX_FEATURES, MAX_RUN_STEPS
+from ._bounds import MAX_FEATURES
 from .controller import NMPC, Failure, InputBounds, InputVariable, RTIDriver, StepBinding
 from .errors import PnmpcError
 from .model import FEATURE_DIM, _numeric_functions
@@ -45,8 +45,9 @@ def _percentiles(ms: np.ndarray) -> dict:
 
 # Targets for quad_x, N = 20, P = 1 on the project's 2-core machine (issue #3): >= 5x the paper's 400 Hz.
 TARGET_MEDIAN_MS, TARGET_P99_MS, TARGET_RATIO = 0.5, 1.0, 0.6
-#: Steps left out of the timing (the start-up transient), and the fewest the command runs.
-WARM_UP_STEPS, MIN_STEPS = 50, 100
+#: Steps left out of the timing (the start-up transient), and the fewest and most the command runs
+#: (it keeps each step's state and plan for the naive replay: about 3 kB a step).
+WARM_UP_STEPS, MIN_STEPS, MAX_STEPS = 50, 100, 100_000
 
 
 @dataclass
@@ -316,7 +317,7 @@ def main(argv=None) -> int:
     parser.add_argument("--platform", default="quad_x", help="preset name or platform file (default quad_x)")
     parser.add_argument(
         "--steps",
-        type=_whole_number_in(MIN_STEPS, MAX_RUN_STEPS),
+        type=_whole_number_in(MIN_STEPS, MAX_STEPS),
         default=2000,
         help=f"closed-loop steps, at least {MIN_STEPS} (the first {WARM_UP_STEPS}, or a tenth, are not timed; default 2000)",
     )

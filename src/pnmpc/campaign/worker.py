@@ -19,6 +19,7 @@ import traceback
 from pathlib import Path
 from typing import Any
 
+from .._bounds import MIN_RUN_STEPS
 from .._c_stdout import c_stdout_to
 from .spec import Fault, RunSpec
 
@@ -208,7 +209,6 @@ def warm_solver(run: RunSpec) -> dict[str, Any]:
     Returns the wall time and the error (if any; the runs themselves report it).
     """
     from ..sim import simulate
-    from ..sim.scenario import MIN_RUN_STEPS
 
     t0 = time.perf_counter()
     try:

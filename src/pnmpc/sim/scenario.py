@@ -65,7 +65,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from .._bounds import MAX_RUN_STEPS, FieldValueError
+from .._bounds import MAX_RUN_STEPS, MIN_RUN_STEPS, FieldValueError
 from .._fields import check_fields, check_value, field_specs, not_a_key, quantity, record
 from .._yaml_io import is_file, parse_yaml, read_text_file
 from ..errors import ScenarioError
@@ -352,10 +352,6 @@ def _exists(path: Path) -> bool:
         return path.exists()
     except (OSError, ValueError):  # a NUL character, or a name too long
         return False
-
-
-#: The fewest control steps of a run (one step has no sampled period: its summary could not say how long it ran).
-MIN_RUN_STEPS = 2
 
 
 def steps_problem(duration_s: float, rate_hz: float) -> str | None:
