@@ -154,3 +154,20 @@ def test_c_stdout_goes_to_the_run_file_and_comes_back(tmp_path, capfd):
 def test_bench_refuses_bad_arguments_in_one_line(capsys, args, fragment):
     code, _, err = run(capsys, "bench", *args)
     assert_one_line_error(code, err, "bench: ", fragment)
+
+
+def test_a_reused_out_folder_shows_only_the_new_run(tmp_path, capsys):
+    """An earlier run's video, pages and solver messages do not stay beside a new run's log."""
+    out = tmp_path / "run"
+    out.mkdir()
+    for name in ("video.mp4", "tracking.png", "timing.png"):
+        (out / name).write_bytes(b"an earlier run's")
+    (out / "acados.log").write_text("QP messages of an earlier run\n")
+    (out / "notes.txt").write_text("mine")
+    code, _, err = run(capsys, "simulate", "flight", "--duration", "0.1", "--quiet", "--out", str(out))
+    assert code == 0, err
+    assert not (out / "video.mp4").exists()  # this run made none
+    for page in ("tracking.png", "timing.png"):  # drawn anew
+        assert (out / page).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "earlier run" not in (out / "acados.log").read_text()
+    assert (out / "notes.txt").read_text() == "mine"  # not pnmpc's: left alone

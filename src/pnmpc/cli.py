@@ -23,6 +23,7 @@ command always exits with 130, never by the signal.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 import time
@@ -169,6 +170,8 @@ def _cmd_simulate(args) -> int:
     started = time.time()
     try:
         out.mkdir(parents=True, exist_ok=True)
+        with contextlib.suppress(OSError):  # this run's messages only (the redirection appends)
+            (out / "acados.log").unlink(missing_ok=True)
         with c_stdout_to(out / "acados.log"):
             extra = {"video": True} if args.video else {}  # the plain call unless asked (tests fake simulate)
             result = simulate(scenario, out_dir=out, progress=not args.quiet, **extra)

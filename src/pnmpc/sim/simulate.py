@@ -28,6 +28,7 @@ entirely.  This stands for "the operator points the camera at the marker".
 
 from __future__ import annotations
 
+import contextlib
 import enum
 import sys
 import time
@@ -271,7 +272,9 @@ def simulate(
     scenario : Scenario
     out_dir : str or Path, optional
         Folder for ``log.csv`` (written as the run goes), ``summary.json`` and,
-        with ``plots``, the PNG pages.  Created if needed.  None: in memory only.
+        with ``plots``, the PNG pages.  Created if needed.  An earlier run's
+        ``video.mp4`` and PNG pages there are removed first, so that the
+        folder never shows two runs.  None: in memory only.
     seed : int, optional
         Seed of the camera and plant noise; default ``scenario.seed``.
     progress : bool
@@ -313,6 +316,9 @@ def simulate(
     folder = Path(out_dir) if out_dir is not None else None
     if folder is not None:
         folder.mkdir(parents=True, exist_ok=True)
+        for name in ("video.mp4", *(f"{kind.value}.png" for kind in PlotKind)):  # this run writes its own
+            with contextlib.suppress(OSError):  # a folder of that name, say: left alone
+                (folder / name).unlink(missing_ok=True)
 
     platform = scenario.platform
     n, P = platform.n_rotors, scenario.n_features
