@@ -221,8 +221,11 @@ def test_the_top_level_names_resolve_and_dir_lists_them():
 
     for name in pnmpc.__all__:
         assert getattr(pnmpc, name) is not None, name
-    assert set(pnmpc.__all__) <= set(dir(pnmpc)) and {"__version__", "sim"} <= set(dir(pnmpc) + ["sim"])
-    assert "__version__" in dir(pnmpc)
+    import pnmpc.sim  # a subpackage once imported is listed
+
+    listed = set(dir(pnmpc))
+    assert set(pnmpc.__all__) <= listed and {"__version__", "sim"} <= listed
+    assert not {"Any", "annotations", "types"} & listed  # this file's helpers are not the API
     # the choices and option records the README spells at the top level
     assert {
         "InputBounds",

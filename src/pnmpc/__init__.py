@@ -7,6 +7,7 @@ platforms and the model does not load acados.
 
 from __future__ import annotations
 
+import types
 from typing import Any
 
 from ._c_stdout import c_stdout_to as solver_messages_to
@@ -83,5 +84,11 @@ def __getattr__(name: str) -> Any:
 
 
 def __dir__() -> list[str]:
-    # the lazy names too (tab completion), besides what the module holds (__version__, its subpackages)
-    return sorted(set(globals()) | set(__all__))
+    # the public names, the lazy ones too (tab completion), with __version__ and the subpackages
+    # imported so far; not the helpers of this file (Any, annotations)
+    modules = {
+        name
+        for name, value in globals().items()
+        if isinstance(value, types.ModuleType) and value.__name__.startswith("pnmpc.") and not name.startswith("_")
+    }
+    return sorted({*__all__, "__version__", *modules})

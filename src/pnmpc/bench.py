@@ -284,17 +284,6 @@ class _NaiveLoop:
         return u
 
 
-class _UsageError(Exception):
-    pass
-
-
-class _OneLineParser(argparse.ArgumentParser):
-    """A usage error is one line on stderr and exit status 2, as the other ``pnmpc`` commands' are."""
-
-    def error(self, message: str):
-        raise _UsageError(message)
-
-
 def _whole_number_in(lo: int, hi: int):
     """An argparse type: an integer in [lo, hi] (argparse's one-line usage error otherwise)."""
 
@@ -312,7 +301,9 @@ def _whole_number_in(lo: int, hi: int):
 
 def main(argv=None) -> int:
     """Entry point of ``pnmpc bench``."""
-    parser = _OneLineParser(prog="pnmpc bench", description=__doc__.splitlines()[0])
+    from .cli import _Parser, _UsageError  # the CLI's one-line usage errors ("bench: ..."); cli imports bench lazily
+
+    parser = _Parser(prog="pnmpc bench", description=__doc__.splitlines()[0])
     parser.add_argument("--json", type=Path, help="also write the figures to this JSON file")
     parser.add_argument("--platform", default="quad_x", help="preset name or platform file (default quad_x)")
     parser.add_argument(
@@ -354,7 +345,7 @@ def main(argv=None) -> int:
     try:
         args = parser.parse_args(argv)
     except _UsageError as exc:
-        print(f"pnmpc: error: bench: {exc}", file=sys.stderr)
+        print(f"pnmpc: error: {exc}", file=sys.stderr)
         return 2
     options = {
         "step_binding": StepBinding[args.step_binding.upper()],
