@@ -48,6 +48,28 @@ def test_motion_vectorised_over_the_control_grid_is_bit_identical(motion):
     assert np.array_equal(motion.state(times), one_by_one)
 
 
+@pytest.mark.parametrize("model", list(MotionModel))
+def test_predict_is_bit_identical_to_the_plain_formula(model):
+    # predict() folds the kinematic formula into fewer numpy calls; every number must stay the same.
+    rng = np.random.default_rng(3)
+    pred = FeaturePredictor(model, 50.0)
+    pred.initialize(0.0, rng.standard_normal(3), 0.01 * np.eye(3), velocity=rng.standard_normal(3))
+    for k in range(1, 40):
+        pred.update(k / 60, rng.standard_normal(3) * 3, 1e-3 * np.eye(3))
+        x, t0 = pred.state, pred.time
+        nodes = t0 + rng.uniform(-0.01, 0.02) + 0.025 * np.arange(21)
+        dt = (nodes - t0)[:, None]
+        p, v = x[0:3], x[3:6]
+        if model is MotionModel.CONSTANT_ACCELERATION:
+            a = x[6:9]
+            plain = np.hstack([p + dt * v + 0.5 * dt**2 * a, v + dt * a])
+        else:
+            plain = np.hstack([p + dt * v, np.broadcast_to(v, (21, 3))])
+        strided = np.empty((21, 3, 6))[:, 1, :]  # a feature's slice of the loop's (N+1, P, 6) array
+        assert np.array_equal(pred.predict(nodes, out=strided), plain)
+        assert np.array_equal(pred.predict(nodes), plain)
+
+
 def test_covariance_check_accepts_and_rejects_as_the_eigenvalue_test():
     rng = np.random.default_rng(0)
     for _ in range(3000):

@@ -443,16 +443,19 @@ class FeaturePredictor:
                 f"out must be a float64 array of shape ({dt.shape[0]}, 6), got {type(out).__name__} "
                 f"{getattr(out, 'dtype', '')} of shape {np.shape(out)}"
             )
-        pos, vel = out[:, 0:3], out[:, 3:6]
-        # The same operations, in the same order, as pos = p + dt v (+ dt^2/2 a), vel = v (+ dt a).
-        np.multiply(dt, x[3:6], out=pos)
-        pos += x[0:3]
+        # The same floating-point operations as pos = (dt v + p) (+ (dt^2 / 2) a), vel = dt a + v (or v),
+        # in fewer calls: each numpy call on these small arrays costs more than its arithmetic.
         if self._n == 9:
-            pos += 0.5 * dt**2 * x[6:9]
-            np.multiply(dt, x[6:9], out=vel)
-            vel += x[3:6]
+            np.multiply(dt, x[3:9], out=out)  # [dt v, dt a]
+            out += x[0:6]  # [dt v + p, dt a + v]
+            half_dt2 = dt * dt
+            half_dt2 *= 0.5  # exact: a power of two
+            out[:, 0:3] += half_dt2 * x[6:9]
         else:
-            vel[:] = x[3:6]
+            pos = out[:, 0:3]
+            np.multiply(dt, x[3:6], out=pos)
+            pos += x[0:3]
+            out[:, 3:6] = x[3:6]
         return out
 
     def covariance_at(self, t: float) -> NDArray[np.float64]:

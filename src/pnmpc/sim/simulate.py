@@ -225,7 +225,7 @@ def _preview(
     t_hold = t_lost if t > t_lost else t + preview_s
     pred = predictor.predict(np.minimum(nodes, t_hold), out=out)
     # The nodes increase: those after t_hold are a tail.
-    pred[int(np.searchsorted(nodes, t_hold, side="right")) :, 3:6] = 0.0
+    pred[int(nodes.searchsorted(t_hold, side="right")) :, 3:6] = 0.0
     return pred
 
 
