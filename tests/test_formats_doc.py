@@ -417,7 +417,13 @@ DEFAULT_ROWS = list(_default_rows())
 
 def test_the_default_rows_are_many():
     names = {where for where, _, _ in DEFAULT_ROWS}
-    assert {"controller: slack_l1", "controller: slack_l2", "controller: qp_mu0", "controller: qp_solver"} <= names
+    assert {
+        "controller: slack_l1",
+        "controller: slack_l2",
+        "controller: qp_mu0",
+        "controller: qp_tol",
+        "controller: qp_solver",
+    } <= names
     assert len(DEFAULT_ROWS) > 35
 
 

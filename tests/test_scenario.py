@@ -223,6 +223,7 @@ def test_controller_options_map_to_nmpc_arguments(tmp_path):
             "qp_solver": "FULL_CONDENSING_QPOASES",
             "slack_l1": 1000.0,
             "qp_mu0": 300.0,
+            "qp_tol": 1e-2,
             "weights": {"position": [10, 20, 30], "terminal_scale": 0.5},
             "c_beta_weight": {"high": 100, "low": 1},
             "perception": False,
@@ -236,7 +237,9 @@ def test_controller_options_map_to_nmpc_arguments(tmp_path):
     # an unset slack_l2 takes the scenario default, not the NMPC one
     assert kw["slack_l1"] == 1000.0 and kw["slack_l2"] == SCENARIO_SLACK_L2
     assert kw["qp_mu0"] == 300.0
-    assert "qp_mu0" not in Scenario.load(write(tmp_path, variant())).controller.nmpc_kwargs(0.005)  # the NMPC's
+    assert kw["qp_tol"] == 1e-2
+    default_kw = Scenario.load(write(tmp_path, variant())).controller.nmpc_kwargs(0.005)
+    assert "qp_mu0" not in default_kw and "qp_tol" not in default_kw  # the NMPC's
     assert kw["weights"] == CostWeights(position=(10.0, 20.0, 30.0), terminal_scale=0.5)
     assert kw["c_beta_weight"] == CBetaWeightLaw(high=100.0, low=1.0)
     assert kw["perception"] is False
@@ -330,6 +333,7 @@ from pnmpc.sim.scenario_records import CameraConfig, ControllerConfig, InitialSt
         # RuntimeOptions's own range (options.slack_l1), reported at the file's key
         (ControllerConfig, "controller", "slack_l1", 0, "must be in (0, 1e+09] (weight), got 0"),
         (ControllerConfig, "controller", "qp_mu0", 0, "must be in (0, 1000000], got 0"),
+        (ControllerConfig, "controller", "qp_tol", 2, "must be in (0, 1], got 2"),
         (ControllerConfig, "controller", "horizon_steps", 1, "must be an integer in [2, 500] steps, got 1"),
         (
             ControllerConfig,

@@ -150,7 +150,8 @@ class ControllerConfig:
     ``None`` means "the NMPC's default".  The slack penalties and the terminal
     weight default to the scenario values above.  ``weights`` and
     ``c_beta_weight`` are the option records (their own checks), and
-    ``slack_l1``/``slack_l2`` and ``qp_mu0`` have the ranges of :class:`pnmpc.options.RuntimeOptions`.
+    ``slack_l1``/``slack_l2`` and ``qp_mu0`` have the ranges of :class:`pnmpc.options.RuntimeOptions`,
+    ``qp_tol`` that of :class:`pnmpc.options.FormulationOptions`.
 
     Attributes
     ----------
@@ -189,6 +190,9 @@ class ControllerConfig:
     qp_mu0 : float or None
         HPIPM's initial barrier parameter, set at run time (no rebuild); None: the NMPC's
         (file key ``controller.qp_mu0``, docs/formats.md).
+    qp_tol : float or None
+        HPIPM's tolerance (with ``HPIPMMode.SPEED_ABS``, the duality measure at which it stops), compiled into
+        the solver; None: the NMPC's (file key ``controller.qp_tol``, docs/formats.md).
     weights : CostWeights or None
         Diagonal weights of the output error (eq. 14a); None: the NMPC's (file key ``controller.weights``,
         docs/formats.md).
@@ -219,6 +223,8 @@ class ControllerConfig:
     slack_l2: float | None = quantity("options.slack_l2", default=SCENARIO_SLACK_L2, optional=True)
     # HPIPM's initial barrier; None: the NMPC's.  A stiff slack wants a larger one (docs/design.md).
     qp_mu0: float | None = quantity("options.qp_mu0", default=None, optional=True)
+    # HPIPM's tolerance; None: the NMPC's.  Part of the solver's build (a new value compiles a new one).
+    qp_tol: float | None = quantity("options.qp_tol", default=None, optional=True)
     weights: CostWeights | None = CostWeights(terminal_scale=SCENARIO_TERMINAL_SCALE)
     c_beta_weight: CBetaWeightLaw | None = None
 
@@ -325,6 +331,7 @@ class ControllerConfig:
             "slack_l1",
             "slack_l2",
             "qp_mu0",
+            "qp_tol",
             "weights",
             "c_beta_weight",
         ):
