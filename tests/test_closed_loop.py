@@ -323,19 +323,29 @@ def test_a_user_file_with_only_the_conventions_keys_keeps_the_marker_in_view(tmp
     assert x_rms <= 0.35
 
 
-def test_motor_torque_and_thrust_rate_formulations_give_the_same_closed_loop(fast_run):
+def test_motor_torque_and_thrust_rate_formulations_give_the_same_closed_loop():
     """Eq. 9 two ways: the torque as the decision variable with a box, and the paper's
     u = gamma_dot with the nonlinear torque constraint.  Same optimal control problem up to
     the discretisation (one holds the torque over a shooting interval, the other gamma_dot),
-    so the same flight: measured 8 mm apart at most, c_beta 0.0025, torques 1.4e-3 N m (median)."""
+    so the same flight: measured 8 mm apart at most, c_beta 0.0025, torques 1.4e-3 N m (median).
+
+    At the NMPC's QP tolerance (1e-4), not the scenario's 1e-2: a QP solved that loosely gives each
+    formulation its own inexact step, and the two flights part by up to 10 cm on one axis in 4 s (3.4 cm
+    at 3e-3, 1.6 cm at 1e-3, 0.7 cm at 1e-4; docs/design.md), which would hide a real difference."""
     from pnmpc.options import InputVariable
 
     base = short_increasing_speed()
-    sc = dataclasses.replace(
-        base, controller=dataclasses.replace(base.controller, input_variable=InputVariable.THRUST_RATE)
-    )
-    rate = simulate(sc, progress=False, plots=False)
-    torque = fast_run
+    base = dataclasses.replace(base, controller=dataclasses.replace(base.controller, qp_tol=None))
+    runs = {
+        variable: simulate(
+            dataclasses.replace(base, controller=dataclasses.replace(base.controller, input_variable=variable)),
+            progress=False,
+            plots=False,
+        )
+        for variable in (InputVariable.MOTOR_TORQUE, InputVariable.THRUST_RATE)
+    }
+    torque, rate = runs[InputVariable.MOTOR_TORQUE], runs[InputVariable.THRUST_RATE]
+    sc = base
     assert torque.summary["input_variable"] == "motor_torque" and rate.summary["input_variable"] == "thrust_rate"
     gap = np.linalg.norm(rate.position - torque.position, axis=1)
     assert gap.max() <= 0.02  # m

@@ -23,7 +23,12 @@
 # * qp_mu0 300 rather than the NMPC's 100: the stiff slack makes HPIPM's FoV
 #   multipliers large, and a larger initial barrier reaches them in fewer IPM
 #   iterations (5.9 a step against 7.2, 11 % fewer instructions a step), with
-#   the same minimum c_beta (docs/design.md, "A stiff slack costs IPM iterations").
+#   the same minimum c_beta (docs/design.md, "A stiff slack costs IPM iterations");
+# * qp_tol 1e-2 rather than the NMPC's 1e-4: HPIPM (speed_abs) stops at a larger
+#   duality measure, 4.1 IPM iterations a step against 5.9, and the marker spends
+#   less time just outside the cone (0.24-0.45 s against 0.81-1.30 s over seeds
+#   0-3) with the same minimum c_beta and tracking; no plan left the motor's
+#   torque range (docs/design.md, "A looser QP tolerance").
 name: increasing-speed
 description: "Fig. 5: quad_x 1.5 m above a marker going back and forth over 2 m, speed ramping 0.3 -> 3 m/s"
 platform: quad_x
@@ -40,6 +45,7 @@ controller:
   slack_l1: 5000.0
   slack_l2: 100.0
   qp_mu0: 300.0
+  qp_tol: 1.0e-2
   weights:
     position: [60, 60, 80]
     velocity: [3, 3, 3]
