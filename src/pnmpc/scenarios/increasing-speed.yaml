@@ -22,13 +22,14 @@
 #   against 0.25 m, with the same minimum c_beta;
 # * qp_mu0 300 rather than the NMPC's 100: the stiff slack makes HPIPM's FoV
 #   multipliers large, and a larger initial barrier reaches them in fewer IPM
-#   iterations (5.9 a step against 7.2, 11 % fewer instructions a step), with
+#   iterations (5.9 a step against 7.2 at qp_tol 1e-4, 11 % fewer instructions), with
 #   the same minimum c_beta (docs/design.md, "A stiff slack costs IPM iterations");
 # * qp_tol 1e-2 rather than the NMPC's 1e-4: HPIPM (speed_abs) stops at a larger
 #   duality measure, 4.1 IPM iterations a step against 5.9, and the marker spends
 #   less time just outside the cone (0.24-0.45 s against 0.81-1.30 s over seeds
-#   0-3) with the same minimum c_beta and tracking; no plan left the motor's
-#   torque range (docs/design.md, "A looser QP tolerance").
+#   0-3) with the same minimum c_beta and similar tracking; no plan left the motor's
+#   torque range.  The price is accuracy: each QP is solved less exactly, and
+#   small differences grow more (docs/design.md, "A looser QP tolerance").
 name: increasing-speed
 description: "Fig. 5: quad_x 1.5 m above a marker going back and forth over 2 m, speed ramping 0.3 -> 3 m/s"
 platform: quad_x
