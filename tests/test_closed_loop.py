@@ -323,6 +323,34 @@ def test_a_user_file_with_only_the_conventions_keys_keeps_the_marker_in_view(tmp
     assert x_rms <= 0.35
 
 
+def test_the_scenarios_loose_qp_tolerance_stays_near_a_tight_solve(monkeypatch):
+    """increasing-speed solves its QPs to qp_tol 1e-2 (fewer IPM iterations): the commands it sends
+    must stay near those of a tightly solved QP (1e-6) given the same inputs, step after step.
+    Measured on the first 4 s: 3.1 N/s apart at the median, 14 N/s at the 99th percentile (20 s:
+    4.0 and 26.5 N/s; docs/design.md), where the commands span about -35 to 48 N/s."""
+    from pnmpc.controller import NMPC
+
+    sc = Scenario.load("increasing-speed").with_overrides(duration=4.0)
+    assert sc.controller.qp_tol == 1e-2
+    seen = []
+    step = NMPC.step
+
+    def recording(self, x, reference, features):
+        seen.append((x.copy(), reference.copy(), features.copy()))
+        return step(self, x, reference, features)
+
+    monkeypatch.setattr(NMPC, "step", recording)
+    loose = simulate(sc, progress=False, plots=False)
+    monkeypatch.setattr(NMPC, "step", step)
+    kwargs = sc.controller.nmpc_kwargs(sc.control_period_s, sc.platform)
+    tight = NMPC(sc.controller.controller_platform(sc.platform), n_features=1, **{**kwargs, "qp_tol": 1e-6})
+    u_tight = np.array([tight.step(x, r, f).u for x, r, f in seen])
+    u_loose = np.column_stack([loose.log[f"u{i + 1}"] for i in range(4)])
+    gap = np.abs(u_loose - u_tight).max(axis=1)  # N/s, the worst rotor of each step
+    assert np.median(gap) <= 6.0 and np.percentile(gap, 99) <= 30.0
+    assert loose.summary["torque_command_outside_steps"] == 0
+
+
 def test_motor_torque_and_thrust_rate_formulations_give_the_same_closed_loop():
     """Eq. 9 two ways: the torque as the decision variable with a box, and the paper's
     u = gamma_dot with the nonlinear torque constraint.  Same optimal control problem up to
@@ -345,13 +373,12 @@ def test_motor_torque_and_thrust_rate_formulations_give_the_same_closed_loop():
         for variable in (InputVariable.MOTOR_TORQUE, InputVariable.THRUST_RATE)
     }
     torque, rate = runs[InputVariable.MOTOR_TORQUE], runs[InputVariable.THRUST_RATE]
-    sc = base
     assert torque.summary["input_variable"] == "motor_torque" and rate.summary["input_variable"] == "thrust_rate"
     gap = np.linalg.norm(rate.position - torque.position, axis=1)
     assert gap.max() <= 0.02  # m
     assert np.abs(rate.log["cb1"] - torque.log["cb1"]).max() <= 0.01
     cmd = lambda r: np.column_stack([r.log[f"tau_cmd{i + 1}"] for i in range(4)])  # noqa: E731
-    t_hi = sc.platform.torque_bounds[1].max()
+    t_hi = base.platform.torque_bounds[1].max()
     assert np.median(np.abs(cmd(rate) - cmd(torque))) <= 0.025 * t_hi
     # both respect the motor
     assert rate.summary["torque_command_outside_steps"] == 0 == torque.summary["torque_command_outside_steps"]
